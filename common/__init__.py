@@ -1,0 +1,1 @@
+"""What every STAIR Grasp service shares: the bus helpers, the robot description, settings."""
