@@ -1,0 +1,23 @@
+"""The simulator's one exception family: every error the simulator raises on purpose is a SimulatorError."""
+
+from __future__ import annotations
+
+
+class SimulatorError(Exception):
+    """Root of every error the simulator raises on purpose."""
+
+
+class ObjectError(SimulatorError):
+    """An object description is invalid (unknown class, bad size, unreadable mesh)."""
+
+
+class SceneError(SimulatorError):
+    """A scene cannot be generated, parsed or loaded."""
+
+
+class ModelError(SimulatorError):
+    """The MuJoCo model cannot be built from the robot description and the scene."""
+
+
+class CommandError(SimulatorError):
+    """A physics command (torques, finger targets) has the wrong shape or non-finite values."""
