@@ -1,4 +1,6 @@
-"""The numbers of the robot, in one place (sources: shared/reference/barrett-wam.md, conventions.md).
+"""The numbers of the robot, in one place.
+
+Sources: shared/reference/barrett-wam.md and conventions.md.
 
 Everything else (the URDF that Pinocchio loads, the MJCF that MuJoCo runs, the driver's
 transmission, the planner's IK and collision boxes) is generated from these values.
@@ -122,6 +124,13 @@ DISTAL_COUPLING = DISTAL_RANGE[1] / PROXIMAL_RANGE[1]
 #: The preshape range of the grasp JSON (proximal angle while approaching).
 PRESHAPE_RANGE = (0.0, 2.44)
 
+#: Hand joint effort (N m) and velocity (rad/s) limits for the URDF: estimates (BH8-280 fingers
+#: close 140 deg in about 1 s, the spread turns 180 deg in about 1.5 s; ~15 N at the fingertip).
+HAND_FINGER_EFFORT = 1.5
+HAND_FINGER_VELOCITY = 2.5
+HAND_SPREAD_EFFORT = 2.0
+HAND_SPREAD_VELOCITY = 2.0
+
 #: Hand puck counts per radian (barrett-wam.md section 6).
 FINGER_COUNTS_PER_RAD = CTS / (2 * np.pi) * 125.0
 SPREAD_COUNTS_PER_RAD = CTS / (2 * np.pi) * 17.5
@@ -140,8 +149,16 @@ def knuckle_positions(spread: float) -> np.ndarray:
     s = float(spread)
     return np.array(
         [
-            [-SPREAD_AXIS_X - KNUCKLE_RADIUS * np.sin(s), -KNUCKLE_RADIUS * np.cos(s), KNUCKLE_HEIGHT],
-            [SPREAD_AXIS_X + KNUCKLE_RADIUS * np.sin(s), -KNUCKLE_RADIUS * np.cos(s), KNUCKLE_HEIGHT],
+            [
+                -SPREAD_AXIS_X - KNUCKLE_RADIUS * np.sin(s),
+                -KNUCKLE_RADIUS * np.cos(s),
+                KNUCKLE_HEIGHT,
+            ],
+            [
+                SPREAD_AXIS_X + KNUCKLE_RADIUS * np.sin(s),
+                -KNUCKLE_RADIUS * np.cos(s),
+                KNUCKLE_HEIGHT,
+            ],
             [0.0, F3_KNUCKLE_Y, KNUCKLE_HEIGHT],
         ]
     )

@@ -1,0 +1,173 @@
+"""The generated URDF: loads in Pinocchio and MuJoCo, follows the DH table and the palm frame."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from stair_grasp.common.robot import params, urdf
+
+HAND_JOINTS = [
+    "bh_f1_spread",
+    "bh_f1_prox",
+    "bh_f1_dist",
+    "bh_f2_spread",
+    "bh_f2_prox",
+    "bh_f2_dist",
+    "bh_f3_prox",
+    "bh_f3_dist",
+]
+
+
+def dh_flange(q: np.ndarray) -> np.ndarray:
+    """The flange pose from the DH table, written out independently of the URDF."""
+    T = np.eye(4)
+    for theta, row in zip(q, params.WAM_DH, strict=True):
+        ct, st = np.cos(theta), np.sin(theta)
+        ca, sa = np.cos(row.alpha), np.sin(row.alpha)
+        T = T @ np.array(
+            [
+                [ct, -st * ca, st * sa, row.a * ct],
+                [st, ct * ca, -ct * sa, row.a * st],
+                [0.0, sa, ca, row.d],
+                [0.0, 0.0, 0.0, 1.0],
+            ]
+        )
+    return T
+
+
+@pytest.fixture(scope="module")
+def arm():
+    model = pin.buildModelFromXML(urdf.wam_urdf(with_hand=True))
+    return model, model.createData()
+
+
+@pytest.fixture(scope="module")
+def hand():
+    model = pin.buildModelFromXML(urdf.hand_urdf())
+    return model, model.createData()
+
+
+@pytest.mark.parametrize("text", [urdf.wam_urdf(True), urdf.wam_urdf(False), urdf.hand_urdf()])
+def test_loads_in_pinocchio_and_mujoco(text: str) -> None:
+    model = pin.buildModelFromXML(text)
+    geom = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION)
+    mj = mujoco.MjModel.from_xml_string(text)
+    assert mj.nq == model.nq
+    assert mj.ngeom == len(geom.geometryObjects) > 0
+    names = {mj.body(i).name for i in range(mj.nbody)}
+    bodies = {f.name for f in model.frames if f.type == pin.BODY}
+    assert bodies <= names
+
+
+def test_joint_names_limits_and_mimics(arm) -> None:
+    model, _ = arm
+    assert list(model.names)[1:] == [*urdf.ARM_JOINTS, *HAND_JOINTS]
+    np.testing.assert_allclose(model.lowerPositionLimit[:7], params.WAM_LOWER)
+    np.testing.assert_allclose(model.upperPositionLimit[:7], params.WAM_UPPER)
+    np.testing.assert_allclose(model.effortLimit[:7], params.WAM_TORQUE_LIMITS)
+    np.testing.assert_allclose(
+        model.upperPositionLimit[7:10], [np.pi, params.PROXIMAL_RANGE[1], params.DISTAL_RANGE[1]]
+    )
+    mj = mujoco.MjModel.from_xml_string(urdf.wam_urdf())
+    assert mj.neq == 4  # F2 spread follows F1; three distal couplings
+    coupling = sorted(round(float(mj.eq_data[i, 1]), 6) for i in range(mj.neq))
+    assert coupling == sorted([1.0] + [round(params.DISTAL_COUPLING, 6)] * 3)
+
+
+def test_flange_follows_the_dh_table(arm) -> None:
+    model, data = arm
+    rng = np.random.default_rng(1)
+    flange, palm = model.getFrameId("wam_flange"), model.getFrameId("bh_palm")
+    for _ in range(20):
+        q = np.zeros(model.nq)
+        q[:7] = rng.uniform(params.WAM_LOWER, params.WAM_UPPER)
+        pin.framesForwardKinematics(model, data, q)
+        T = dh_flange(q[:7])
+        np.testing.assert_allclose(data.oMf[flange].homogeneous, T, atol=1e-12)
+        flange_to_palm = np.eye(4)
+        flange_to_palm[2, 3] = params.FLANGE_TO_PALM
+        expected_palm = T @ flange_to_palm
+        np.testing.assert_allclose(data.oMf[palm].homogeneous, expected_palm, atol=1e-12)
+
+
+def test_base_link_sits_below_the_shoulder(arm) -> None:
+    model, data = arm
+    pin.framesForwardKinematics(model, data, np.zeros(model.nq))
+    np.testing.assert_allclose(
+        data.oMf[model.getFrameId("base_link")].translation, [0, 0, -params.WAM_BASE_HEIGHT]
+    )
+
+
+@pytest.mark.parametrize("spread", [0.0, 0.7, np.pi / 2, np.pi])
+def test_knuckles_follow_the_spread(hand, spread: float) -> None:
+    model, data = hand
+    q = np.zeros(model.nq)
+    q[0] = q[3] = spread
+    pin.framesForwardKinematics(model, data, q)
+    got = [data.oMf[model.getFrameId(f"bh_f{f}_prox_link")].translation for f in (1, 2, 3)]
+    np.testing.assert_allclose(got, params.knuckle_positions(spread), atol=1e-12)
+    # Flat fingers point outward along finger_directions.
+    for f, direction in zip((1, 2, 3), params.finger_directions(spread), strict=True):
+        R = data.oMf[model.getFrameId(f"bh_f{f}_prox_link")].rotation
+        np.testing.assert_allclose(R[:, 0], direction, atol=1e-12)
+
+
+def test_proximal_at_90_degrees_stands_along_z_and_distal_bends_inward(hand) -> None:
+    model, data = hand
+    q = np.zeros(model.nq)
+    q[[1, 4, 6]] = np.pi / 2
+    pin.framesForwardKinematics(model, data, q)
+    knuckles = params.knuckle_positions(0.0)
+    for i, f in enumerate((1, 2, 3)):
+        dist = data.oMf[model.getFrameId(f"bh_f{f}_dist_link")]
+        np.testing.assert_allclose(
+            dist.translation, knuckles[i] + [0, 0, params.PROXIMAL_LENGTH], atol=1e-12
+        )
+        # The distal link leans 42 deg toward the palm centre (-direction).
+        outward = params.finger_directions(0.0)[i]
+        x = dist.rotation[:, 0]
+        assert np.isclose(x @ outward, -np.sin(params.DISTAL_BEND))
+        assert np.isclose(x[2], np.cos(params.DISTAL_BEND))
+
+
+def test_hand_collision_boxes_are_the_conventions(hand) -> None:
+    model, _ = hand
+    text = urdf.hand_urdf()
+    geom = pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION)
+    sizes = sorted(tuple(np.round(2 * o.geometry.halfSide, 6)) for o in geom.geometryObjects)
+    assert sizes.count((0.05, 0.022, 0.016)) == 3
+    assert sizes.count((0.07, 0.025, 0.018)) == 3
+    assert (0.09, 0.124, 0.084) in sizes
+    palm = next(o for o in geom.geometryObjects if o.name.startswith("bh_palm"))
+    np.testing.assert_allclose(palm.placement.translation, [0, 0, params.PALM_Z_MIN / 2])
+
+
+def test_hand_in_the_arm_urdf_is_the_same_hand(arm, hand) -> None:
+    model, data = arm
+    hmodel, hdata = hand
+    rng = np.random.default_rng(2)
+    q = np.zeros(model.nq)
+    q[:7] = rng.uniform(params.WAM_LOWER, params.WAM_UPPER)
+    q[7:] = rng.uniform(model.lowerPositionLimit[7:], model.upperPositionLimit[7:])
+    pin.framesForwardKinematics(model, data, q)
+    pin.framesForwardKinematics(hmodel, hdata, q[7:])
+    palm = data.oMf[model.getFrameId("bh_palm")]
+    for f in (1, 2, 3):
+        name = f"bh_f{f}_dist_link"
+        np.testing.assert_allclose(
+            (palm.inverse() * data.oMf[model.getFrameId(name)]).homogeneous,
+            hdata.oMf[hmodel.getFrameId(name)].homogeneous,
+            atol=1e-12,
+        )
+
+
+def test_masses(arm) -> None:
+    model, _ = arm
+    hand_mass = mujoco.MjModel.from_xml_string(urdf.hand_urdf()).body_mass.sum()
+    assert hand_mass == pytest.approx(params.HAND_MASS, abs=0.06)
+    assert pin.computeTotalMass(model) == pytest.approx(params.WAM_LINK_MASSES.sum() + hand_mass)
+    for inertia in model.inertias[1:]:
+        assert np.all(np.linalg.eigvalsh(inertia.inertia) > 0)
