@@ -78,7 +78,8 @@ _ALONG_X = (0.0, np.pi / 2, 0.0)  # rpy turning a cylinder's z axis onto x
 _ALONG_Y = (np.pi / 2, 0.0, 0.0)  # rpy turning a cylinder's z axis onto -y
 
 # Arm geometry in each link's frame (see the module docstring for where the frames are). The
-# first shape of a link also carries its mass. Radii are a few mm larger than the real housings.
+# first shape of a link also carries its mass. Radii are near the real housings' (a
+# few mm larger where that leaves the folded home pose, WAM_HOME, free of self-collision).
 _A = params.WAM_DH[2].a  # 0.045 elbow offset
 _UPPER = params.WAM_DH[2].d  # 0.55 shoulder to elbow
 _FORE = params.WAM_DH[4].d  # 0.30 elbow to wrist
@@ -87,28 +88,28 @@ _ARM_SHAPES: tuple[tuple[_Shape, ...], ...] = (
     # link 1: the J1 housing between the base and the shoulder, turning about vertical z.
     (_cyl(0.10, 0.16, xyz=(0.0, 0.0, -0.09)),),
     # link 2: the shoulder pitch housing around the shoulder centre (its z is the J2 axis).
-    (_cyl(0.09, 0.20),),
+    (_cyl(0.08, 0.18),),
     # link 3: the upper arm, along z from the shoulder to the elbow.
     (
-        _cyl(0.06, 0.42, xyz=(0.0, 0.0, 0.30)),
+        _cyl(0.045, 0.42, xyz=(0.0, 0.0, 0.30)),
         _cyl(0.055, 0.14, xyz=(_A, 0.0, _UPPER), rpy=_ALONG_Y),
     ),
     # link 4: the elbow housing (about the J4 axis, z) and the forearm tube along -y.
     (
-        _cyl(0.05, 0.24, xyz=(-_A, -0.12, 0.0), rpy=_ALONG_Y),
+        _cyl(0.04, 0.24, xyz=(-_A, -0.12, 0.0), rpy=_ALONG_Y),
         _cyl(0.06, 0.12),
     ),
     # link 5: the wrist's first housing, at the end of the forearm (its z is the forearm axis).
-    (_cyl(0.05, 0.10, xyz=(0.0, 0.0, _FORE - 0.06)),),
+    (_cyl(0.04, 0.10, xyz=(0.0, 0.0, _FORE - 0.06)),),
     # link 6: the wrist pitch housing around the wrist centre (its z is the J6 axis).
-    (_cyl(0.05, 0.11),),
+    (_cyl(0.045, 0.11),),
     # link 7: the J7 rotor from the wrist centre to the flange.
-    (_cyl(0.045, params.WAM_DH[6].d, xyz=(0.0, 0.0, params.WAM_DH[6].d / 2)),),
+    (_cyl(0.04, params.WAM_DH[6].d, xyz=(0.0, 0.0, params.WAM_DH[6].d / 2)),),
 )
 
 # The hand's adapter between the flange and the bottom of the palm box (in `bh_base_link`).
 _HAND_BASE_LENGTH = params.FLANGE_TO_PALM + params.PALM_Z_MIN
-_HAND_BASE_SHAPES = (_cyl(0.045, _HAND_BASE_LENGTH, xyz=(0.0, 0.0, _HAND_BASE_LENGTH / 2)),)
+_HAND_BASE_SHAPES = (_cyl(0.04, _HAND_BASE_LENGTH, xyz=(0.0, 0.0, _HAND_BASE_LENGTH / 2)),)
 _PALM_SHAPES = (
     _box(
         (2 * params.PALM_HALF_X, 2 * params.PALM_HALF_Y, -params.PALM_Z_MIN),

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import coal
 import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from stair_grasp.common.robot import params, urdf
+from stair_grasp.common.robot import model, params, urdf
 
 HAND_JOINTS = [
     "bh_f1_spread",
@@ -171,3 +172,93 @@ def test_masses(arm) -> None:
     assert pin.computeTotalMass(model) == pytest.approx(params.WAM_LINK_MASSES.sum() + hand_mass)
     for inertia in model.inertias[1:]:
         assert np.all(np.linalg.eigvalsh(inertia.inertia) > 0)
+
+
+# --- the Pinocchio loaders (common/robot/model.py) ---------------------------------------------
+
+
+def test_arm_model_locks_the_hand_at_its_preshape() -> None:
+    open_model = model.arm_model()
+    curled = model.arm_model(spread=0.5, preshape=1.2)
+    assert open_model.nq == curled.nq == 7
+    assert model.arm_model() is open_model  # cached
+    q = np.random.default_rng(3).uniform(params.WAM_LOWER, params.WAM_UPPER)
+    np.testing.assert_allclose(
+        model.fk_palm(open_model, q).homogeneous, model.fk_palm(curled, q).homogeneous
+    )
+    full = pin.buildModelFromXML(urdf.wam_urdf())
+    data = full.createData()
+    pin.framesForwardKinematics(full, data, np.concatenate([q, model.hand_configuration(0.5, 1.2)]))
+    tip = full.getFrameId("bh_f1_dist_link")
+    reduced_data = curled.createData()
+    pin.framesForwardKinematics(curled, reduced_data, q)
+    np.testing.assert_allclose(
+        reduced_data.oMf[curled.getFrameId("bh_f1_dist_link")].homogeneous,
+        data.oMf[tip].homogeneous,
+        atol=1e-12,
+    )
+
+
+def test_hand_configuration() -> None:
+    q = model.hand_configuration(0.3, 1.4)
+    np.testing.assert_allclose(q[[0, 3]], 0.3)
+    np.testing.assert_allclose(q[[1, 4, 6]], 1.4)
+    np.testing.assert_allclose(q[[2, 5, 7]], 1.4 * params.DISTAL_COUPLING)
+    assert list(model.hand_model().names)[1:] == list(model.HAND_JOINTS)
+    with pytest.raises(ValueError):
+        model.hand_configuration(-0.1, 0.0)
+    with pytest.raises(ValueError):
+        model.hand_configuration(0.0, 3.0)
+
+
+def test_self_collision_pairs_are_free_at_home_and_ready() -> None:
+    arm = model.arm_model()
+    geom = model.arm_collision_model()
+    assert len(geom.collisionPairs) > 50
+    geom_data = pin.GeometryData(geom)
+    data = arm.createData()
+    home = np.clip(params.WAM_HOME, params.WAM_LOWER, params.WAM_UPPER)
+    for q in (home, params.WAM_READY, np.zeros(7)):
+        assert not pin.computeCollisions(arm, data, geom, geom_data, q, False)
+    # Folding the hand back onto the upper arm does collide.
+    folded = np.array([0.0, 0.0, 0.0, 3.1, 0.0, 1.6, 0.0])
+    assert pin.computeCollisions(arm, data, geom, geom_data, folded, False)
+    # A copy per call: adding the scene to one leaves the cached model alone.
+    geom.addGeometryObject(pin.GeometryObject("table", 0, pin.SE3.Identity(), coal.Box(1, 1, 1)))
+    assert model.arm_collision_model().ngeoms == geom.ngeoms - 1
+
+
+def test_gravity_torques_are_the_gradient_of_potential_energy() -> None:
+    arm = model.arm_model()
+    data = arm.createData()
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        q = rng.uniform(params.WAM_LOWER, params.WAM_UPPER)
+        eps = 1e-6
+        grad = np.array(
+            [
+                (
+                    pin.computePotentialEnergy(arm, data, q + eps * e)
+                    - pin.computePotentialEnergy(arm, data, q - eps * e)
+                )
+                / (2 * eps)
+                for e in np.eye(7)
+            ]
+        )
+        tau = model.gravity_torques(q)
+        np.testing.assert_allclose(tau, grad, atol=1e-5)
+        assert tau[0] == pytest.approx(0.0, abs=1e-9)  # J1 is vertical
+    # The hand's weight is in it: with the arm horizontal, J2 holds arm and hand.
+    horizontal = np.array([0.0, np.pi / 2, 0.0, 0.0, 0.0, 0.0, 0.0])
+    bare = pin.buildModelFromXML(urdf.wam_urdf(with_hand=False))
+    bare_tau = pin.rnea(bare, bare.createData(), horizontal, np.zeros(7), np.zeros(7))
+    lever = np.linalg.norm(model.fk_palm(arm, horizontal).translation[:2])
+    extra = abs(model.gravity_torques(horizontal)[1]) - abs(bare_tau[1])
+    assert extra == pytest.approx(params.HAND_MASS * 9.81 * lever, rel=0.15)
+
+
+def test_bad_joint_vectors_are_refused() -> None:
+    with pytest.raises(ValueError):
+        model.gravity_torques(np.zeros(6))
+    with pytest.raises(ValueError):
+        model.fk_palm(model.arm_model(), np.full(7, np.nan))

@@ -1,0 +1,127 @@
+"""Pinocchio models of the robot, loaded once from the generated URDF.
+
+- `arm_model(spread, preshape)`: the 7-DOF arm with the hand on it, the hand's joints locked at that
+  finger configuration (nq = 7, so q is the WAM's seven joint angles).
+- `arm_collision_model(spread, preshape)`: its collision geometry (coal shapes) with the arm's
+  self-collision pairs; a fresh copy per call, so a caller may add its scene to it.
+- `hand_model()` / `hand_collision_model()`: the hand alone, rooted at the palm frame (nq = 8, in
+  the order of `HAND_JOINTS`; every hand joint independent, see `hand_configuration`).
+
+Cached models are shared: treat them as read-only.
+"""
+
+from __future__ import annotations
+
+import threading
+from functools import lru_cache
+
+import numpy as np
+import pinocchio as pin
+
+from stair_grasp.common.robot import params, urdf
+
+BASE_FRAME = "base"
+FLANGE_FRAME = "wam_flange"
+PALM_FRAME = "bh_palm"
+ARM_JOINTS = urdf.ARM_JOINTS
+#: The hand's joints in Pinocchio's configuration order (the URDF's tree order).
+HAND_JOINTS = (
+    "bh_f1_spread",
+    "bh_f1_prox",
+    "bh_f1_dist",
+    "bh_f2_spread",
+    "bh_f2_prox",
+    "bh_f2_dist",
+    "bh_f3_prox",
+    "bh_f3_dist",
+)
+#: Self-collision is checked only between bodies at least this many joints apart along the chain:
+#: nearer ones touch at their shared joint by construction (the boxes and cylinders are coarse).
+SELF_COLLISION_MIN_JOINT_GAP = 3
+
+
+def hand_configuration(spread: float, preshape: float) -> np.ndarray:
+    """The hand's 8 joint angles for a spread and a proximal angle, distal links coupled, (8,)."""
+    lo, hi = params.SPREAD_RANGE
+    if not (lo <= spread <= hi and 0.0 <= preshape <= params.PROXIMAL_RANGE[1]):
+        raise ValueError(f"hand configuration out of range: spread={spread}, preshape={preshape}")
+    distal = min(params.DISTAL_COUPLING * preshape, params.DISTAL_RANGE[1])
+    finger = (preshape, distal)
+    return np.array([spread, *finger, spread, *finger, *finger])
+
+
+def _self_collision_pairs(model: pin.Model, geom: pin.GeometryModel) -> None:
+    """Add every pair of geometries whose parent joints are far enough apart along the chain."""
+    objects = geom.geometryObjects
+    for i in range(len(objects)):
+        for j in range(i + 1, len(objects)):
+            a, b = objects[i].parentJoint, objects[j].parentJoint
+            if abs(int(a) - int(b)) >= SELF_COLLISION_MIN_JOINT_GAP:
+                geom.addCollisionPair(pin.CollisionPair(i, j))
+
+
+@lru_cache(maxsize=64)
+def _arm(spread: float, preshape: float) -> tuple[pin.Model, pin.GeometryModel]:
+    text = urdf.wam_urdf(with_hand=True)
+    full = pin.buildModelFromXML(text)
+    full_geom = pin.buildGeomFromUrdfString(full, text, pin.GeometryType.COLLISION)
+    q = np.concatenate([np.zeros(params.N_JOINTS), hand_configuration(spread, preshape)])
+    locked = [full.getJointId(name) for name in HAND_JOINTS]
+    model, geom = pin.buildReducedModel(full, full_geom, locked, q)
+    _self_collision_pairs(model, geom)
+    return model, geom
+
+
+def arm_model(spread: float = 0.0, preshape: float = 0.0) -> pin.Model:
+    """The arm with the hand locked at (spread, preshape); nq = 7. Shared: do not modify."""
+    return _arm(float(spread), float(preshape))[0]
+
+
+def arm_collision_model(spread: float = 0.0, preshape: float = 0.0) -> pin.GeometryModel:
+    """The collision geometry of `arm_model(spread, preshape)`, self-collision pairs set; a copy."""
+    return _arm(float(spread), float(preshape))[1].copy()
+
+
+@lru_cache(maxsize=1)
+def _hand() -> tuple[pin.Model, pin.GeometryModel]:
+    text = urdf.hand_urdf()
+    model = pin.buildModelFromXML(text)
+    return model, pin.buildGeomFromUrdfString(model, text, pin.GeometryType.COLLISION)
+
+
+def hand_model() -> pin.Model:
+    """The hand alone, the palm frame its root; nq = 8 in `HAND_JOINTS` order. Shared."""
+    return _hand()[0]
+
+
+def hand_collision_model() -> pin.GeometryModel:
+    """The hand's collision boxes (palm, three proximal, three distal links), a copy."""
+    return _hand()[1].copy()
+
+
+def _as_q7(q7: np.ndarray) -> np.ndarray:
+    q = np.asarray(q7, dtype=float)
+    if q.shape != (params.N_JOINTS,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"expected 7 finite joint angles, got shape {q.shape}")
+    return q
+
+
+def fk_palm(model: pin.Model, q7: np.ndarray, data: pin.Data | None = None) -> pin.SE3:
+    """The palm frame in `base` for the arm's joint angles (any model with frame `bh_palm`)."""
+    q = _as_q7(q7)
+    data = model.createData() if data is None else data
+    pin.framesForwardKinematics(model, data, q)
+    return data.oMf[model.getFrameId(PALM_FRAME)].copy()
+
+
+_local = threading.local()
+
+
+def gravity_torques(q7: np.ndarray) -> np.ndarray:
+    """Joint torques (N m, (7,)) that hold the arm and the open hand still against gravity."""
+    q = _as_q7(q7)
+    model = arm_model()
+    if getattr(_local, "data", None) is None:
+        _local.data = model.createData()
+    zero = np.zeros(model.nv)
+    return pin.rnea(model, _local.data, q, zero, zero).copy()
