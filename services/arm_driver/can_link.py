@@ -1,0 +1,164 @@
+"""Barrett frames over one python-can bus, with request/reply transactions under one lock.
+
+The control loop and the command threads share the bus: each holds `link.lock` for one short
+transaction (send, then collect the replies it expects); frames that arrive for nobody (late
+replies, the safety module's broadcast, other nodes' traffic) are dropped and counted.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Iterable
+
+import can
+
+from stair_grasp.arm_driver.errors import CanLinkError
+from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.common import barrett as bt
+
+log = logging.getLogger(__name__)
+
+
+def open_bus(settings: ArmDriverSettings) -> can.BusABC:
+    """The python-can bus the settings name (socketcand to the simulator, socketcan on a robot)."""
+    try:
+        return can.Bus(**settings.can_kwargs())
+    except (can.CanError, OSError, ValueError, TimeoutError) as exc:
+        raise CanLinkError(f"cannot open CAN bus {settings.can_kwargs()}: {exc}") from exc
+
+
+class CanLink:
+    """Sends validated Barrett frames and collects the replies of one transaction at a time."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self.lock = threading.RLock()
+        self.dropped = 0
+        self.bad = 0
+
+    def close(self) -> None:
+        with self.lock:
+            self.bus.shutdown()
+
+    def send(self, frame: bt.Frame) -> None:
+        msg = can.Message(
+            arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False
+        )
+        try:
+            self.bus.send(msg)
+        except (can.CanError, OSError) as exc:
+            raise CanLinkError(f"cannot send frame {frame.arbitration_id:03x}: {exc}") from exc
+
+    def recv(self, timeout: float) -> bt.Frame | None:
+        """The next Barrett frame within `timeout` s; error, extended, remote frames are skipped."""
+        deadline = time.perf_counter() + timeout
+        while True:
+            remaining = deadline - time.perf_counter()
+            try:
+                msg = self.bus.recv(timeout=max(0.0, remaining))
+            except (can.CanError, OSError) as exc:
+                raise CanLinkError(f"CAN receive failed: {exc}") from exc
+            if msg is None:
+                return None
+            if msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame:
+                self.bad += 1
+            elif msg.arbitration_id != bt.SAFETY_BROADCAST_ID:
+                try:
+                    return bt.Frame(msg.arbitration_id, bytes(msg.data))
+                except bt.FrameError:
+                    self.bad += 1
+            if remaining <= 0:
+                return None
+
+    def drain(self) -> None:
+        """Drop whatever is waiting (late replies of an earlier transaction)."""
+        while self.recv(0.0) is not None:
+            self.dropped += 1
+
+    # --- transactions --------------------------------------------------------------------------
+
+    def collect(
+        self, group: int, nodes: Iterable[int], timeout: float, prop: int | None = None
+    ) -> dict[int, bt.Frame]:
+        """Replies to feedback `group` from each of `nodes` (for property replies, of `prop`)."""
+        wanted = set(nodes)
+        out: dict[int, bt.Frame] = {}
+        deadline = time.perf_counter() + timeout
+        while wanted - out.keys():
+            frame = self.recv(deadline - time.perf_counter())
+            if frame is None:
+                break
+            src = bt.source_of(frame.arbitration_id)
+            if (
+                bt.destination_of(frame.arbitration_id) != bt.GROUP_FLAG | group
+                or src not in wanted
+            ):
+                self.dropped += 1
+                continue
+            if prop is not None and (not frame.data or frame.data[0] & bt.PROPERTY_MASK != prop):
+                self.dropped += 1
+                continue
+            out[src] = frame
+        return out
+
+    def get_property(self, node: int, prop: int, timeout: float) -> int:
+        """GET one property of one puck; CanLinkError when no valid reply comes in time."""
+        with self.lock:
+            self.drain()
+            self.send(bt.get_frame(node, prop))
+            replies = self.collect(bt.FEEDBACK_PROPERTY, [node], timeout, prop)
+        if node not in replies:
+            raise CanLinkError(
+                f"puck {node} did not answer GET {prop} within {timeout * 1e3:.0f} ms"
+            )
+        try:
+            return bt.decode_reply(replies[node].data, prop)[1]
+        except bt.FrameError as exc:
+            raise CanLinkError(f"puck {node}: bad reply to GET {prop}: {exc}") from exc
+
+    def try_get_property(self, node: int, prop: int, timeout: float) -> int | None:
+        try:
+            return self.get_property(node, prop, timeout)
+        except CanLinkError:
+            return None
+
+    def group_get(
+        self, group: int, prop: int, nodes: Iterable[int], timeout: float
+    ) -> dict[int, int]:
+        """GET one property from a group (e.g. 0x405); the values of the pucks that answered."""
+        wanted = list(nodes)
+        with self.lock:
+            self.drain()
+            self.send(bt.get_frame(group, prop))
+            replies = self.collect(bt.FEEDBACK_PROPERTY, wanted, timeout, prop)
+        values = {}
+        for node, frame in replies.items():
+            try:
+                values[node] = bt.decode_reply(frame.data, prop)[1]
+            except bt.FrameError:
+                self.bad += 1
+        return values
+
+    def set_property(self, node: int, prop: int, value: int) -> None:
+        """SET a property of a puck or (with the 0x400 flag) a group; no reply is expected."""
+        with self.lock:
+            self.send(bt.set_frame(node, prop, value))
+
+    def positions(
+        self, group: int, prop: int, nodes: Iterable[int], timeout: float
+    ) -> dict[int, tuple[int, int | None]]:
+        """GET P from a group: packed positions (motor, secondary) of the pucks that answered."""
+        wanted = list(nodes)
+        with self.lock:
+            self.drain()
+            self.send(bt.get_frame(group, prop))
+            replies = self.collect(bt.FEEDBACK_POSITION, wanted, timeout)
+        out = {}
+        for node, frame in replies.items():
+            try:
+                out[node] = bt.decode_positions(frame.data)
+            except bt.FrameError:
+                self.bad += 1
+        return out

@@ -1,0 +1,339 @@
+"""The 500 Hz control loop, as libbarrett runs it.
+
+Each cycle: group GET P and the 7 replies; velocity by filtered differencing; joint PID around the
+setpoint (a trajectory sample, or the held position) plus gravity compensation; torque limits;
+two packed-torque frames. Every few cycles the safety module's MODE is polled: until it is ACTIVE
+the setpoint follows the arm, so activation is bumpless. The `Watchdog` decides hold and idle.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from stair_grasp.arm_driver.devices import SafetyModule, Wam
+from stair_grasp.arm_driver.errors import CanLinkError, SafetyError
+from stair_grasp.arm_driver.safety import Action, Watchdog, check_trajectory
+from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.arm_driver.trajectory import Trajectory
+from stair_grasp.common import barrett as bt
+from stair_grasp.common.robot import params
+
+log = logging.getLogger(__name__)
+
+SETTLE_TOLERANCE = 0.02  # rad: a trajectory is done when every joint is this close to its end
+SETTLE_TIME = 1.0  # s after the trajectory's end to get there
+PROGRESS_PERIOD = 0.1  # s between progress updates
+VELOCITY_LIMIT = 1.5 * params.WAM_MAX_VELOCITY  # beyond this the watchdog holds
+
+
+@dataclass(frozen=True)
+class LoopState:
+    """One cycle's view of the arm (the mode names are those of `ArmState`)."""
+
+    stamp: float
+    seq: int
+    positions: np.ndarray
+    velocities: np.ndarray
+    torques: np.ndarray
+    mode: str
+    faults: tuple[str, ...]
+    active_command: str
+
+
+@dataclass(frozen=True)
+class CommandUpdate:
+    id: str
+    state: str  # executing, succeeded, aborted, canceled
+    progress: float = 0.0
+    reason: str = ""
+    max_error: float = 0.0
+
+
+@dataclass
+class _Motion:
+    id: str
+    trajectory: Trajectory
+    started: float
+    max_error: float = 0.0
+    reported: float = 0.0
+
+
+class ControlLoop:
+    """Runs the WAM at `settings.control_rate` on its own thread; commands arrive from others."""
+
+    def __init__(
+        self,
+        wam: Wam,
+        safety_module: SafetyModule,
+        settings: ArmDriverSettings,
+        gravity: Callable[[np.ndarray], np.ndarray],
+        on_update: Callable[[CommandUpdate], None] | None = None,
+    ) -> None:
+        self.wam, self.safety_module, self.settings = wam, safety_module, settings
+        self.gravity, self.on_update = gravity, on_update or (lambda _u: None)
+        self.kp, self.kd, self.ki = params.WAM_KP, params.WAM_KD, params.WAM_KI
+        self.watchdog = Watchdog(settings)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._motion: _Motion | None = None
+        self._hold_q: np.ndarray | None = None
+        self._integral = np.zeros(params.N_JOINTS)
+        self._safety = bt.SafetyMode.IDLE
+        self._dropped = False  # the safety module idled the arm on its own
+        self._estopped = False
+        self._last_heartbeat = 0.0
+        self._faults: tuple[str, ...] = ()
+        self._state: LoopState | None = None
+        self.periods: deque[float] = deque(maxlen=20_000)
+        self.cycles = self.missed = 0
+
+    # --- commands (any thread) -----------------------------------------------------------------
+
+    def start(self) -> None:
+        q = self.wam.read_positions(self.settings.property_timeout)
+        if q is None:
+            raise CanLinkError("WAM pucks do not answer GET P")
+        self._publish_state(time.monotonic(), q, np.zeros_like(q), np.zeros_like(q), 0)
+        self._thread = threading.Thread(
+            target=self._run, args=(q,), name="arm-control", daemon=True
+        )
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def state(self) -> LoopState:
+        with self._lock:
+            assert self._state is not None
+            return self._state
+
+    def heartbeat(self) -> None:
+        self._last_heartbeat = time.monotonic()
+
+    def run_trajectory(self, command_id: str, trajectory: Trajectory) -> None:
+        """Start tracking `trajectory` now; TrajectoryError/SafetyError if it may not run."""
+        state = self.state()
+        if state.mode not in ("hold", "tracking"):
+            raise SafetyError(f"the arm is {state.mode}, not active: it cannot move")
+        check_trajectory(trajectory, state.positions, self.settings.start_tolerance)
+        with self._lock:
+            previous, now = self._motion, time.monotonic()
+            self._motion = _Motion(command_id, trajectory, now, reported=now)
+            self._last_heartbeat = max(self._last_heartbeat, now)
+        if previous is not None:
+            self.on_update(
+                CommandUpdate(previous.id, "canceled", reason=f"replaced by {command_id}")
+            )
+
+    def cancel(self, command_id: str = "", reason: str = "canceled") -> bool:
+        """Stop the motion `command_id` (any, if empty) and hold where the arm is."""
+        with self._lock:
+            motion = self._motion
+            if motion is None or (command_id and motion.id != command_id):
+                return False
+            self._motion, self._hold_q = None, None
+        self.on_update(
+            CommandUpdate(motion.id, "canceled", reason=reason, max_error=motion.max_error)
+        )
+        return True
+
+    def estop(self, reason: str) -> None:
+        """E-stop: abort the motion, safety module to ESTOP (the pendant must release it)."""
+        log.warning("e-stop: %s", reason)
+        self._abort(f"e-stop: {reason}")
+        self._estopped = True
+        try:
+            self.safety_module.estop()
+            self.wam.idle()
+        except CanLinkError:
+            log.exception("could not send the e-stop frames")
+
+    # --- the loop ------------------------------------------------------------------------------
+
+    def _run(self, q: np.ndarray) -> None:
+        period = self.settings.period
+        q_prev, qd = q, np.zeros_like(q)
+        last_time = deadline = time.monotonic()
+        while not self._stop.is_set():
+            deadline += period
+            now = time.monotonic()
+            self.periods.append(now - last_time)
+            q_new = self._read_positions()
+            dt = max(now - last_time, 1e-4)
+            last_time = now
+            if q_new is not None:
+                alpha = self.settings.velocity_filter
+                qd = alpha * (q_new - q_prev) / dt + (1 - alpha) * qd
+                q_prev = q_new
+            tau = self._control(now, q_prev, qd, q_new is not None)
+            self._publish_state(now, q_prev, qd, tau, self.cycles)
+            self.cycles += 1
+            late = time.monotonic() > deadline
+            if late:
+                self.missed += 1
+                deadline = max(deadline, time.monotonic() - period)  # do not try to catch up
+            self._supervise(now, late, q_new is not None, qd)
+            time.sleep(max(0.0, deadline - time.monotonic()))
+
+    def _read_positions(self) -> np.ndarray | None:
+        try:
+            q = self.wam.read_positions()
+            if self.cycles % self.settings.safety_poll_every == 0:
+                self._poll_safety()
+        except CanLinkError as exc:
+            log.warning("CAN error in the control loop: %s", exc)
+            return None
+        return q
+
+    def _poll_safety(self) -> None:
+        try:
+            mode = self.safety_module.mode()
+        except CanLinkError:
+            return  # one lost poll is not a fault; the next one decides
+        if self._safety == bt.SafetyMode.ACTIVE and mode != bt.SafetyMode.ACTIVE:
+            self._dropped = True
+            self._abort(
+                "the safety module dropped the arm to idle (a velocity, torque or heartbeat fault)"
+            )
+        if mode == bt.SafetyMode.ACTIVE:
+            self._dropped = False
+        if mode != bt.SafetyMode.ESTOP:
+            self._estopped = False
+        self._safety = mode
+
+    def _control(self, now: float, q: np.ndarray, qd: np.ndarray, fresh: bool) -> np.ndarray:
+        if self._safety == bt.SafetyMode.ESTOP or self._estopped:
+            return np.zeros_like(q)
+        active = self._safety == bt.SafetyMode.ACTIVE
+        with self._lock:
+            motion = self._motion
+            if not active or self._hold_q is None:
+                self._hold_q = q.copy()
+            if not active:
+                self._integral[:] = 0.0
+        q_d, qd_d = self._setpoint(now, q, motion)
+        error = q_d - q
+        if fresh and active:
+            self._integral += error * self.settings.period
+        tau = self.gravity(q)
+        if fresh:
+            tau = tau + self.kp * error + self.kd * (qd_d - qd)
+        i_term = np.clip(
+            self.ki * self._integral,
+            -0.2 * params.WAM_TORQUE_LIMITS,
+            0.2 * params.WAM_TORQUE_LIMITS,
+        )
+        tau = np.clip(tau + i_term, -params.WAM_TORQUE_LIMITS, params.WAM_TORQUE_LIMITS)
+        try:
+            self.wam.send_torques(tau)
+        except CanLinkError as exc:
+            log.warning("could not send torques: %s", exc)
+        return tau
+
+    def _setpoint(
+        self, now: float, q: np.ndarray, motion: _Motion | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        if motion is None:
+            assert self._hold_q is not None
+            return self._hold_q, np.zeros_like(q)
+        t = now - motion.started
+        q_d, qd_d, _ = motion.trajectory.sample(t)
+        error = float(np.max(np.abs(q_d - q)))
+        motion.max_error = (
+            max(motion.max_error, error) if t <= motion.trajectory.duration else motion.max_error
+        )
+        duration = motion.trajectory.duration
+        if t >= duration:
+            final_error = float(np.max(np.abs(motion.trajectory.positions[-1] - q)))
+            if final_error < SETTLE_TOLERANCE or t > duration + SETTLE_TIME:
+                self._finish(motion, final_error)
+        elif now - motion.reported >= PROGRESS_PERIOD:
+            motion.reported = now
+            self.on_update(
+                CommandUpdate(motion.id, "executing", t / duration, max_error=motion.max_error)
+            )
+        return q_d, qd_d
+
+    def _finish(self, motion: _Motion, final_error: float) -> None:
+        with self._lock:
+            if self._motion is not motion:
+                return
+            self._motion = None
+            self._hold_q = motion.trajectory.positions[-1].copy()
+        if final_error < SETTLE_TOLERANCE:
+            self.on_update(CommandUpdate(motion.id, "succeeded", 1.0, max_error=motion.max_error))
+        else:
+            reason = f"did not reach the goal: {final_error:.3f} rad off after settling"
+            self.on_update(CommandUpdate(motion.id, "aborted", 1.0, reason, motion.max_error))
+
+    def _supervise(self, now: float, late: bool, fresh: bool, qd: np.ndarray) -> None:
+        with self._lock:
+            tracking = self._motion is not None
+        action, causes = self.watchdog.check(
+            now,
+            missed_deadline=late,
+            positions_ok=fresh,
+            too_fast=bool((np.abs(qd) > VELOCITY_LIMIT).any()),
+            tracking=tracking,
+            heartbeat_age=now - self._last_heartbeat,
+        )
+        if causes != list(self._faults):
+            if causes:
+                log.warning("watchdog: %s -> %s", ", ".join(causes), action.value)
+            self._faults = tuple(causes)
+        if action is Action.HOLD and tracking:
+            self._abort("; ".join(causes))
+        elif action is Action.IDLE and self._safety == bt.SafetyMode.ACTIVE:
+            self._abort("; ".join(causes))
+            log.warning("watchdog: idling the arm (%s)", ", ".join(causes))
+            try:
+                self.wam.idle()
+                self.safety_module.idle()
+            except CanLinkError:
+                log.exception("could not idle the arm")
+            self._safety = bt.SafetyMode.IDLE
+            self.watchdog.reset()
+
+    def _abort(self, reason: str) -> None:
+        with self._lock:
+            motion, self._motion, self._hold_q = self._motion, None, None
+        if motion is not None:
+            self.on_update(
+                CommandUpdate(motion.id, "aborted", reason=reason, max_error=motion.max_error)
+            )
+
+    def _mode(self, fresh: bool) -> str:
+        if self.watchdog.lost_in_row >= self.settings.lost_replies_to_idle:
+            return "disconnected"
+        if self._safety == bt.SafetyMode.ESTOP or self._estopped:
+            return "estop"
+        if self._safety != bt.SafetyMode.ACTIVE:
+            return "fault" if self._dropped else "idle"
+        return "tracking" if self._motion is not None else "hold"
+
+    def _publish_state(
+        self, now: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, seq: int
+    ) -> None:
+        motion = self._motion
+        state = LoopState(
+            stamp=time.time(),
+            seq=seq,
+            positions=q.copy(),
+            velocities=qd.copy(),
+            torques=tau.copy(),
+            mode=self._mode(True),
+            faults=self._faults,
+            active_command=motion.id if motion is not None else "",
+        )
+        with self._lock:
+            self._state = state

@@ -1,0 +1,98 @@
+"""Software safety: the watchdog of the control loop and the checks a trajectory must pass.
+
+The watchdog turns trouble into actions: missed control deadlines, CAN position replies that stop,
+a joint faster than allowed, or the commander's heartbeat lost while a trajectory runs -> HOLD
+(abort the motion, hold the current position); trouble that outlasts `hold_before_idle`, or
+positions missing for `lost_replies_to_idle` cycles -> IDLE (WAM pucks and safety module to idle).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from stair_grasp.arm_driver.errors import TrajectoryError
+from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.arm_driver.trajectory import Trajectory
+from stair_grasp.common.robot import params
+
+
+class Action(Enum):
+    NONE = "none"
+    HOLD = "hold"
+    IDLE = "idle"
+
+
+@dataclass
+class Watchdog:
+    """Counts trouble cycle by cycle; `check` says what the loop must do now and why."""
+
+    settings: ArmDriverSettings
+    missed_in_row: int = 0
+    lost_in_row: int = 0
+    heartbeat_hold: bool = False
+    since: dict[str, float] = field(default_factory=dict)
+
+    def check(
+        self,
+        now: float,
+        *,
+        missed_deadline: bool,
+        positions_ok: bool,
+        too_fast: bool,
+        tracking: bool,
+        heartbeat_age: float,
+    ) -> tuple[Action, list[str]]:
+        s = self.settings
+        self.missed_in_row = self.missed_in_row + 1 if missed_deadline else 0
+        self.lost_in_row = 0 if positions_ok else self.lost_in_row + 1
+        heartbeat_lost = heartbeat_age > s.heartbeat_timeout
+        self.heartbeat_hold = heartbeat_lost and (tracking or self.heartbeat_hold)
+        causes = []
+        if self.missed_in_row >= s.missed_cycles_to_hold:
+            causes.append("missed control deadlines")
+        if self.lost_in_row:
+            causes.append("CAN position replies stopped")
+        if too_fast:
+            causes.append("joint velocity over the limit")
+        if self.heartbeat_hold:
+            causes.append("lost the commander's heartbeat")
+        for cause in list(self.since):
+            if cause not in causes:
+                del self.since[cause]
+        for cause in causes:
+            self.since.setdefault(cause, now)
+        if not causes:
+            return Action.NONE, []
+        outlasted = any(now - t >= s.hold_before_idle for t in self.since.values())
+        if outlasted or self.lost_in_row >= s.lost_replies_to_idle:
+            return Action.IDLE, causes
+        return Action.HOLD, causes
+
+    def reset(self) -> None:
+        self.missed_in_row = self.lost_in_row = 0
+        self.heartbeat_hold = False
+        self.since.clear()
+
+
+def check_trajectory(trajectory: Trajectory, current: np.ndarray, start_tolerance: float) -> None:
+    """Refuse (TrajectoryError) a trajectory that leaves the joint limits or does not start here."""
+    if trajectory.positions.shape[1] != params.N_JOINTS:
+        raise TrajectoryError(f"a WAM trajectory has 7 joints, got {trajectory.positions.shape[1]}")
+    offset = np.abs(trajectory.positions[0] - current)
+    if offset.max() > start_tolerance:
+        joint = int(offset.argmax())
+        raise TrajectoryError(
+            f"trajectory starts {offset.max():.3f} rad from the arm at joint {joint + 1} "
+            f"(tolerance {start_tolerance:.3f})"
+        )
+    pos, _, _ = trajectory.dense()
+    low, high = pos < params.WAM_LOWER, pos > params.WAM_UPPER
+    if low.any() or high.any():
+        joint = int(np.argwhere(low | high)[0][1])
+        raise TrajectoryError(
+            f"trajectory leaves the limits of joint {joint + 1} "
+            f"[{params.WAM_LOWER[joint]:.2f}, {params.WAM_UPPER[joint]:.2f}] rad"
+        )

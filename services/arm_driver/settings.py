@@ -1,0 +1,81 @@
+"""The arm driver's settings: one typed object, read once at start-up (environment STAIR_ARM_*).
+
+The CAN transport is configuration only: python-can's `socketcand` interface to the simulator by
+default, `STAIR_ARM_CAN_INTERFACE=socketcan STAIR_ARM_CAN_CHANNEL=can0` on a real robot.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+from typing import Any
+
+from stair_grasp.arm_driver.errors import SettingsError
+
+#: socketcand's default TCP port.
+SOCKETCAND_PORT = 29536
+
+
+@dataclass(frozen=True)
+class ArmDriverSettings:
+    """Everything the driver is told. Times in seconds."""
+
+    can_interface: str = "socketcand"
+    can_channel: str = "can0"
+    can_host: str = "127.0.0.1"  # socketcand only
+    can_port: int = SOCKETCAND_PORT  # socketcand only
+    control_rate: float = 500.0
+    reply_timeout: float = 0.0015  # for the 7 position replies of one cycle
+    property_timeout: float = 0.02  # for one property reply outside the loop
+    wake_time: float = 1.0  # libbarrett waits 1 s after waking pucks
+    activate_timeout: float = 60.0  # for the operator's Shift-Activate
+    use_hand: bool = True
+    # safety module limits (set at start-up): torque in puck units, velocity in m/s
+    torque_warning: int = 4731
+    torque_fault: int = 5204
+    velocity_warning: float = 0.5
+    velocity_fault: float = 1.0
+    # watchdog
+    missed_cycles_to_hold: int = 3  # consecutive missed deadlines
+    lost_replies_to_idle: int = 5  # consecutive cycles without all 7 positions
+    heartbeat_timeout: float = 0.5  # executive heartbeat, while a trajectory runs
+    hold_before_idle: float = 2.0  # a hold that its cause outlasts this long ends in idle
+    start_tolerance: float = 0.05  # rad: a trajectory must start this close to the arm
+    velocity_filter: float = 0.3  # weight of the new difference in the velocity filter
+    safety_poll_every: int = 25  # cycles between polls of the safety module's MODE
+    state_rate: float = 125.0  # ArmState publications per second
+
+    def __post_init__(self) -> None:
+        if self.control_rate <= 0 or self.state_rate <= 0:
+            raise SettingsError("control_rate and state_rate must be positive")
+        if not 0 < self.velocity_filter <= 1:
+            raise SettingsError("velocity_filter must be in (0, 1]")
+        if self.reply_timeout >= 1.0 / self.control_rate:
+            raise SettingsError("reply_timeout must be shorter than one control period")
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.control_rate
+
+    def can_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of `can.Bus(...)` for the configured transport."""
+        kwargs: dict[str, Any] = {"interface": self.can_interface, "channel": self.can_channel}
+        if self.can_interface == "socketcand":
+            kwargs.update(host=self.can_host, port=self.can_port, tcp_tune=True)
+        return kwargs
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None) -> ArmDriverSettings:
+        """Settings from STAIR_ARM_<FIELD> variables (upper-case field names); others default."""
+        source = os.environ if env is None else env
+        values: dict[str, Any] = {}
+        for f in fields(cls):
+            raw = source.get(f"STAIR_ARM_{f.name.upper()}")
+            if raw is None:
+                continue
+            kind = type(getattr(cls, f.name))
+            try:
+                values[f.name] = raw.lower() in ("1", "true", "yes") if kind is bool else kind(raw)
+            except ValueError as exc:
+                raise SettingsError(f"STAIR_ARM_{f.name.upper()}={raw!r}: {exc}") from None
+        return cls(**values)

@@ -1,0 +1,150 @@
+"""The arm driver over real python-can socketcand frames, virtual pucks and a fake physics."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+from conftest import SimBus, fake_gravity
+
+from stair_grasp.arm_driver.control import CommandUpdate, ControlLoop
+from stair_grasp.arm_driver.driver import ArmDriver
+from stair_grasp.arm_driver.errors import SafetyError, TrajectoryError
+from stair_grasp.arm_driver.trajectory import plan
+from stair_grasp.common.robot import params
+
+
+@contextlib.contextmanager
+def heartbeats(loop: ControlLoop) -> Iterator[None]:
+    """What the executive does while the arm moves for it: a heartbeat every 50 ms."""
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.wait(0.05):
+            loop.heartbeat()
+
+    loop.heartbeat()
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
+class Updates:
+    def __init__(self) -> None:
+        self.items: list[CommandUpdate] = []
+        self.cv = threading.Condition()
+
+    def __call__(self, update: CommandUpdate) -> None:
+        with self.cv:
+            self.items.append(update)
+            self.cv.notify_all()
+
+    def final(self, command_id: str, timeout: float) -> CommandUpdate:
+        done = ("succeeded", "aborted", "canceled")
+        with self.cv:
+            self.cv.wait_for(
+                lambda: any(u.id == command_id and u.state in done for u in self.items), timeout
+            )
+            return next(u for u in reversed(self.items) if u.id == command_id)
+
+
+def test_bring_up_hold_and_track(sim_bus: SimBus) -> None:
+    updates = Updates()
+    with ArmDriver(sim_bus.settings, gravity=fake_gravity, on_update=updates) as driver:
+        assert driver.limits == {"TL1": 4731, "TL2": 5204, "VL1": 2048, "VL2": 4096}
+        assert driver.wait_active(2.0)
+        assert driver.loop is not None
+        q0 = driver.loop.state().positions
+        assert np.allclose(q0, sim_bus.arm.q, atol=2e-3)
+        time.sleep(0.3)
+        assert np.abs(sim_bus.arm.joint_positions() - q0).max() < 0.01  # holds against "gravity"
+        goal = q0 + np.array([0.3, 0.2, 0, -0.2, 0, 0, 0])
+        traj = plan(
+            np.array([0.0, 0.8]),
+            np.stack([q0, goal]),
+            params.WAM_MAX_VELOCITY,
+            params.WAM_MAX_ACCELERATION,
+        )
+        with heartbeats(driver.loop):
+            driver.loop.run_trajectory("t1", traj)
+            final = updates.final("t1", 4.0)
+        assert final.state == "succeeded", final
+        assert any(u.state == "executing" for u in updates.items)
+        assert np.abs(sim_bus.arm.joint_positions() - goal).max() < 0.02
+        assert final.max_error < 0.1
+        assert driver.loop.missed < driver.loop.cycles * 0.05
+
+
+def test_refused_trajectories(sim_bus: SimBus) -> None:
+    with ArmDriver(sim_bus.settings, gravity=fake_gravity) as driver:
+        assert driver.wait_active(2.0) and driver.loop is not None
+        q0 = driver.loop.state().positions
+        vmax, amax = params.WAM_MAX_VELOCITY, params.WAM_MAX_ACCELERATION
+        far = plan(np.array([0.0, 1.0]), np.stack([q0 + 0.3, q0 + 0.4]), vmax, amax)
+        with pytest.raises(TrajectoryError, match="starts"):
+            driver.loop.run_trajectory("far", far)
+        out = q0.copy()
+        out[1] = 2.5
+        with pytest.raises(TrajectoryError, match="limits of joint 2"):
+            driver.loop.run_trajectory(
+                "out", plan(np.array([0.0, 1.0]), np.stack([q0, out]), vmax, amax)
+            )
+        driver.loop.estop("test")
+        time.sleep(0.15)
+        assert driver.loop.state().mode == "estop"
+        with pytest.raises(SafetyError):
+            driver.loop.run_trajectory(
+                "after", plan(np.array([0.0, 1.0]), np.stack([q0, q0]), vmax, amax)
+            )
+
+
+def test_velocity_fault_idles_the_arm_and_aborts_the_motion(sim_bus: SimBus) -> None:
+    updates = Updates()
+    with ArmDriver(sim_bus.settings, gravity=fake_gravity, on_update=updates) as driver:
+        assert driver.wait_active(2.0) and driver.loop is not None
+        q0 = driver.loop.state().positions
+        goal = q0 + np.array([0.2, 0, 0, 0, 0, 0, 0])
+        driver.loop.heartbeat()
+        driver.loop.run_trajectory(
+            "v",
+            plan(
+                np.array([0.0, 2.0]),
+                np.stack([q0, goal]),
+                params.WAM_MAX_VELOCITY,
+                params.WAM_MAX_ACCELERATION,
+            ),
+        )
+        sim_bus.arm.speed_boost = 2.0
+        final = updates.final("v", 2.0)
+        assert final.state == "aborted" and "safety module" in final.reason
+        assert sim_bus.pucks.fault == "velocity fault"
+        assert driver.loop.state().mode in ("fault", "idle")
+
+
+def test_lost_heartbeat_aborts_the_motion(sim_bus: SimBus) -> None:
+    updates = Updates()
+    with ArmDriver(sim_bus.settings, gravity=fake_gravity, on_update=updates) as driver:
+        assert driver.wait_active(2.0) and driver.loop is not None
+        q0 = driver.loop.state().positions
+        goal = q0 + np.array([0.3, 0, 0, 0, 0, 0, 0])
+        driver.loop.run_trajectory(
+            "h",
+            plan(
+                np.array([0.0, 3.0]),
+                np.stack([q0, goal]),
+                params.WAM_MAX_VELOCITY,
+                params.WAM_MAX_ACCELERATION,
+            ),
+        )
+        final = updates.final("h", 2.0)
+        assert final.state == "aborted" and "heartbeat" in final.reason
+        time.sleep(0.02)  # the next cycle's state
+        assert driver.loop.state().mode == "hold"
