@@ -1,0 +1,171 @@
+"""The hand's collision boxes, its collision and approach checks, and its grasp geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stair_grasp.common.robot import params
+from stair_grasp.grasp_planner import hand_model
+
+DOWN = np.diag([1.0, -1.0, -1.0])  # palm facing the table (+z of the palm along -z of base)
+
+
+def palm_down_at(height: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = DOWN
+    T[2, 3] = height
+    return T
+
+
+def grid(x: tuple[float, float], y: tuple[float, float], z: float, step=0.003) -> np.ndarray:
+    gx, gy = np.meshgrid(np.arange(*x, step), np.arange(*y, step))
+    return np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, z)]
+
+
+TABLE = grid((-0.25, 0.25), (-0.25, 0.25), 0.0)
+
+
+def test_boxes_are_the_conventions() -> None:
+    boxes = hand_model.hand_boxes(0.0, 0.0)
+    assert len(boxes) == 7
+    sizes = [tuple(np.round(2 * b.halfSide, 6)) for b, _ in boxes]
+    assert sizes[0] == (0.09, 0.124, 0.084)
+    assert sorted(sizes[1:]) == [(0.05, 0.022, 0.016)] * 3 + [(0.07, 0.025, 0.018)] * 3
+    np.testing.assert_allclose(boxes[0][1][:3, 3], [0, 0, params.PALM_Z_MIN / 2])
+
+
+@pytest.mark.parametrize("spread", [0.0, 1.0, np.pi])
+def test_flat_and_upright_proximal_bars(spread: float) -> None:
+    half = hand_model.box_half_extents()
+    prox = [k for k in range(1, 7) if np.isclose(2 * half[k, 0], params.PROXIMAL_LENGTH)]
+    knuckles = params.knuckle_positions(spread)
+    directions = params.finger_directions(spread)
+    flat = hand_model.box_poses(spread, 0.0)
+    upright = hand_model.box_poses(spread, np.pi / 2)
+    for i, k in enumerate(prox):
+        expected = knuckles[i] + directions[i] * params.PROXIMAL_LENGTH / 2
+        np.testing.assert_allclose(flat[k][:3, 3], expected, atol=1e-12)
+        expected = knuckles[i] + [0, 0, params.PROXIMAL_LENGTH / 2]
+        np.testing.assert_allclose(upright[k][:3, 3], expected, atol=1e-12)
+
+
+def test_fingertip_reach() -> None:
+    # Flat fingers: the distal bar rises at the fixed 42 deg bend from the proximal tip.
+    bend = params.DISTAL_BEND
+    flat = (
+        params.KNUCKLE_HEIGHT
+        + params.DISTAL_LENGTH * np.sin(bend)
+        + params.DISTAL_THICKNESS / 2 * np.cos(bend)
+    )
+    assert hand_model.fingertip_reach(0.0) == pytest.approx(flat, abs=1e-9)
+    upright = hand_model.fingertip_reach(np.pi / 2)
+    assert params.KNUCKLE_HEIGHT + params.PROXIMAL_LENGTH < upright < 0.13
+    assert hand_model.fingertip_reach(2.4) < upright
+
+
+def test_table_cloud_collision_threshold() -> None:
+    checker = hand_model.HandCollisionChecker(TABLE)
+    reach = hand_model.fingertip_reach(0.5)
+    tol = params.COLLISION_TOLERANCE
+    voxel = hand_model.OCTREE_RESOLUTION
+    assert not checker.collides(palm_down_at(reach + voxel + 0.002), 0.0, 0.5)
+    assert checker.collides(palm_down_at(reach - tol - 0.002), 0.0, 0.5)
+    assert checker.collides(palm_down_at(0.02), 0.0, 0.5)
+    # The palm itself pressed into the table.
+    assert checker.collides(palm_down_at(-0.02), 0.0, 2.4)
+
+
+def deepest_reach(preshape: float, shrink: float) -> float:
+    """How far along +z the finger boxes, each shrunk by `shrink` on every side, reach."""
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    half = hand_model.box_half_extents()[1:] - shrink
+    poses = hand_model.box_poses(0.0, preshape)[1:]
+    corners = np.einsum("kij,ckj->kci", poses[:, :3, :3], signs[:, None, :] * half[None])
+    return float((corners[..., 2] + poses[:, None, 2, 3]).max())
+
+
+def test_table_halfspace_is_exact() -> None:
+    checker = hand_model.HandCollisionChecker(None, halfspaces=np.array([[0.0, 0.0, 2.0, 0.0]]))
+    # Collision means some of the table lies more than the tolerance inside a box.
+    limit = deepest_reach(0.5, params.COLLISION_TOLERANCE)
+    assert limit < hand_model.fingertip_reach(0.5) - params.COLLISION_TOLERANCE
+    assert not checker.collides(palm_down_at(limit + 0.0002), 0.0, 0.5)
+    assert checker.collides(palm_down_at(limit - 0.0002), 0.0, 0.5)
+    # A palm facing up, under the table top.
+    assert checker.collides(np.eye(4), 0.0, 0.5)
+
+
+def test_approach_line() -> None:
+    # An object between the open fingers, and a bar crossing 10 cm behind the palm surface.
+    block = np.array(
+        [[x, y, z] for x in (-0.02, 0, 0.02) for y in (-0.02, 0, 0.02) for z in (0.03, 0.07)]
+    )
+    bar = grid((-0.1, 0.1), (-0.01, 0.01), -0.10)
+    checker = hand_model.HandCollisionChecker(block)
+    assert not checker.collides(np.eye(4), 0.0, 0.5)
+    assert checker.approach_clear(np.eye(4), 0.0, 0.5)
+    blocked = hand_model.HandCollisionChecker(np.vstack([block, bar]))
+    assert not blocked.collides(np.eye(4), 0.0, 0.5)
+    assert not blocked.approach_clear(np.eye(4), 0.0, 0.5)
+    # A bar beyond the 5 cm approach does not block it.
+    far_bar = grid((-0.1, 0.1), (-0.01, 0.01), -0.16)
+    assert hand_model.approach_clear(np.vstack([block, far_bar]), np.eye(4), 0.0, 0.5)
+    # Fingers swept through a thin sheet on the way in are caught.
+    sheet = grid((-0.2, 0.2), (-0.2, 0.2), 0.0)
+    assert not hand_model.approach_clear(sheet, palm_down_at(0.05), 0.0, 0.5)
+
+
+def test_one_shot_forms_and_empty_scene() -> None:
+    T = palm_down_at(0.03)
+    assert hand_model.hand_collides(TABLE, T, 0.0, 0.5)
+    assert hand_model.hand_collides(hand_model.make_octree(TABLE), T, 0.0, 0.5)
+    empty = hand_model.HandCollisionChecker(np.zeros((0, 3)))
+    assert not empty.collides(T, 0.0, 0.5) and empty.approach_clear(T, 0.0, 0.5)
+
+
+def test_grasp_region() -> None:
+    pts = np.array(
+        [
+            [0.0, 0.0, 0.05],  # between the fingers
+            [0.0, 0.0, -0.01],  # behind the palm surface
+            [0.0, 0.0, 0.2],  # beyond the fingertips
+            [0.07, 0.0, 0.05],  # beside the hand at spread 0; between F1 and F2 at pi/2
+            [0.0, 0.3, 0.05],  # far away
+        ]
+    )
+    np.testing.assert_array_equal(
+        hand_model.points_in_grasp_region(pts, 0.0), [True, False, False, False, False]
+    )
+    np.testing.assert_array_equal(
+        hand_model.points_in_grasp_region(pts, np.pi / 2), [True, False, False, True, False]
+    )
+    # More open fingers sweep a larger volume.
+    cloud = np.random.default_rng(5).uniform([-0.2, -0.2, 0.0], [0.2, 0.2, 0.15], (5000, 3))
+    wide = hand_model.points_in_grasp_region(cloud, 0.0, 0.3)
+    narrow = hand_model.points_in_grasp_region(cloud, 0.0)
+    assert narrow.sum() < wide.sum() and not np.any(narrow & ~wide)
+
+
+def test_points_in_palm_frame() -> None:
+    T = palm_down_at(0.3)
+    T[:3, 3] += [0.5, -0.1, 0.0]
+    pts = np.array([[0.5, -0.1, 0.25], [0.6, -0.1, 0.3]])
+    np.testing.assert_allclose(
+        hand_model.points_in_palm_frame(pts, T), [[0, 0, 0.05], [0.1, 0, 0]], atol=1e-12
+    )
+
+
+def test_bad_input_is_refused() -> None:
+    with pytest.raises(ValueError):
+        hand_model.box_poses(-0.5, 0.0)
+    with pytest.raises(ValueError):
+        hand_model.box_poses(0.0, 3.0)
+    with pytest.raises(ValueError):
+        hand_model.points_in_grasp_region(np.zeros((4, 2)), 0.0)
+    with pytest.raises(ValueError):
+        hand_model.HandCollisionChecker(TABLE).collides(np.zeros((4, 4)), 0.0, 0.0)
+    with pytest.raises(ValueError):
+        hand_model.HandCollisionChecker(None, halfspaces=np.zeros((1, 4)))
+    with pytest.raises(ValueError):
+        hand_model.make_octree(np.zeros((0, 3)))
