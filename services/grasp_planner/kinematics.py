@@ -128,15 +128,17 @@ def _solve_batch(flange: np.ndarray, q3: np.ndarray) -> tuple[np.ndarray, np.nda
     py = np.broadcast_to(uy[..., None], px.shape)
     q1 = np.arctan2(W[:, None, None, None, 1], W[:, None, None, None, 0]) - np.arctan2(py, px)
 
-    # Rotation of frame 4: Rz(q1) Ry(q2) Rz(q3) Rx(a3) Rz(q4) Rx(a4).
+    # The wrist's rotation M47 = R04^T R7 with R04 = Rz(q1) Ry(q2) R24(q3, q4).
     q3b = np.broadcast_to(q3[None, :, None, None], q1.shape)
     q4b = np.broadcast_to(q4[:, None, :, None], q1.shape)
-    R04 = (
-        _rz(q1) @ _ry(q2) @ _rz(q3b) @ _rx(_DH[2].alpha) @ _rz(q4b) @ _rx(_DH[3].alpha)
-    )  # (N, M, 2, 2, 3, 3)
-    M47 = np.swapaxes(R04, -1, -2) @ R7[:, None, None, None]
+    R24 = _rz(q3[None, :, None]) @ _rx(_DH[2].alpha) @ _rz(q4[:, None, :]) @ _rx(_DH[3].alpha)
+    R02 = _rz(q1) @ _ry(q2)  # (N, M, 2, 2, 3, 3)
+    M47 = np.swapaxes(R24, -1, -2)[:, :, :, None] @ (
+        np.swapaxes(R02, -1, -2) @ R7[:, None, None, None]
+    )
 
-    # Wrist: M47 = Rz(q5) Ry(q6) Rz(q7), both signs of sin(q6).
+    # Wrist: M47 = Rz(q5) Ry(q6) Rz(q7), both signs of sin(q6); at sin(q6) = 0 only q5 + q7
+    # counts, and q5 = 0 there.
     sign = np.array([1.0, -1.0])
     s6 = np.hypot(M47[..., 0, 2], M47[..., 1, 2])[..., None] * sign  # (..., 2)
     q6 = np.arctan2(s6, M47[..., None, 2, 2])
@@ -144,8 +146,11 @@ def _solve_batch(flange: np.ndarray, q3: np.ndarray) -> tuple[np.ndarray, np.nda
     q5 = np.where(
         singular, 0.0, np.arctan2(M47[..., None, 1, 2] * sign, M47[..., None, 0, 2] * sign)
     )
-    rest = np.swapaxes(_rz(q5) @ _ry(q6), -1, -2) @ M47[..., None, :, :]
-    q7 = np.arctan2(rest[..., 1, 0], rest[..., 0, 0])
+    q7 = np.where(
+        singular,
+        np.arctan2(M47[..., None, 1, 0], M47[..., None, 0, 0]),
+        np.arctan2(M47[..., None, 2, 1] * sign, -M47[..., None, 2, 0] * sign),
+    )
 
     shape = (n, m, 2, 2, 2)
     q = np.stack(
