@@ -1,0 +1,160 @@
+"""Grasps, plan requests and motion plans (the grasp JSON of conventions.md is `Grasp.to_json`)."""
+
+from __future__ import annotations
+
+from dataclasses import field
+from typing import Annotated, Any
+
+import numpy as np
+
+from stair_grasp.schemas.codec import Message, Struct, register
+from stair_grasp.schemas.fields import Array
+from stair_grasp.schemas.perception import Scene
+from stair_grasp.schemas.types import F64, Joints, Quat, Vec3, struct
+
+PRESHAPE_MAX = 2.44
+
+
+@struct
+class Pose(Struct):
+    """A pose: position in metres and unit quaternion [x, y, z, w]."""
+
+    position: Vec3
+    quaternion: Quat
+
+    def _check(self) -> None:
+        if abs(float(np.linalg.norm(self.quaternion)) - 1.0) > 1e-3:
+            raise ValueError("quaternion is not unit length")
+
+    def to_json(self) -> dict[str, list[float]]:
+        return {
+            "position": [float(v) for v in self.position],
+            "quaternion": [float(v) for v in self.quaternion],
+        }
+
+
+@struct
+class Grasp(Struct):
+    """One ranked grasp: palm pose (in the list's frame), hand preshape, arm joints (or None)."""
+
+    rank: int
+    score: float
+    palm_pose: Pose
+    spread: float
+    preshape: float
+    joints: Joints | None = None
+    features: dict[str, float] = field(default_factory=dict)
+
+    def _check(self) -> None:
+        if not 0.0 <= self.score <= 1.0:
+            raise ValueError(f"score {self.score} outside [0, 1]")
+        if not 0.0 <= self.spread <= np.pi + 1e-9:
+            raise ValueError(f"spread {self.spread} outside [0, pi]")
+        if not 0.0 <= self.preshape <= PRESHAPE_MAX + 1e-9:
+            raise ValueError(f"preshape {self.preshape} outside [0, {PRESHAPE_MAX}]")
+        if self.rank < 1:
+            raise ValueError("rank starts at 1")
+
+    def to_json(self) -> dict[str, Any]:
+        """The grasp as conventions.md's JSON object."""
+        return {
+            "rank": self.rank,
+            "score": float(self.score),
+            "palm_pose": self.palm_pose.to_json(),
+            "spread": float(self.spread),
+            "preshape": float(self.preshape),
+            "joints": None if self.joints is None else [float(v) for v in self.joints],
+            "features": {k: float(v) for k, v in self.features.items()},
+        }
+
+
+@register
+@struct
+class PlanRequest(Message):
+    """Ask the grasp planner for ranked grasps, on `scene` or (None) the latest perceived scene."""
+
+    SCHEMA = "stair.PlanRequest"
+    request_id: str
+    hand_only: bool = False
+    top_k: int = 10
+    scene: Scene | None = None
+
+    def _check(self) -> None:
+        if self.top_k < 1:
+            raise ValueError("top_k must be >= 1")
+
+
+@register
+@struct
+class GraspList(Message):
+    """Ranked grasps, best first. Empty with a `reason` when none could be found.
+
+    `counts` tells how many candidates each stage kept; `timings` the seconds each stage took.
+    """
+
+    SCHEMA = "stair.GraspList"
+    request_id: str
+    stamp: float
+    frame_id: str = "base"
+    grasps: list[Grasp] = field(default_factory=list)
+    reason: str = ""
+    timings: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"frame_id": self.frame_id, "grasps": [g.to_json() for g in self.grasps]}
+
+
+@register
+@struct
+class MotionRequest(Message):
+    """Plan arm motions for ranked grasps, trying them in order (the paper's fallback loop).
+
+    `planner` is "prm" or "rrtconnect". `start` is the arm's current joint vector.
+    """
+
+    SCHEMA = "stair.MotionRequest"
+    request_id: str
+    grasps: list[Grasp]
+    start: Joints
+    planner: str = "prm"
+    timeout: float = 1.0
+    lift_height: float = 0.20
+
+    def _check(self) -> None:
+        if self.planner not in ("prm", "rrtconnect"):
+            raise ValueError(f"unknown planner {self.planner!r}")
+        if self.timeout <= 0:
+            raise ValueError("timeout must be positive")
+
+
+@struct
+class TrajectorySegment(Struct):
+    """A named, timed joint path: positions (T, 7) at `times` (T,), seconds from its start."""
+
+    name: str
+    times: Annotated[F64, Array("<f8", (None,))]
+    positions: Annotated[F64, Array("<f8", (None, 7))]
+
+    def _check(self) -> None:
+        if len(self.times) != len(self.positions) or len(self.times) < 2:
+            raise ValueError(f"segment {self.name}: {len(self.times)} times")
+        if self.times[0] != 0.0 or (np.diff(self.times) <= 0).any():
+            raise ValueError(f"segment {self.name}: times must start at 0 and increase")
+
+
+@register
+@struct
+class MotionPlan(Message):
+    """The chosen grasp and its segments (approach, grasp, lift, ...), or none with the reasons.
+
+    `rejections` records, for each grasp dropped before the chosen one, why it was dropped.
+    """
+
+    SCHEMA = "stair.MotionPlan"
+    request_id: str
+    grasp: Grasp | None = None
+    segments: list[TrajectorySegment] = field(default_factory=list)
+    rejections: list[str] = field(default_factory=list)
+    reason: str = ""
+    planning_time: float = 0.0
