@@ -124,4 +124,4 @@ def gravity_torques(q7: np.ndarray) -> np.ndarray:
     if getattr(_local, "data", None) is None:
         _local.data = model.createData()
     zero = np.zeros(model.nv)
-    return pin.rnea(model, _local.data, q, zero, zero).copy()
+    return np.array(pin.rnea(model, _local.data, q, zero, zero), dtype=float)

@@ -32,6 +32,7 @@ real links; visual geometry is the same. The hand's boxes are exactly those of c
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,9 @@ ARM_JOINTS = tuple(f"wam_j{i}" for i in range(1, params.N_JOINTS + 1))
 ARM_LINKS = tuple(f"wam_link{i}" for i in range(1, params.N_JOINTS + 1))
 FINGERS = (1, 2, 3)
 
+Vec3 = tuple[float, float, float]
+_ZERO: Vec3 = (0.0, 0.0, 0.0)
+
 
 @dataclass(frozen=True)
 class _Shape:
@@ -49,8 +53,8 @@ class _Shape:
 
     kind: str
     size: tuple[float, ...]
-    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    xyz: Vec3 = _ZERO
+    rpy: Vec3 = _ZERO
 
     def inertia(self, mass: float) -> tuple[float, float, float]:
         """Principal moments of a solid body of this shape about its centre, in its own axes."""
@@ -66,12 +70,12 @@ class _Shape:
         return side, side, mass * r * r / 2
 
 
-def _box(size: tuple[float, float, float], xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> _Shape:
-    return _Shape("box", tuple(size), tuple(xyz), tuple(rpy))
+def _box(size: Vec3, xyz: Vec3 = _ZERO, rpy: Vec3 = _ZERO) -> _Shape:
+    return _Shape("box", size, xyz, rpy)
 
 
-def _cyl(radius: float, length: float, xyz=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0)) -> _Shape:
-    return _Shape("cylinder", (radius, length), tuple(xyz), tuple(rpy))
+def _cyl(radius: float, length: float, xyz: Vec3 = _ZERO, rpy: Vec3 = _ZERO) -> _Shape:
+    return _Shape("cylinder", (radius, length), xyz, rpy)
 
 
 _ALONG_X = (0.0, np.pi / 2, 0.0)  # rpy turning a cylinder's z axis onto x
@@ -140,7 +144,7 @@ def _num(value: float) -> str:
     return repr(float(value))  # the shortest text that reads back as the same double
 
 
-def _fmt(values) -> str:
+def _fmt(values: Iterable[float]) -> str:
     return " ".join(_num(v) for v in values)
 
 
@@ -187,10 +191,10 @@ class _Builder:
         name: str,
         parent: str,
         child: str,
-        xyz=(0.0, 0.0, 0.0),
-        rpy=(0.0, 0.0, 0.0),
+        xyz: Vec3 = _ZERO,
+        rpy: Vec3 = _ZERO,
         *,
-        axis=(0.0, 0.0, 1.0),
+        axis: Vec3 = (0.0, 0.0, 1.0),
         limits: tuple[float, float, float, float] | None = None,
         mimic: tuple[str, float] | None = None,
     ) -> None:

@@ -23,6 +23,7 @@ from functools import lru_cache
 import coal
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 from scipy.spatial import ConvexHull
 
 from stair_grasp.common.robot import model, params
@@ -100,7 +101,7 @@ def _corners(half: np.ndarray, poses: np.ndarray) -> np.ndarray:
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
     local = signs[None] * half[:, None, :]  # (K, 8, 3)
     pts = np.einsum("kij,kcj->kci", poses[:, :3, :3], local) + poses[:, None, :3, 3]
-    return pts.reshape(-1, 3)
+    return np.asarray(pts.reshape(-1, 3))
 
 
 def fingertip_reach(preshape: float) -> float:
@@ -142,17 +143,17 @@ def points_in_grasp_region(
     s, p = _check_hand(spread, preshape)
     equations, height = _grasp_region(s, p)
     inside = np.all(pts[:, :2] @ equations[:, :2].T + equations[:, 2] <= 1e-12, axis=1)
-    return inside & (pts[:, 2] > 0.0) & (pts[:, 2] <= height)
+    return np.asarray(inside & (pts[:, 2] > 0.0) & (pts[:, 2] <= height))
 
 
 def points_in_palm_frame(points: np.ndarray, palm_pose: np.ndarray) -> np.ndarray:
     """Points (N, 3) given in `base` expressed in the palm frame whose pose in `base` is given."""
     pts = _check_points(points)
     T = _check_pose(palm_pose)
-    return (pts - T[:3, 3]) @ T[:3, :3]
+    return np.asarray((pts - T[:3, 3]) @ T[:3, :3])
 
 
-def _check_points(points: np.ndarray) -> np.ndarray:
+def _check_points(points: ArrayLike) -> np.ndarray:
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points must have shape (N, 3), got {pts.shape}")

@@ -60,7 +60,7 @@ def palm_in_flange() -> np.ndarray:
     pin.framesForwardKinematics(arm, data, np.zeros(arm.nq))
     flange = data.oMf[arm.getFrameId(model.FLANGE_FRAME)]
     palm = data.oMf[arm.getFrameId(model.PALM_FRAME)]
-    return (flange.inverse() * palm).homogeneous
+    return np.array((flange.inverse() * palm).homogeneous, dtype=float)
 
 
 def _rz(t: np.ndarray) -> np.ndarray:
@@ -233,7 +233,7 @@ def choose_solution(
         cost = -margin.min(axis=-1)
     cost = np.where(valid, cost, np.inf)
     best = np.argmin(cost, axis=1)
-    found = valid.any(axis=1)
+    found = np.asarray(valid.any(axis=1))
     chosen = q[np.arange(len(q)), best]
     chosen[~found] = np.nan
     return chosen, found
