@@ -96,6 +96,7 @@ class LiftTester:
         self.scene = _scene_of(scene_or_objects)
         self.settings = settings or LiftSettings()
         spec = mujoco.MjSpec.from_string(hand_urdf())
+        physics.keep_urdf_inertia(spec)
         physics.apply_options(spec)
         _float_hand(spec)
         hand.add_hand_actuators(spec)

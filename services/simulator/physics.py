@@ -81,6 +81,20 @@ def apply_options(spec: mujoco.MjSpec) -> None:
     opt.gravity = [0.0, 0.0, -9.81]
 
 
+def keep_urdf_inertia(spec: mujoco.MjSpec) -> None:
+    """Links the URDF gives no <inertial> stay massless, as Pinocchio reads them.
+
+    MuJoCo would otherwise give them the mass of their geoms at water density, and the driver's
+    gravity compensation (Pinocchio RNEA on the same URDF) would no longer match the physics.
+    Call right after MjSpec.from_string, before adding bodies that take their mass from geoms.
+    """
+    for body in spec.bodies:
+        if body.name != "world" and not body.explicitinertial:
+            body.explicitinertial = True
+            body.mass = 0.0
+            body.inertia = [0.0, 0.0, 0.0]
+
+
 def set_contact(geom: mujoco.MjsGeom, friction: float, priority: int = 0) -> None:
     """Give a geom the shared contact parameters and a sliding friction coefficient."""
     geom.condim = CONDIM
