@@ -63,6 +63,25 @@ def test_loads_in_pinocchio_and_mujoco(text: str) -> None:
     assert bodies <= names
 
 
+def test_mujoco_reads_the_same_kinematics(arm) -> None:
+    model_, data = arm
+    mj = mujoco.MjModel.from_xml_string(urdf.wam_urdf())
+    mj_data = mujoco.MjData(mj)
+    assert [mj.joint(i).name for i in range(mj.njnt)] == list(model_.names)[1:]
+    rng = np.random.default_rng(6)
+    for _ in range(5):
+        q = rng.uniform(model_.lowerPositionLimit, model_.upperPositionLimit)
+        mj_data.qpos[:] = q
+        mujoco.mj_kinematics(mj, mj_data)
+        pin.framesForwardKinematics(model_, data, q)
+        for body in ("wam_link4", "bh_palm", "bh_f1_dist_link", "bh_f3_prox_link"):
+            pose = data.oMf[model_.getFrameId(body)]
+            np.testing.assert_allclose(mj_data.body(body).xpos, pose.translation, atol=1e-12)
+            np.testing.assert_allclose(
+                mj_data.body(body).xmat.reshape(3, 3), pose.rotation, atol=1e-12
+            )
+
+
 def test_joint_names_limits_and_mimics(arm) -> None:
     model, _ = arm
     assert list(model.names)[1:] == [*urdf.ARM_JOINTS, *HAND_JOINTS]
