@@ -178,7 +178,7 @@ class ControlLoop:
             tau = self._control(now, q_prev, qd, q_new is not None)
             self._publish_state(now, q_prev, qd, tau, self.cycles)
             self.cycles += 1
-            late = time.monotonic() > deadline
+            late = time.monotonic() > deadline + self.settings.deadline_slack * period
             if late:
                 self.missed += 1
                 deadline = max(deadline, time.monotonic() - period)  # do not try to catch up

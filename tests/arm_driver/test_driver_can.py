@@ -13,7 +13,8 @@ from conftest import SimBus, fake_gravity
 
 from stair_grasp.arm_driver.control import CommandUpdate, ControlLoop
 from stair_grasp.arm_driver.driver import ArmDriver
-from stair_grasp.arm_driver.errors import SafetyError, TrajectoryError
+from stair_grasp.arm_driver.errors import ArmDriverError, SafetyError, TrajectoryError
+from stair_grasp.arm_driver.hand_control import HandRequest
 from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common.robot import params
 
@@ -148,3 +149,23 @@ def test_lost_heartbeat_aborts_the_motion(sim_bus: SimBus) -> None:
         assert final.state == "aborted" and "heartbeat" in final.reason
         time.sleep(0.02)  # the next cycle's state
         assert driver.loop.state().mode == "hold"
+
+
+def test_hand_initialises_closes_until_stalled_and_moves(sim_bus: SimBus) -> None:
+    updates = Updates()
+    sim_bus.arm.finger_block[:] = [0.9, 1.0, np.inf, np.inf]  # an object stops F1 and F2
+    with ArmDriver(sim_bus.settings, gravity=fake_gravity, on_update=updates) as driver:
+        assert driver.hand is not None
+        driver.hand.submit(HandRequest("c", "close"))
+        final = updates.final("c", 8.0)
+        assert final.state == "succeeded", final
+        assert driver.hand.initialized
+        time.sleep(0.05)
+        q = driver.hand_positions()
+        assert q[0] == pytest.approx(0.9, abs=0.01) and q[1] == pytest.approx(1.0, abs=0.01)
+        assert q[2] == pytest.approx(195_000 / params.FINGER_COUNTS_PER_RAD, abs=0.02)
+        driver.hand.submit(HandRequest("m", "move", spread=1.2, fingers=np.array([0.3, 0.3, 0.3])))
+        assert updates.final("m", 5.0).state == "succeeded"
+        assert sim_bus.arm.fingers[3] == pytest.approx(1.2, abs=0.02)
+        with pytest.raises(ArmDriverError):
+            driver.hand.submit(HandRequest("bad", "move", spread=4.0))

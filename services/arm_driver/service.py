@@ -1,0 +1,179 @@
+"""The arm driver on the bus: ArmState at `state_rate`, trajectory and hand requests with progress,
+completion and cancel, e-stop, the commander's heartbeat, health (keys in DEVELOPERS.md)."""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from stair_grasp.arm_driver.control import CommandUpdate
+from stair_grasp.arm_driver.driver import ArmDriver
+from stair_grasp.arm_driver.errors import ArmDriverError
+from stair_grasp.arm_driver.hand_control import HandRequest
+from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.arm_driver.trajectory import plan
+from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.robot import params
+from stair_grasp.schemas import (
+    ArmState,
+    Cancel,
+    CommandStatus,
+    EStop,
+    HandCommand,
+    Heartbeat,
+    JointTrajectory,
+    keys,
+)
+
+log = logging.getLogger(__name__)
+
+SERVICE = "arm_driver"
+RECONNECT_PERIOD = 1.0
+
+
+class ArmService:
+    """Connects the driver to the bus; `run(stop)` serves until `stop` is set."""
+
+    def __init__(
+        self,
+        settings: ArmDriverSettings,
+        bus_config: BusConfig | None = None,
+        gravity: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
+        self.settings = settings
+        self.bus = Bus(SERVICE, bus_config)
+        self.driver = ArmDriver(settings, gravity=gravity, on_update=self._on_update)
+        self._updates: queue.Queue[CommandUpdate] = queue.Queue()
+        self._state_pub = self.bus.publisher(keys.ARM_STATE, ArmState)
+        self._status_pub = self.bus.publisher(keys.ARM_STATUS, CommandStatus)
+        self.bus.serve(keys.ARM_TRAJECTORY, JointTrajectory, self._on_trajectory)
+        self.bus.serve(keys.ARM_HAND, HandCommand, self._on_hand)
+        self.bus.subscribe(keys.ARM_CANCEL, Cancel, self._on_cancel)
+        self.bus.subscribe(keys.ARM_ESTOP, EStop, self._on_estop)
+        self.bus.subscribe(keys.EXECUTIVE_HEARTBEAT, Heartbeat, self._on_heartbeat)
+        self.bus.publish_health()
+
+    # --- requests ------------------------------------------------------------------------------
+
+    def _status(self, command_id: str, state: str, reason: str = "") -> CommandStatus:
+        return CommandStatus(id=command_id, stamp=time.time(), state=state, reason=reason)
+
+    def _on_trajectory(self, msg: JointTrajectory) -> CommandStatus:
+        loop = self.driver.loop
+        if loop is None:
+            return self._status(msg.id, "refused", "the arm driver is not connected to the arm")
+        try:
+            vmax, amax = params.WAM_MAX_VELOCITY, params.WAM_MAX_ACCELERATION
+            loop.run_trajectory(msg.id, plan(msg.times, msg.positions, vmax, amax))
+        except ArmDriverError as exc:
+            self.bus.health.count("trajectories_refused")
+            return self._status(msg.id, "refused", str(exc))
+        self.bus.health.count("trajectories_accepted")
+        return self._status(msg.id, "accepted")
+
+    def _on_hand(self, msg: HandCommand) -> CommandStatus:
+        hand = self.driver.hand
+        if hand is None:
+            return self._status(msg.id, "refused", "no BarrettHand on the bus")
+        fingers = None if msg.fingers is None else np.asarray(msg.fingers, dtype=float)
+        try:
+            hand.submit(HandRequest(msg.id, msg.action, msg.spread, fingers))
+        except ArmDriverError as exc:
+            return self._status(msg.id, "refused", str(exc))
+        return self._status(msg.id, "accepted")
+
+    def _on_cancel(self, msg: Cancel) -> None:
+        reason = msg.reason or "canceled"
+        if self.driver.loop is not None:
+            self.driver.loop.cancel(msg.id, reason)
+        if self.driver.hand is not None:
+            self.driver.hand.cancel(msg.id, reason)
+
+    def _on_estop(self, msg: EStop) -> None:
+        log.warning("e-stop from %s: %s", msg.source, msg.reason)
+        self.bus.health.count("estops")
+        if self.driver.loop is not None:
+            self.driver.loop.estop(f"{msg.source}: {msg.reason}")
+        if self.driver.hand is not None:
+            self.driver.hand.submit(HandRequest(f"estop-{msg.stamp}", "stop"))
+
+    def _on_heartbeat(self, _msg: Heartbeat) -> None:
+        if self.driver.loop is not None:
+            self.driver.loop.heartbeat()
+
+    def _on_update(self, update: CommandUpdate) -> None:
+        self._updates.put(update)  # from the control thread: publish elsewhere
+
+    # --- serving -------------------------------------------------------------------------------
+
+    def run(self, stop: threading.Event) -> None:
+        """Connect (retrying while the arm or simulator is not there), then publish until stop."""
+        health = self.bus.health
+        while not stop.is_set():
+            try:
+                self.driver.connect()
+                break
+            except ArmDriverError as exc:
+                health.state, health.detail = "degraded", f"cannot reach the arm: {exc}"
+                log.warning("cannot reach the arm (%s); retrying", exc)
+                stop.wait(RECONNECT_PERIOD)
+        threading.Thread(
+            target=self._publish_updates, args=(stop,), name="arm-status", daemon=True
+        ).start()
+        period = 1.0 / self.settings.state_rate
+        next_t = time.monotonic()
+        while not stop.is_set():
+            self._publish_state()
+            next_t += period
+            stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def _publish_state(self) -> None:
+        loop = self.driver.loop
+        if loop is None:
+            return
+        s = loop.state()
+        self._state_pub.put(
+            ArmState(
+                stamp=s.stamp,
+                seq=s.seq,
+                positions=s.positions,
+                velocities=s.velocities,
+                torques=s.torques,
+                hand=self.driver.hand_positions(),
+                mode=s.mode,
+                faults=list(s.faults),
+                active_command=s.active_command,
+            )
+        )
+        counters = self.bus.health
+        active = s.mode in ("hold", "tracking")
+        counters.state = "ok" if active else "degraded"
+        counters.detail = (
+            "" if active else f"arm {s.mode}" + (f": {', '.join(s.faults)}" if s.faults else "")
+        )
+
+    def _publish_updates(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            try:
+                u = self._updates.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            self._status_pub.put(
+                CommandStatus(
+                    id=u.id,
+                    stamp=time.time(),
+                    state=u.state,
+                    progress=u.progress,
+                    reason=u.reason,
+                    max_error=u.max_error,
+                )
+            )
+
+    def close(self) -> None:
+        self.driver.close()
+        self.bus.close()

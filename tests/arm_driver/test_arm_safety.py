@@ -1,0 +1,89 @@
+"""The watchdog's hold/idle decisions and the trajectory checks; the settings object."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stair_grasp.arm_driver.errors import SettingsError, TrajectoryError
+from stair_grasp.arm_driver.safety import Action, Watchdog, check_trajectory
+from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.arm_driver.trajectory import plan
+from stair_grasp.common.robot import params
+
+S = ArmDriverSettings(missed_cycles_to_hold=3, lost_replies_to_idle=5, hold_before_idle=1.0)
+OK = {
+    "missed_deadline": False,
+    "positions_ok": True,
+    "too_fast": False,
+    "tracking": False,
+    "heartbeat_age": 0.0,
+}
+
+
+def test_a_quiet_cycle_needs_nothing() -> None:
+    assert Watchdog(S).check(0.0, **OK) == (Action.NONE, [])
+
+
+def test_missed_deadlines_hold_then_idle() -> None:
+    wd = Watchdog(S)
+    late = {**OK, "missed_deadline": True}
+    assert wd.check(0.0, **late)[0] is Action.NONE
+    assert wd.check(0.002, **late)[0] is Action.NONE
+    assert wd.check(0.004, **late) == (Action.HOLD, ["missed control deadlines"])
+    assert wd.check(0.5, **late)[0] is Action.HOLD
+    assert wd.check(1.01, **late)[0] is Action.IDLE
+    assert wd.check(1.02, **OK)[0] is Action.NONE
+
+
+def test_lost_replies_hold_at_once_and_idle_after_five_cycles() -> None:
+    wd = Watchdog(S)
+    lost = {**OK, "positions_ok": False}
+    actions = [wd.check(i * 0.002, **lost)[0] for i in range(5)]
+    assert actions == [Action.HOLD] * 4 + [Action.IDLE]
+
+
+def test_lost_heartbeat_holds_only_while_tracking_and_stays_until_it_returns() -> None:
+    wd = Watchdog(S)
+    assert wd.check(0.0, **{**OK, "heartbeat_age": 5.0})[0] is Action.NONE  # not moving
+    hold = wd.check(0.1, **{**OK, "heartbeat_age": 5.0, "tracking": True})
+    assert hold == (Action.HOLD, ["lost the commander's heartbeat"])
+    assert wd.check(0.2, **{**OK, "heartbeat_age": 5.1})[0] is Action.HOLD  # latched after abort
+    assert wd.check(1.2, **{**OK, "heartbeat_age": 6.0})[0] is Action.IDLE
+    assert wd.check(1.3, **OK)[0] is Action.NONE
+
+
+def test_too_fast_holds() -> None:
+    assert Watchdog(S).check(0.0, **{**OK, "too_fast": True})[0] is Action.HOLD
+
+
+def _traj(a: np.ndarray, b: np.ndarray):  # type: ignore[no-untyped-def]
+    return plan(
+        np.array([0.0, 2.0]), np.stack([a, b]), params.WAM_MAX_VELOCITY, params.WAM_MAX_ACCELERATION
+    )
+
+
+def test_trajectory_checks() -> None:
+    q = params.WAM_READY
+    check_trajectory(_traj(q, q + 0.1), q + 0.01, 0.05)
+    with pytest.raises(TrajectoryError, match=r"starts 0\.200 rad from the arm at joint 1"):
+        check_trajectory(_traj(q, q), q + np.array([0.2, 0, 0, 0, 0, 0, 0]), 0.05)
+    beyond = q.copy()
+    beyond[3] = 3.2
+    with pytest.raises(TrajectoryError, match="joint 4"):
+        check_trajectory(_traj(q, beyond), q, 0.05)
+
+
+def test_settings_from_env_and_transport() -> None:
+    s = ArmDriverSettings.from_env(
+        {"STAIR_ARM_CAN_INTERFACE": "socketcan", "STAIR_ARM_USE_HAND": "no"}
+    )
+    assert s.can_kwargs() == {"interface": "socketcan", "channel": "can0"}
+    assert not s.use_hand
+    d = ArmDriverSettings.from_env({})
+    expected = {"interface": "socketcand", "channel": "can0", "host": "127.0.0.1"}
+    assert d.can_kwargs() == {**expected, "port": 29536, "tcp_tune": True}
+    with pytest.raises(SettingsError):
+        ArmDriverSettings.from_env({"STAIR_ARM_CONTROL_RATE": "fast"})
+    with pytest.raises(SettingsError):
+        ArmDriverSettings(reply_timeout=0.01)

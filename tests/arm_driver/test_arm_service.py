@@ -1,0 +1,108 @@
+"""The arm driver's bus interface over real Zenoh (an in-process router) and real CAN frames."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator
+
+import numpy as np
+import pytest
+from conftest import SimBus, fake_gravity
+
+from stair_grasp.arm_driver.service import ArmService
+from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.deploy.router import run_router
+from stair_grasp.schemas import (
+    ArmState,
+    CommandStatus,
+    EStop,
+    HandCommand,
+    Heartbeat,
+    JointTrajectory,
+    keys,
+)
+
+pytestmark = pytest.mark.integration
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_until(predicate: Callable[[], bool], timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+@pytest.fixture
+def bus_config() -> Iterator[BusConfig]:
+    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
+    stop = threading.Event()
+    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
+    router.start()
+    time.sleep(0.2)
+    yield config
+    stop.set()
+    router.join(timeout=2.0)
+
+
+def test_service_publishes_state_and_runs_commands(sim_bus: SimBus, bus_config: BusConfig) -> None:
+    service = ArmService(sim_bus.settings, bus_config, gravity=fake_gravity)
+    stop = threading.Event()
+    runner = threading.Thread(target=service.run, args=(stop,), daemon=True)
+    runner.start()
+    states: list[ArmState] = []
+    statuses: list[CommandStatus] = []
+    with Bus("api", bus_config) as client:
+        client.subscribe(keys.ARM_STATE, ArmState, states.append, queue_size=256)
+        client.subscribe(keys.ARM_STATUS, CommandStatus, statuses.append, queue_size=64)
+        try:
+            assert wait_until(lambda: bool(states) and states[-1].mode == "hold", 5.0)
+            t0, n0 = time.monotonic(), len(states)
+            time.sleep(0.5)
+            rate = (len(states) - n0) / (time.monotonic() - t0)
+            assert rate >= 100, rate
+            q0 = states[-1].positions
+            goal = q0 + np.array([0.2, 0, 0, 0.1, 0, 0, 0])
+            traj = JointTrajectory(
+                id="t1", times=np.array([0.0, 0.6]), positions=np.stack([q0, goal])
+            )
+            beats = client.publisher(keys.EXECUTIVE_HEARTBEAT, Heartbeat)
+            reply = client.request(keys.ARM_TRAJECTORY, traj, CommandStatus)
+            assert reply.state == "accepted", reply
+            for i in range(30):
+                beats.put(Heartbeat(stamp=time.time(), seq=i, source="api"))
+                if any(s.id == "t1" and s.state == "succeeded" for s in statuses):
+                    break
+                time.sleep(0.05)
+            assert any(s.id == "t1" and s.state == "succeeded" for s in statuses), statuses
+            assert any(s.id == "t1" and s.state == "executing" for s in statuses)
+            far = JointTrajectory(
+                id="t2", times=np.array([0.0, 1.0]), positions=np.stack([q0 + 1, goal])
+            )
+            refused = client.request(keys.ARM_TRAJECTORY, far, CommandStatus)
+            assert refused.state == "refused" and "starts" in refused.reason
+            close = client.request(
+                keys.ARM_HAND, HandCommand(id="h1", action="close"), CommandStatus
+            )
+            assert close.state == "accepted"
+            assert wait_until(
+                lambda: any(s.id == "h1" and s.state == "succeeded" for s in statuses), 8.0
+            )
+            assert states[-1].hand[0] > 2.0
+            client.publisher(keys.ARM_ESTOP, EStop).put(
+                EStop(stamp=time.time(), source="test", reason="button")
+            )
+            assert wait_until(lambda: states[-1].mode == "estop", 2.0)
+        finally:
+            stop.set()
+            runner.join(timeout=3.0)
+            service.close()
