@@ -35,9 +35,9 @@ HAND_JOINTS = (
     "bh_f3_prox",
     "bh_f3_dist",
 )
-#: Self-collision is checked only between bodies at least this many joints apart along the chain:
-#: nearer ones touch at their shared joint by construction (the boxes and cylinders are coarse).
-SELF_COLLISION_MIN_JOINT_GAP = 3
+#: Self-collision is checked between bodies at least this many joints apart along the chain:
+#: neighbours touch at their shared joint by construction.
+SELF_COLLISION_MIN_JOINT_GAP = 2
 
 
 def hand_configuration(spread: float, preshape: float) -> np.ndarray:

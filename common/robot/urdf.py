@@ -90,7 +90,7 @@ _FORE = params.WAM_DH[4].d  # 0.30 elbow to wrist
 _BASE_LINK_SHAPES = (_box((0.22, 0.22, 0.20), xyz=(0.0, 0.0, 0.10)),)
 _ARM_SHAPES: tuple[tuple[_Shape, ...], ...] = (
     # link 1: the J1 housing between the base and the shoulder, turning about vertical z.
-    (_cyl(0.10, 0.16, xyz=(0.0, 0.0, -0.09)),),
+    (_cyl(0.10, 0.07, xyz=(0.0, 0.0, -0.135)),),
     # link 2: the shoulder pitch housing around the shoulder centre (its z is the J2 axis).
     (_cyl(0.08, 0.18),),
     # link 3: the upper arm, along z from the shoulder to the elbow.
@@ -104,7 +104,7 @@ _ARM_SHAPES: tuple[tuple[_Shape, ...], ...] = (
         _cyl(0.06, 0.12),
     ),
     # link 5: the wrist's first housing, at the end of the forearm (its z is the forearm axis).
-    (_cyl(0.04, 0.10, xyz=(0.0, 0.0, _FORE - 0.06)),),
+    (_cyl(0.04, 0.06, xyz=(0.0, 0.0, _FORE - 0.08)),),
     # link 6: the wrist pitch housing around the wrist centre (its z is the J6 axis).
     (_cyl(0.045, 0.11),),
     # link 7: the J7 rotor from the wrist centre to the flange.
