@@ -247,6 +247,28 @@ def test_self_collision_pairs_are_free_at_home_and_ready() -> None:
     assert model.arm_collision_model().ngeoms == geom.ngeoms - 1
 
 
+def test_bodies_two_joints_apart_never_touch_within_limits() -> None:
+    arm = model.arm_model()
+    geom = model.arm_collision_model()
+    objects = geom.geometryObjects
+    near = [
+        k
+        for k, pair in enumerate(geom.collisionPairs)
+        if abs(int(objects[pair.first].parentJoint) - int(objects[pair.second].parentJoint)) == 2
+    ]
+    assert len(near) >= 10
+    geom_data = pin.GeometryData(geom)
+    data = arm.createData()
+    rng = np.random.default_rng(7)
+    corners = np.array(np.meshgrid(*zip(params.WAM_LOWER, params.WAM_UPPER, strict=True)))
+    samples = np.vstack(
+        [rng.uniform(params.WAM_LOWER, params.WAM_UPPER, (300, 7)), corners.reshape(7, -1).T]
+    )
+    for q in samples:
+        pin.computeCollisions(arm, data, geom, geom_data, q, False)
+        assert not any(geom_data.collisionResults[k].isCollision() for k in near), q
+
+
 def test_gravity_torques_are_the_gradient_of_potential_energy() -> None:
     arm = model.arm_model()
     data = arm.createData()
