@@ -31,7 +31,8 @@ from stair_grasp.common.robot import model, params
 #: Voxel size of the octree built from a point cloud (metres).
 OCTREE_RESOLUTION = 0.005
 #: Largest step between the hand poses tested along the approach (metres): at most twice the
-#: tolerance, so the sampled sweep misses only slivers shallower than the tolerance.
+#: tolerance, so the sampled sweep misses only slivers shallower than the tolerance, and less than
+#: the thinnest shrunk finger box (16 - 2 * 4 mm) plus a voxel, so no surface slips between steps.
 SWEEP_STEP = 0.008
 #: Closure samples used to trace the volume the closing fingers sweep.
 _CLOSURE_SAMPLES = 24
