@@ -1,0 +1,92 @@
+"""The lift tester: a good grasp lifts a block, bad ones do not, collisions fail at once."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stair_grasp.common.robot import params
+from stair_grasp.simulator import lift, objects, physics, scenes, shapes
+from stair_grasp.simulator.errors import CommandError
+from stair_grasp.simulator.scenes import PlacedObject, Scene
+
+HALF = (0.03, 0.03, 0.05)
+
+
+@pytest.fixture(scope="module")
+def block_scene() -> Scene:
+    blk = objects.ObjectSpec("block", "block", (shapes.box(HALF),), 0.2, 0.6, (0.7, 0.5, 0.3, 1))
+    z = physics.TABLE_TOP_Z + HALF[2] + 0.001
+    return scenes.settle_scene(Scene((PlacedObject(blk, (0.55, 0.0, z), (0, 0, 0, 1)),)))
+
+
+@pytest.fixture(scope="module")
+def tester(block_scene: Scene) -> lift.LiftTester:
+    return lift.LiftTester(block_scene)
+
+
+def _palm(x: float, y: float, z: float, down: bool = True) -> np.ndarray:
+    """A palm pose at (x, y, z): facing down (approach -z of `base`) or up."""
+    T = np.eye(4)
+    T[:3, :3] = np.diag([-1.0, 1.0, -1.0]) if down else np.eye(3)
+    T[:3, 3] = (x, y, z)
+    return T
+
+
+def _top(scene: Scene) -> float:
+    return scene.objects[0].position[2] + HALF[2]
+
+
+def test_a_good_grasp_lifts_the_block(tester: lift.LiftTester, block_scene: Scene) -> None:
+    r = tester.trial(_palm(0.55, 0.0, _top(block_scene) + 0.03), spread=0.0, preshape=0.6)
+    assert r.success and r.reason == "lifted"
+    assert r.object_name == "block" and r.rise > 0.15 and r.contacts > 0
+
+
+def test_an_off_centre_grasp_drops_the_block(tester: lift.LiftTester, block_scene: Scene) -> None:
+    r = tester.trial(_palm(0.60, 0.0, _top(block_scene) + 0.03), spread=0.0, preshape=0.6)
+    assert not r.success and r.reason == "dropped"
+    assert r.rise < 0.05
+
+
+def test_a_slippery_heavy_block_slips_out_of_the_same_grasp(block_scene: Scene) -> None:
+    (p,) = block_scene.objects
+    slippery = objects.ObjectSpec("block", "block", p.obj.geoms, 0.5, 0.05, p.obj.rgba)
+    scene = Scene((PlacedObject(slippery, p.position, p.quaternion),))
+    r = lift.lift_trial(scene, _palm(0.55, 0.0, _top(block_scene) + 0.03), 0.0, 0.6)
+    assert not r.success and r.reason == "dropped"
+
+
+def test_a_hand_in_the_block_is_a_collision(tester: lift.LiftTester, block_scene: Scene) -> None:
+    r = tester.trial(_palm(0.55, 0.0, _top(block_scene) - 0.01), spread=0.0, preshape=0.6)
+    assert r.reason == "collision_at_pose" and r.penetration > params.COLLISION_TOLERANCE
+
+
+def test_a_blocked_approach_is_a_collision(tester: lift.LiftTester, block_scene: Scene) -> None:
+    """Palm up, 10 cm over the block: clear at the pose, but 5 cm back the palm is in the block."""
+    r = tester.trial(_palm(0.55, 0.0, _top(block_scene) + 0.10, down=False), 0.0, 0.0)
+    assert r.reason == "collision_at_approach"
+
+
+def test_trials_are_deterministic_and_the_batch_matches(block_scene: Scene) -> None:
+    good = (_palm(0.55, 0.0, _top(block_scene) + 0.03), 0.0, 0.6)
+    bad = (_palm(0.60, 0.0, _top(block_scene) + 0.03), 0.0, 0.6)
+    a, b, c = lift.lift_trials(block_scene, [good, bad, good])
+    assert (a.success, b.success, c.success) == (True, False, True)
+    assert a.rise == c.rise and a.finger_positions == c.finger_positions
+
+
+def test_out_of_range_hand_settings_are_invalid_grasps(tester: lift.LiftTester) -> None:
+    assert tester.trial(_palm(0.55, 0.0, 0.1), spread=4.0, preshape=0.5).reason == "invalid_grasp"
+    assert tester.trial(_palm(0.55, 0.0, 0.1), spread=0.0, preshape=3.0).reason == "invalid_grasp"
+
+
+def test_malformed_poses_are_typed_errors(tester: lift.LiftTester) -> None:
+    with pytest.raises(CommandError):
+        tester.trial(np.eye(3), 0.0, 0.5)
+    bad = np.eye(4)
+    bad[0, 0] = 2.0
+    with pytest.raises(CommandError):
+        tester.trial(bad, 0.0, 0.5)
+    with pytest.raises(CommandError):
+        tester.trial(np.full((4, 4), np.nan), 0.0, 0.5)

@@ -1,0 +1,98 @@
+"""The World: the pucks' physics interface on the WAM + hand model, brakes, ground truth, reset."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stair_grasp.common.robot import params
+from stair_grasp.common.robot.model import gravity_torques
+from stair_grasp.simulator import pucks, scenes
+from stair_grasp.simulator.errors import CommandError
+from stair_grasp.simulator.world import World
+
+
+@pytest.fixture
+def world() -> World:
+    return World(scenes.single_object_scene(4))
+
+
+def _protocol_methods(proto: type) -> set[str]:
+    return {n for n in vars(proto) if not n.startswith("_")}
+
+
+def test_world_implements_the_pucks_protocols() -> None:
+    for proto in (pucks.JointIO, pucks.HandIO):
+        for name in _protocol_methods(proto):
+            assert callable(getattr(World, name, None)), name
+
+
+def test_gravity_compensation_from_pinocchio_holds_the_arm(world: World) -> None:
+    """The same URDF in Pinocchio and MuJoCo: RNEA gravity torques keep the arm still."""
+    world.reset_state(params.WAM_READY)
+    for _ in range(250):
+        world.set_joint_torques(gravity_torques(world.joint_positions()))
+        world.step()
+    assert np.abs(world.joint_positions() - params.WAM_READY).max() < 0.01
+    assert world.monitored_speed() < 0.01
+
+
+def test_without_torques_the_arm_falls_and_the_brakes_slow_it(world: World) -> None:
+    world.reset_state(params.WAM_READY)
+    world.set_idle(braked=False)
+    world.step(150)
+    free = np.abs(world.joint_positions() - params.WAM_READY).max()
+    assert world.monitored_speed() > 0.05
+    world.reset_state(params.WAM_READY)
+    world.set_idle(braked=True)
+    world.step(150)
+    braked = np.abs(world.joint_positions() - params.WAM_READY).max()
+    assert free > 0.1 and braked < free / 5
+
+
+def test_torques_are_clipped_at_the_limits(world: World) -> None:
+    world.reset_state(params.WAM_READY)
+    world.set_joint_torques(np.full(7, 1e3))
+    world.step()
+    force = world.data.actuator_force[world._arm_act]
+    assert np.allclose(force, params.WAM_TORQUE_LIMITS)
+
+
+def test_fingers_follow_commands_and_stop(world: World) -> None:
+    world.reset_state(params.WAM_READY)
+    target = np.array([1.0, 1.0, 1.0, 0.8])
+    world.command_fingers(target, np.array([1.2, 1.2, 1.2, 2.0]))
+    for _ in range(100):
+        world.set_joint_torques(gravity_torques(world.joint_positions()))
+        world.step(10)
+    assert np.allclose(world.finger_positions(), target, atol=0.03)
+    world.command_fingers(np.zeros(4), np.array([1.2, 1.2, 1.2, 2.0]))
+    world.step(50)
+    world.stop_fingers()
+    world.step(100)  # each finger settles on its set-point, then stays there
+    held = world.finger_positions()
+    assert np.all(held[:3] > 0.5)
+    world.step(100)
+    assert np.allclose(world.finger_positions(), held, atol=0.005)
+
+
+def test_ground_truth_and_reset(world: World) -> None:
+    scene = world.scene
+    world.reset_state()
+    poses = world.object_poses()
+    assert set(poses) == {p.obj.name for p in scene.objects}
+    (p,) = scene.objects
+    assert np.allclose(poses[p.obj.name][0], p.position)
+    clutter = scenes.clutter_scene(1)
+    world.reset(clutter)
+    assert set(world.object_poses()) == {o.obj.name for o in clutter.objects}
+    assert world.time == 0.0 and np.allclose(world.joint_positions(), params.WAM_HOME)
+
+
+def test_bad_commands_are_typed_errors(world: World) -> None:
+    with pytest.raises(CommandError):
+        world.set_joint_torques(np.zeros(6))
+    with pytest.raises(CommandError):
+        world.set_joint_torques(np.full(7, np.inf))
+    with pytest.raises(CommandError):
+        world.reset_state(np.zeros(3))
