@@ -216,6 +216,10 @@ class HandCollisionChecker:
         self._request = coal.CollisionRequest()
         half = box_half_extents()
         sweep_half = half[_PALM_INDEX] + [0.0, 0.0, params.APPROACH_DISTANCE / 2]
+        # A larger tolerance thins the shrunk finger boxes: step finer so no surface slips by.
+        voxel = 0.0 if self._octree is None else self._octree.getResolution()
+        thinnest = 2 * float(np.min(half[1:] - tolerance))
+        self._step = max(min(SWEEP_STEP, thinnest + voxel), 1e-3)
         # Per obstacle: functors for the 7 boxes, then the palm box swept over the approach.
         scene = ([] if self._octree is None else [self._octree]) + self._halfspaces
         # coal's functors hold raw pointers: the shapes must live as long as the checker.
@@ -242,7 +246,8 @@ class HandCollisionChecker:
         """Whether the open hand can come in along +z from APPROACH_DISTANCE back to the pose.
 
         The palm box is swept exactly (one longer box); the finger boxes are tested at steps of
-        at most SWEEP_STEP along the approach, the final pose included.
+        at most SWEEP_STEP (finer for a large tolerance) along the approach, the final pose
+        included.
         """
         T = _check_pose(palm_pose)
         boxes = _box_poses(*_check_hand(spread, preshape))
@@ -250,7 +255,7 @@ class HandCollisionChecker:
         back[2, 3] = -params.APPROACH_DISTANCE / 2
         if self._hits(len(boxes), T @ back @ boxes[_PALM_INDEX]):
             return False
-        steps = int(np.ceil(params.APPROACH_DISTANCE / SWEEP_STEP)) + 1
+        steps = int(np.ceil(params.APPROACH_DISTANCE / self._step)) + 1
         for offset in np.linspace(0.0, params.APPROACH_DISTANCE, steps):
             back[2, 3] = -offset
             poses = T @ back @ boxes
