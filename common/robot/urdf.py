@@ -78,12 +78,12 @@ def _cyl(radius: float, length: float, xyz: Vec3 = _ZERO, rpy: Vec3 = _ZERO) -> 
     return _Shape("cylinder", (radius, length), xyz, rpy)
 
 
-_ALONG_X = (0.0, np.pi / 2, 0.0)  # rpy turning a cylinder's z axis onto x
 _ALONG_Y = (np.pi / 2, 0.0, 0.0)  # rpy turning a cylinder's z axis onto -y
 
 # Arm geometry in each link's frame (see the module docstring for where the frames are). The
-# first shape of a link also carries its mass. Radii are near the real housings' (a
-# few mm larger where that leaves the folded home pose, WAM_HOME, free of self-collision).
+# first shape of a link also carries its mass. Sizes are near the real housings', trimmed so that
+# the folded home pose (WAM_HOME) is free of self-collision and bodies two joints apart never
+# touch within the joint limits (tests/common/test_robot_urdf.py checks both).
 _A = params.WAM_DH[2].a  # 0.045 elbow offset
 _UPPER = params.WAM_DH[2].d  # 0.55 shoulder to elbow
 _FORE = params.WAM_DH[4].d  # 0.30 elbow to wrist
