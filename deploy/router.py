@@ -26,3 +26,19 @@ def run_router(config: BusConfig, stop: threading.Event | None = None) -> None:
     finally:
         session.close()  # type: ignore[no-untyped-call]
         log.info("router stopped")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m stair_grasp.deploy.router [--endpoint tcp/127.0.0.1:7447]`."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--endpoint", default=BusConfig.from_env().endpoint)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    run_router(BusConfig(endpoint=args.endpoint))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

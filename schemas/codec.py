@@ -140,6 +140,10 @@ def _encode_value(value: Any, tp: Any, where: str) -> Any:
 
 def _encode_struct(obj: Struct) -> dict[str, Any]:
     cls = type(obj)
+    try:
+        obj._check()
+    except ValueError as exc:
+        raise EncodeError(f"{cls.__name__}: {exc}") from exc
     return {
         name: _encode_value(getattr(obj, name), tp, f"{cls.__name__}.{name}")
         for name, tp, _ in _fields(cls)
@@ -147,11 +151,7 @@ def _encode_struct(obj: Struct) -> dict[str, Any]:
 
 
 def encode(msg: Message) -> bytes:
-    """Serialise a message to its MessagePack wire form."""
-    try:
-        msg._check()
-    except ValueError as exc:
-        raise EncodeError(f"{msg.SCHEMA}: {exc}") from exc
+    """Serialise a message to its MessagePack wire form (checked as strictly as decode checks)."""
     body = _encode_struct(msg)
     body["schema"] = msg.SCHEMA
     body["version"] = msg.VERSION

@@ -1,0 +1,52 @@
+"""Fixtures shared by the whole suite: free ports and a real Zenoh router process."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from stair_grasp.common.bus import BusConfig
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_port(port: int, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.02)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
+
+
+@pytest.fixture
+def router() -> Iterator[BusConfig]:
+    """A real router process on a free loopback port; yields the BusConfig to reach it."""
+    port = free_port()
+    config = BusConfig(robot="test", endpoint=f"tcp/127.0.0.1:{port}")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stair_grasp.deploy.router", "--endpoint", config.endpoint],
+        env={**os.environ, **config.env()},
+    )
+    try:
+        wait_port(port)
+        yield config
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
