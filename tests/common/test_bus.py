@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from stair_grasp import schemas
-from stair_grasp.common.bus import Bus, BusConfig, BusError, BusTimeoutError
+from stair_grasp.common.bus import Bus, BusConfig, BusTimeoutError
 
 pytestmark = pytest.mark.integration
 
@@ -24,7 +24,7 @@ PEER = textwrap.dedent(
     from stair_grasp.common.bus import Bus, BusConfig
     bus = Bus("perception", BusConfig.from_env())
     bus.serve("planner/plan", schemas.PlanRequest,
-              lambda r: schemas.GraspList(request_id=r.request_id, stamp=time.time(), reason="echo"))
+              lambda r: schemas.GraspList(request_id=r.request_id, stamp=0.0, reason="echo"))
     pub = bus.publisher("perception/cloud", schemas.PointCloud, large=True)
     bus.wait_for({"api"}, 10)
     time.sleep(0.3)
@@ -89,12 +89,10 @@ def test_request_errors_are_typed(router: BusConfig) -> None:
                 schemas.GraspList,
                 timeout=0.3,
             )
-        with pytest.raises(BusError, match="bad request"):
-            client._session.get(client.key("planner/plan"), payload=b"junk", timeout=2)
-            replies = list(
-                client._session.get(client.key("planner/plan"), payload=b"junk", timeout=2)
-            )
-            raise BusError(replies[0].err.payload.to_bytes().decode())
+        junk = client._session.get(client.key("planner/plan"), payload=b"junk", timeout=2)
+        replies = list(junk)
+        assert replies and replies[0].err is not None
+        assert "bad request" in replies[0].err.payload.to_bytes().decode()
         assert _wait(
             lambda: server.health.counts().get("bad_messages/stair/test/planner/plan", 0) >= 1
         )
