@@ -30,6 +30,8 @@ BRANCHES = 8
 DEFAULT_REDUNDANCY = np.linspace(params.WAM_LOWER[2], params.WAM_UPPER[2], 15)
 #: Below this sin(q6) the wrist is singular: q5 is set to 0 and q7 takes the whole rotation.
 _WRIST_SINGULAR = 1e-9
+#: Rounding allowed past a joint limit (radians); such angles are set onto the limit.
+_LIMIT_SLACK = 1e-9
 #: Targets solved per batch (bounds the temporary arrays to a few tens of MB).
 _BATCH = 2048
 
@@ -94,6 +96,12 @@ def _check_poses(poses: np.ndarray) -> np.ndarray:
     if not np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-6):
         raise ValueError("pose rotations are not orthonormal")
     return T
+
+
+def _wrap(q: np.ndarray, lower: np.ndarray | float) -> np.ndarray:
+    """Angles moved by whole turns into [lower, lower + 2 pi), rounding below lower kept."""
+    start = lower - _LIMIT_SLACK
+    return np.asarray(start + np.mod(q - start, 2 * np.pi))
 
 
 def _solve_batch(flange: np.ndarray, q3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,9 +173,9 @@ def _solve_batch(flange: np.ndarray, q3: np.ndarray) -> tuple[np.ndarray, np.nda
         ],
         -1,
     )
-    lower, upper = params.WAM_LOWER, params.WAM_UPPER
-    q = lower + np.mod(q - lower, 2 * np.pi)
-    valid = np.all(q <= upper, axis=-1)
+    q = _wrap(q, params.WAM_LOWER)
+    valid = np.all(q <= params.WAM_UPPER + _LIMIT_SLACK, axis=-1)
+    q = np.clip(q, params.WAM_LOWER, params.WAM_UPPER)
     valid &= reach[:, None, None, None, None] & height_ok[..., None, None]
     return q, valid
 
@@ -185,7 +193,7 @@ def ik_flange(
     q3 = DEFAULT_REDUNDANCY if redundancy is None else np.asarray(redundancy, dtype=float)
     if q3.ndim != 1 or len(q3) == 0 or not np.all(np.isfinite(q3)):
         raise ValueError(f"redundancy must be a non-empty 1-D array of angles, got {q3.shape}")
-    q3 = params.WAM_LOWER[2] + np.mod(q3 - params.WAM_LOWER[2], 2 * np.pi)
+    q3 = np.clip(_wrap(q3, params.WAM_LOWER[2]), params.WAM_LOWER[2], None)
     s = len(q3) * BRANCHES
     q_out = np.empty((len(T), s, params.N_JOINTS))
     valid_out = np.empty((len(T), s), dtype=bool)

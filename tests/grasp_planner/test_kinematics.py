@@ -84,6 +84,23 @@ def test_joint_limits_filter_solutions(arm) -> None:
     assert np.all(sols <= params.WAM_UPPER + 1e-12)
 
 
+def test_configurations_at_the_joint_limits(arm) -> None:
+    qs = np.array(
+        [
+            params.WAM_UPPER,
+            params.WAM_LOWER,
+            np.where([1, 0, 1, 0, 1, 0, 1], params.WAM_UPPER, params.WAM_LOWER),
+        ]
+    )
+    targets = palm_poses(arm, qs)
+    q, valid = kinematics.ik_palm(targets, qs[:, 2])
+    for i in range(len(qs)):
+        own = slice(i * kinematics.BRANCHES, (i + 1) * kinematics.BRANCHES)
+        sols = q[i, own][valid[i, own]]
+        assert np.min(np.abs(sols - qs[i]).max(axis=1)) < 1e-6
+        assert np.all(sols >= params.WAM_LOWER) and np.all(sols <= params.WAM_UPPER)
+
+
 def test_choose_solution(arm) -> None:
     rng = np.random.default_rng(12)
     qs = rng.uniform(params.WAM_LOWER * 0.8, params.WAM_UPPER * 0.8, (5, 7))
