@@ -1,0 +1,199 @@
+"""The simulator process: MuJoCo physics in real time, the virtual CAN bus, sensors, the Zenoh bus.
+
+Threads: one steps the World at the real-time factor; the socketcand server's thread serves the
+virtual pucks (the arm driver connects to it with python-can, as to a real robot's socketcand);
+the bus answers `sim/ground_truth` and `sim/reset` (tests and evaluation only) and publishes
+health at 1 Hz. Run: `python -m stair_grasp.simulator.service [--scene clutter --seed 3]`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.schemas import keys
+from stair_grasp.schemas.grasp import Pose
+from stair_grasp.schemas.simulator import (
+    GroundTruthRequest,
+    ObjectPoses,
+    ObjectState,
+    SimReset,
+    SimStatus,
+)
+from stair_grasp.simulator import scenes
+from stair_grasp.simulator.errors import SimulatorError
+from stair_grasp.simulator.objects import ALL_CLASSES
+from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
+from stair_grasp.simulator.scenes import Scene
+from stair_grasp.simulator.socketcand_server import SocketcandServer
+from stair_grasp.simulator.world import World, WorldSettings
+
+log = logging.getLogger(__name__)
+
+SERVICE = "simulator"
+#: socketcand's customary port.
+DEFAULT_CAN_PORT = 29536
+SCENE_KINDS = ("single", "clutter", "file", "empty")
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """What the simulator process runs; read once at start-up (environment, then arguments)."""
+
+    can_host: str = "127.0.0.1"
+    can_port: int = DEFAULT_CAN_PORT
+    scene: str = "single"  # single | clutter | file | empty
+    seed: int = 0
+    scene_file: str = ""
+    classes: tuple[str, ...] = ()
+    realtime_factor: float = 1.0
+
+    @classmethod
+    def from_env(cls) -> SimSettings:
+        """Read STAIR_SIM_{CAN_PORT, SCENE, SEED, SCENE_FILE, RTF} (real-time factor)."""
+        env = os.environ
+        return cls(
+            can_port=int(env.get("STAIR_SIM_CAN_PORT", DEFAULT_CAN_PORT)),
+            scene=env.get("STAIR_SIM_SCENE", cls.scene),
+            seed=int(env.get("STAIR_SIM_SEED", 0)),
+            scene_file=env.get("STAIR_SIM_SCENE_FILE", ""),
+            realtime_factor=float(env.get("STAIR_SIM_RTF", 1.0)),
+        )
+
+
+def make_scene(
+    kind: str, seed: int = 0, scene_file: str = "", classes: Sequence[str] = ()
+) -> Scene:
+    """The scene a settings or a SimReset names: "single", "clutter", "file" or "empty"."""
+    chosen = tuple(classes) or ALL_CLASSES
+    if kind == "single":
+        return scenes.single_object_scene(seed, chosen)
+    if kind == "clutter":
+        return scenes.clutter_scene(seed, classes=chosen)
+    if kind == "file":
+        return scenes.load_scene(scene_file)
+    if kind == "empty":
+        return Scene(())
+    raise SimulatorError(f"unknown scene kind {kind!r}: expected single, clutter, file or empty")
+
+
+def ground_truth(world: World) -> ObjectPoses:
+    """Every object's true pose and axis-aligned extents, now."""
+    states = []
+    with world.lock:
+        poses = world.object_poses()
+        for p in world.scene.objects:
+            pos, quat = poses[p.obj.name]
+            R = Rotation.from_quat(quat).as_matrix()
+            b = p.obj.bounds(R)
+            states.append(
+                ObjectState(
+                    name=p.obj.name,
+                    object_class=p.obj.class_name,
+                    pose=Pose(position=np.array(pos), quaternion=np.array(quat)),
+                    size=b[1] - b[0],
+                )
+            )
+        top = world.scene.table.top_z
+    return ObjectPoses(stamp=time.time(), table_height=top, objects=states)
+
+
+class SimulatorService:
+    """The running simulator: world, physics thread, CAN server, bus handlers."""
+
+    def __init__(self, settings: SimSettings, bus_config: BusConfig | None = None) -> None:
+        self.settings = settings
+        scene = make_scene(settings.scene, settings.seed, settings.scene_file, settings.classes)
+        self.world = World(scene, WorldSettings(realtime_factor=settings.realtime_factor))
+        self.pucks = VirtualPucks(self.world, self.world, PuckSettings())
+        self.can = SocketcandServer(self.pucks, settings.can_host, settings.can_port)
+        self._stop = threading.Event()
+        self._physics = threading.Thread(
+            target=self.world.run_realtime, args=(self._stop,), name="physics", daemon=True
+        )
+        self._bus_config = bus_config
+        self.bus: Bus | None = None
+
+    def start(self) -> SimulatorService:
+        self.can.start()
+        self._physics.start()
+        bus = self.bus = Bus(SERVICE, self._bus_config)
+        bus.serve(keys.SIM_GROUND_TRUTH, GroundTruthRequest, lambda _req: ground_truth(self.world))
+        bus.serve(keys.SIM_RESET, SimReset, self.reset)
+        bus.health.state = "ok"
+        bus.publish_health()
+        log.info(
+            "simulator up: scene %s (%d objects), CAN on %s:%d",
+            self.world.scene.kind,
+            len(self.world.scene.objects),
+            *self.can.address,
+        )
+        return self
+
+    def reset(self, req: SimReset) -> SimStatus:
+        """Lay out a new scene and put the robot home (braked, hand open)."""
+        try:
+            scene = make_scene(req.kind, req.seed, req.scene_file, req.classes)
+            self.world.reset(scene)
+        except SimulatorError as exc:
+            log.warning("reset refused: %s", exc)
+            return SimStatus(ok=False, reason=str(exc))
+        if self.bus is not None:
+            self.bus.health.count("resets")
+        return SimStatus(ok=True, objects=[p.obj.name for p in scene.objects])
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._physics.join(timeout=2.0)
+        self.can.stop()
+        if self.bus is not None:
+            self.bus.close()
+            self.bus = None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the simulator until SIGINT or SIGTERM."""
+    env = SimSettings.from_env()
+    parser = argparse.ArgumentParser(prog="stair-grasp-sim", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--scene", default=env.scene, choices=("single", "clutter", "file", "empty")
+    )
+    parser.add_argument("--seed", type=int, default=env.seed)
+    parser.add_argument("--scene-file", default=env.scene_file)
+    parser.add_argument("--can-port", type=int, default=env.can_port)
+    parser.add_argument("--realtime-factor", type=float, default=env.realtime_factor)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    settings = SimSettings(
+        can_host=env.can_host,
+        can_port=args.can_port,
+        scene=args.scene,
+        seed=args.seed,
+        scene_file=args.scene_file,
+        realtime_factor=args.realtime_factor,
+    )
+    try:
+        service = SimulatorService(settings).start()
+    except SimulatorError as exc:
+        log.error("simulator cannot start: %s", exc)
+        return 2
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    done.wait()
+    service.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,79 @@
+"""The simulator service: scenes by name, ground truth, reset; the real process on a real bus."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.schemas import keys
+from stair_grasp.schemas.simulator import GroundTruthRequest, ObjectPoses, SimReset, SimStatus
+from stair_grasp.simulator import physics, scenes, service
+from stair_grasp.simulator.errors import SimulatorError
+
+
+def test_make_scene_by_name(tmp_path) -> None:
+    assert service.make_scene("single", 3) == scenes.single_object_scene(3)
+    assert len(service.make_scene("clutter", 3).objects) > 5
+    assert service.make_scene("empty").objects == ()
+    path = tmp_path / "s.json"
+    scenes.save_scene(scenes.single_object_scene(4), path)
+    assert service.make_scene("file", scene_file=str(path)) == scenes.single_object_scene(4)
+    with pytest.raises(SimulatorError):
+        service.make_scene("stack")
+
+
+def test_ground_truth_and_reset_without_the_bus() -> None:
+    svc = service.SimulatorService(service.SimSettings(scene="single", seed=2, can_port=0))
+    truth = service.ground_truth(svc.world)
+    assert truth.table_height == physics.TABLE_TOP_Z
+    (obj,) = truth.objects
+    assert np.all(obj.size > 0.0) and obj.pose.position[2] > physics.TABLE_TOP_Z
+    status = svc.reset(SimReset(kind="clutter", seed=1))
+    assert status.ok and len(status.objects) > 5
+    assert {o.name for o in service.ground_truth(svc.world).objects} == set(status.objects)
+    bad = svc.reset(SimReset(kind="file", scene_file="/nonexistent.json"))
+    assert not bad.ok and "cannot read" in bad.reason
+    assert len(service.ground_truth(svc.world).objects) == len(status.objects)  # unchanged
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.mark.integration
+def test_the_simulator_process_serves_the_bus_and_can(router: BusConfig) -> None:
+    can_port = _free_port()
+    cmd = [
+        sys.executable,
+        "-m",
+        "stair_grasp.simulator.service",
+        "--scene",
+        "single",
+        "--seed",
+        "5",
+        "--can-port",
+        str(can_port),
+    ]
+    proc = subprocess.Popen(cmd, env={**os.environ, **router.env()})
+    try:
+        with Bus("api", router) as bus:
+            assert not bus.wait_for({"simulator"}, timeout=20.0)
+            truth = bus.request(keys.SIM_GROUND_TRUTH, GroundTruthRequest(), ObjectPoses)
+            assert len(truth.objects) == 1
+            status = bus.request(keys.SIM_RESET, SimReset(kind="clutter", seed=2), SimStatus)
+            assert status.ok and len(status.objects) > 5
+            truth = bus.request(keys.SIM_GROUND_TRUTH, GroundTruthRequest(), ObjectPoses)
+            assert {o.name for o in truth.objects} == set(status.objects)
+        with socket.create_connection(("127.0.0.1", can_port), timeout=5.0) as sock:
+            assert sock.recv(64).startswith(b"< hi >")
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=10) == 0
