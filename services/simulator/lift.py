@@ -170,7 +170,7 @@ class LiftTester:
 
     @property
     def _dt(self) -> float:
-        return CONTROL_STEPS * self.model.opt.timestep
+        return CONTROL_STEPS * float(self.model.opt.timestep)
 
     def _control_step(self, palm_pos: np.ndarray) -> None:
         self.data.mocap_pos[0] = palm_pos
@@ -228,14 +228,14 @@ class LiftTester:
         contacts: int = 0,
         extra: dict[str, float] | None = None,
     ) -> LiftResult:
-        fingers = tuple(float(x) for x in self.drive.motor_positions())
+        f1, f2, f3, sp = (float(x) for x in self.drive.motor_positions())
         return LiftResult(
             success,
             reason,
             name,
             rise,
-            fingers,
-            float(self.data.time),  # type: ignore[arg-type]
+            (f1, f2, f3, sp),
+            float(self.data.time),
             time.perf_counter() - t0,
             penetration,
             contacts,

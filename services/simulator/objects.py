@@ -70,7 +70,8 @@ class ObjectSpec:
     def geom_masses(self) -> np.ndarray:
         """Each geom's share of the mass, by volume times its density factor, shape (n_geoms,)."""
         w = np.array([shapes.geom_volume(g) * g.density_factor for g in self.geoms])
-        return self.mass * w / w.sum()
+        masses: np.ndarray = self.mass * w / w.sum()
+        return masses
 
     def bounds(self, R: np.ndarray | None = None) -> np.ndarray:
         """Axis-aligned bounds (2, 3) of the object rotated by R about its origin."""

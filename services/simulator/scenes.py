@@ -252,7 +252,14 @@ def scene_from_dict(d: dict[str, Any]) -> Scene:
     if d.get("version") != SCENE_VERSION:
         raise SceneError(f"unsupported scene version {d.get('version')!r}, not {SCENE_VERSION}")
     try:
-        table = Table(**{k: tuple(v) if isinstance(v, list) else v for k, v in d["table"].items()})
+        t = d["table"]
+        table = Table(
+            float(t["top_z"]),
+            _pair(t["x_range"]),
+            _pair(t["y_range"]),
+            float(t["thickness"]),
+            float(t["friction"]),
+        )
         objects = []
         for o in d["objects"]:
             geoms = tuple(_geom_from_dict(g) for g in o["geoms"])
@@ -271,6 +278,11 @@ def scene_from_dict(d: dict[str, Any]) -> Scene:
         raise SceneError(f"invalid scene: {exc}") from exc
     except (KeyError, TypeError, ValueError) as exc:
         raise SceneError(f"invalid scene: {type(exc).__name__}: {exc}") from exc
+
+
+def _pair(v: Any) -> tuple[float, float]:
+    a, b = _tuple(v, 2)
+    return a, b
 
 
 def _tuple(v: Any, n: int) -> Any:

@@ -20,6 +20,8 @@ from stair_grasp.simulator.errors import ObjectError
 GEOM_KINDS = ("box", "sphere", "capsule", "cylinder", "ellipsoid", "mesh")
 
 Vec3 = tuple[float, float, float]
+#: A 3-vector argument: a sequence of floats or an array.
+Point = Sequence[float] | np.ndarray
 Quat = tuple[float, float, float, float]
 IDENTITY_QUAT: Quat = (0.0, 0.0, 0.0, 1.0)
 
@@ -54,7 +56,8 @@ class GeomSpec:
     @property
     def rotation(self) -> np.ndarray:
         """Rotation matrix (3, 3) of the geom in the object frame."""
-        return Rotation.from_quat(self.quat).as_matrix()
+        R: np.ndarray = Rotation.from_quat(self.quat).as_matrix()
+        return R
 
 
 def _n_size(kind: str) -> int:
@@ -67,7 +70,7 @@ def quat_from_matrix(R: np.ndarray) -> Quat:
     return (float(x), float(y), float(z), float(w))
 
 
-def _v(p: Sequence[float] | np.ndarray) -> Vec3:
+def _v(p: Point) -> Vec3:
     return (float(p[0]), float(p[1]), float(p[2]))
 
 
@@ -125,8 +128,8 @@ def bounds(
 
 
 def box(
-    half: Sequence[float],
-    pos: Sequence[float] = (0, 0, 0),
+    half: Point,
+    pos: Point = (0, 0, 0),
     R: np.ndarray | None = None,
     density_factor: float = 1.0,
 ) -> GeomSpec:
@@ -135,12 +138,12 @@ def box(
     return GeomSpec("box", _v(half), _v(pos), q, density_factor)
 
 
-def sphere(radius: float, pos: Sequence[float] = (0, 0, 0)) -> GeomSpec:
+def sphere(radius: float, pos: Point = (0, 0, 0)) -> GeomSpec:
     """A sphere."""
     return GeomSpec("sphere", (float(radius), 0.0, 0.0), _v(pos))
 
 
-def ellipsoid(radii: Sequence[float], pos: Sequence[float] = (0, 0, 0)) -> GeomSpec:
+def ellipsoid(radii: Point, pos: Point = (0, 0, 0)) -> GeomSpec:
     """An axis-aligned ellipsoid."""
     return GeomSpec("ellipsoid", _v(radii), _v(pos))
 
@@ -148,7 +151,7 @@ def ellipsoid(radii: Sequence[float], pos: Sequence[float] = (0, 0, 0)) -> GeomS
 def cylinder(
     radius: float,
     half_length: float,
-    pos: Sequence[float] = (0, 0, 0),
+    pos: Point = (0, 0, 0),
     R: np.ndarray | None = None,
     density_factor: float = 1.0,
 ) -> GeomSpec:
@@ -159,9 +162,7 @@ def cylinder(
     )
 
 
-def segment(
-    kind: str, radius: float, a: Sequence[float], b: Sequence[float], density_factor: float = 1.0
-) -> GeomSpec:
+def segment(kind: str, radius: float, a: Point, b: Point, density_factor: float = 1.0) -> GeomSpec:
     """A capsule or cylinder of `radius` from point a to point b."""
     a_, b_ = np.asarray(a, float), np.asarray(b, float)
     axis = b_ - a_

@@ -158,12 +158,12 @@ class World:
     def joint_positions(self) -> np.ndarray:
         """Arm joint angles, shape (7,), radians."""
         with self.lock:
-            return self.data.qpos[self._arm_qadr].copy()
+            return np.array(self.data.qpos[self._arm_qadr], dtype=float)
 
     def joint_velocities(self) -> np.ndarray:
         """Arm joint velocities, shape (7,), rad/s."""
         with self.lock:
-            return self.data.qvel[self._arm_dadr].copy()
+            return np.array(self.data.qvel[self._arm_dadr], dtype=float)
 
     def monitored_speed(self) -> float:
         """Speed (m/s) of the forearm point the safety module watches."""
