@@ -8,7 +8,8 @@ The robot comes from the shared URDF (`stair_grasp.common.robot.urdf.wam_urdf`) 
 - the hand's actuators and TorqueSwitch drive (hand.py);
 - idle brakes: while idle, the arm joints get BRAKE_DAMPING (the shorted windings of real pucks);
 - a site 350 mm past the elbow on the forearm, whose speed the safety module watches;
-- the table and the scene's objects (physics.py), with the shared contact settings.
+- the table and the scene's objects (physics.py), with the shared contact settings, and a
+  ceiling light.
 Robot geoms collide with the table and objects but not with each other.
 
 World implements the pucks' JointIO and HandIO protocols (services/simulator/pucks.py). Every
@@ -79,6 +80,13 @@ class World:
             g.contype, g.conaffinity = 2, 1
         spec.body("wam_link5").add_site(name=SAFETY_SITE, pos=[0.0, 0.0, SAFETY_POINT_DISTANCE])
         physics.add_table(spec, scene.table)
+        spec.worldbody.add_light(
+            name="ceiling",
+            pos=[0.5, 0.0, 1.5],
+            dir=[0.0, 0.0, -1.0],
+            diffuse=[0.7, 0.7, 0.7],
+            castshadow=False,
+        )
         for p in scene.objects:
             physics.add_object(spec, p.obj, p.position, p.quaternion, p.body_name)
         self.scene = scene
