@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -53,9 +54,16 @@ class WorldSettings:
 class World:
     """The MuJoCo model and state of the robot cell, with the physics interface the pucks use."""
 
-    def __init__(self, scene: Scene | None = None, settings: WorldSettings | None = None) -> None:
+    def __init__(
+        self,
+        scene: Scene | None = None,
+        settings: WorldSettings | None = None,
+        prepare: Callable[[mujoco.MjSpec, Scene], object] | None = None,
+    ) -> None:
+        """`prepare(spec, scene)` runs on every build just before compiling (e.g. textures)."""
         self.settings = settings or WorldSettings()
         self.lock = threading.RLock()
+        self._prepare = prepare
         self._build(scene or Scene(()))
 
     def _build(self, scene: Scene) -> None:
@@ -63,6 +71,7 @@ class World:
         spec = mujoco.MjSpec.from_string(wam_urdf())
         physics.keep_urdf_inertia(spec)
         physics.apply_options(spec)
+        spec.compiler.discardvisual = False  # the URDF's visuals are gone; keep added materials
         spec.modelname = "stair_cell"
         for name in ARM_JOINTS:
             j = spec.joint(name)
@@ -89,6 +98,8 @@ class World:
         )
         for p in scene.objects:
             physics.add_object(spec, p.obj, p.position, p.quaternion, p.body_name)
+        if self._prepare is not None:
+            self._prepare(spec, scene)
         self.scene = scene
         self.model = physics.compile_spec(spec)
         self.data = mujoco.MjData(self.model)

@@ -96,3 +96,17 @@ def test_bad_commands_are_typed_errors(world: World) -> None:
         world.set_joint_torques(np.full(7, np.inf))
     with pytest.raises(CommandError):
         world.reset_state(np.zeros(3))
+
+
+def test_prepare_hook_runs_on_every_build_and_keeps_materials() -> None:
+    seen: list[int] = []
+
+    def prepare(spec, scene) -> None:  # type: ignore[no-untyped-def]
+        seen.append(len(scene.objects))
+        spec.add_material(name="paint", rgba=[1.0, 0.0, 0.0, 1.0])
+        spec.geoms[-1].material = "paint"
+
+    world = World(scenes.single_object_scene(1), prepare=prepare)
+    world.reset(scenes.clutter_scene(1))
+    assert seen == [1, len(world.scene.objects)]
+    assert world.model.nmat == 1
