@@ -18,8 +18,10 @@ are deterministic.
 
 from __future__ import annotations
 
+import multiprocessing
 import time
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import mujoco
@@ -280,7 +282,31 @@ def lift_trials(
     scene_or_objects: Scene | Sequence[PlacedObject],
     grasps: Sequence[tuple[np.ndarray, float, float]],
     settings: LiftSettings | None = None,
+    workers: int = 1,
 ) -> list[LiftResult]:
-    """Many trials on one scene, each (palm_pose, spread, preshape), from the same initial state."""
-    tester = LiftTester(scene_or_objects, settings)
-    return [tester.trial(T, s, p) for T, s, p in grasps]
+    """Many trials on one scene, each (palm_pose, spread, preshape), from the same initial state.
+
+    With workers > 1 the grasps are split over that many spawned processes (each compiles the
+    scene once); the results are the same as in one process, in the order of `grasps`.
+    """
+    scene = _scene_of(scene_or_objects)
+    jobs = [(np.asarray(T, dtype=float), float(s), float(p)) for T, s, p in grasps]
+    if workers <= 1 or len(jobs) < 2:
+        tester = LiftTester(scene, settings)
+        return [tester.trial(T, s, p) for T, s, p in jobs]
+    n = min(workers, len(jobs))
+    chunks = [jobs[i::n] for i in range(n)]
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(n, mp_context=context) as pool:
+        parts = list(pool.map(_run_chunk, [scene] * n, [settings] * n, chunks))
+    out: list[LiftResult] = [parts[0][0]] * len(jobs)
+    for i, part in enumerate(parts):
+        out[i::n] = part
+    return out
+
+
+def _run_chunk(
+    scene: Scene, settings: LiftSettings | None, jobs: list[tuple[np.ndarray, float, float]]
+) -> list[LiftResult]:
+    tester = LiftTester(scene, settings)
+    return [tester.trial(T, s, p) for T, s, p in jobs]

@@ -90,3 +90,14 @@ def test_malformed_poses_are_typed_errors(tester: lift.LiftTester) -> None:
         tester.trial(bad, 0.0, 0.5)
     with pytest.raises(CommandError):
         tester.trial(np.full((4, 4), np.nan), 0.0, 0.5)
+
+
+@pytest.mark.integration
+def test_a_batch_over_worker_processes_gives_the_same_results(block_scene: Scene) -> None:
+    good = (_palm(0.55, 0.0, _top(block_scene) + 0.03), 0.0, 0.6)
+    bad = (_palm(0.60, 0.0, _top(block_scene) + 0.03), 0.0, 0.6)
+    grasps = [good, bad, bad, good, good]
+    serial = lift.lift_trials(block_scene, grasps)
+    parallel = lift.lift_trials(block_scene, grasps, workers=2)
+    assert [r.success for r in parallel] == [True, False, False, True, True]
+    assert [(r.reason, r.rise) for r in parallel] == [(r.reason, r.rise) for r in serial]
