@@ -8,6 +8,7 @@ the setpoint follows the arm, so activation is bumpless. The `Watchdog` decides 
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -102,6 +103,7 @@ class ControlLoop:
         if q is None:
             raise CanLinkError("WAM pucks do not answer GET P")
         self._publish_state(time.monotonic(), q, np.zeros_like(q), np.zeros_like(q), 0)
+        gc.freeze()  # what exists now is never collected: full collections stay short
         self._thread = threading.Thread(
             target=self._run, args=(q,), name="arm-control", daemon=True
         )

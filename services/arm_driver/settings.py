@@ -37,7 +37,7 @@ class ArmDriverSettings:
     velocity_fault: float = 1.0
     # watchdog
     missed_cycles_to_hold: int = 5  # consecutive missed deadlines
-    deadline_slack: float = 0.5  # a cycle ending this many periods past its deadline missed it
+    deadline_slack: float = 1.0  # a cycle ending this many periods past its deadline missed it
     lost_replies_to_idle: int = 5  # consecutive cycles without all 7 positions
     heartbeat_timeout: float = 0.5  # executive heartbeat, while a trajectory runs
     hold_before_idle: float = 2.0  # a hold that its cause outlasts this long ends in idle

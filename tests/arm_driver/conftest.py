@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import sys
 import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from multiprocessing.synchronize import Event as EventType
 
 import numpy as np
 import pytest
 
+from stair_grasp.arm_driver.__main__ import SWITCH_INTERVAL
 from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.common.robot import params
 from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
 from stair_grasp.simulator.socketcand_server import SocketcandServer
 
@@ -96,6 +102,38 @@ class FakeArm:
             self.finger_target, self.finger_speed = self.fingers.copy(), np.zeros(4)
 
 
+def serve_world(q0: np.ndarray, address: Connection, stop: EventType) -> None:
+    """The simulator's side in its own process: MuJoCo world, virtual pucks, socketcand server."""
+    sys.setswitchinterval(SWITCH_INTERVAL)
+    from stair_grasp.simulator.world import World
+
+    world = World()
+    world.reset_state(q0)
+    pucks = VirtualPucks(world, world, PuckSettings(wake_time=0.02, auto_activate_after=0.1))
+    with SocketcandServer(pucks) as server:
+        address.send(server.address)
+        world.run_realtime(stop)
+
+
+@pytest.fixture
+def world_process() -> Iterator[tuple[str, int]]:
+    """(host, port) of a socketcand server in front of the MuJoCo world, arm at WAM_READY."""
+    ctx = mp.get_context("spawn")
+    stop = ctx.Event()
+    ours, theirs = ctx.Pipe()
+    proc = ctx.Process(target=serve_world, args=(params.WAM_READY, theirs, stop), daemon=True)
+    proc.start()
+    try:
+        if not ours.poll(30.0):
+            raise RuntimeError("the simulator process did not start")
+        yield ours.recv()
+    finally:
+        stop.set()
+        proc.join(timeout=5.0)
+        if proc.is_alive():
+            proc.kill()
+
+
 @dataclass
 class SimBus:
     arm: FakeArm
@@ -104,13 +142,30 @@ class SimBus:
     settings: ArmDriverSettings
 
 
+@pytest.fixture(autouse=True)
+def fast_thread_switching() -> Iterator[None]:
+    """The driver's process runs with a 0.5 ms GIL switch interval (main() sets it); so do tests
+    that put the pucks, the server, the physics and the loop in one process."""
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL)
+    yield
+    sys.setswitchinterval(before)
+
+
 @pytest.fixture
 def sim_bus() -> Iterator[SimBus]:
     arm = FakeArm(np.array([0.0, -1.0, 0.0, 2.0, 0.0, 0.5, 0.0]))
-    pucks = VirtualPucks(arm, arm, PuckSettings(wake_time=0.02, auto_activate_after=0.1))
+    # Pucks, server and loop share one process (one GIL) here, so late cycles are common: these
+    # tests are about behaviour, not timing (test_arm_mujoco runs two processes, as deployed).
+    puck_settings = PuckSettings(wake_time=0.02, auto_activate_after=0.1, heartbeat_timeout=0.25)
+    pucks = VirtualPucks(arm, arm, puck_settings)
     with SocketcandServer(pucks) as server:
         host, port = server.address
         settings = ArmDriverSettings(
-            can_host=host, can_port=port, wake_time=0.05, heartbeat_timeout=0.3
+            can_host=host,
+            can_port=port,
+            wake_time=0.05,
+            heartbeat_timeout=0.3,
+            missed_cycles_to_hold=50,
         )
         yield SimBus(arm, pucks, server, settings)

@@ -1,12 +1,11 @@
 """The driver holds the MuJoCo WAM against gravity and tracks a trajectory, through real CAN frames.
 
-Real parts end to end: MuJoCo physics (World), the virtual pucks, the socketcand server, python-can,
-the driver's 500 Hz loop and Pinocchio's gravity compensation.
+Real parts end to end, in two processes as deployed: the simulator's (MuJoCo World, virtual pucks,
+socketcand server) and the driver's (python-can, the 500 Hz loop, Pinocchio gravity compensation).
 """
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
 
@@ -18,43 +17,31 @@ from stair_grasp.arm_driver.driver import ArmDriver
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common.robot import params
-from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
-from stair_grasp.simulator.socketcand_server import SocketcandServer
-from stair_grasp.simulator.world import World
 
 pytestmark = pytest.mark.integration
 
 
 @pytest.fixture
-def driver_on_world() -> Iterator[tuple[World, ArmDriver, list[CommandUpdate]]]:
-    world = World()
-    world.reset_state(params.WAM_READY)
-    stop = threading.Event()
-    physics = threading.Thread(target=world.run_realtime, args=(stop,), daemon=True)
-    physics.start()
+def driver_on_world(
+    world_process: tuple[str, int],
+) -> Iterator[tuple[ArmDriver, list[CommandUpdate]]]:
+    host, port = world_process
     updates: list[CommandUpdate] = []
-    pucks = VirtualPucks(world, world, PuckSettings(wake_time=0.02, auto_activate_after=0.1))
-    try:
-        with SocketcandServer(pucks) as server:
-            host, port = server.address
-            settings = ArmDriverSettings(can_host=host, can_port=port, wake_time=0.05)
-            with ArmDriver(settings, on_update=updates.append) as driver:
-                assert driver.wait_active(3.0)
-                yield world, driver, updates
-    finally:
-        stop.set()
-        physics.join(timeout=2.0)
+    settings = ArmDriverSettings(can_host=host, can_port=port, wake_time=0.05)
+    with ArmDriver(settings, on_update=updates.append) as driver:
+        assert driver.wait_active(3.0)
+        yield driver, updates
 
 
 def test_holds_against_gravity_and_tracks(
-    driver_on_world: tuple[World, ArmDriver, list[CommandUpdate]],
+    driver_on_world: tuple[ArmDriver, list[CommandUpdate]],
 ) -> None:
-    world, driver, updates = driver_on_world
+    driver, updates = driver_on_world
     assert driver.loop is not None
     q0 = driver.loop.state().positions
     assert np.allclose(q0, params.WAM_READY, atol=0.05)  # braked, it sinks a little
     time.sleep(0.5)
-    assert np.abs(world.joint_positions() - q0).max() < 0.005  # gravity compensated, held
+    assert np.abs(driver.loop.state().positions - q0).max() < 0.005  # gravity compensated, held
     goal = q0 + np.array([0.4, 0.3, 0.2, -0.3, 0.3, 0.3, 0.3])
     traj = plan(
         np.array([0.0, 1.2]),
@@ -72,8 +59,9 @@ def test_holds_against_gravity_and_tracks(
         driver.loop.heartbeat()
         time.sleep(0.02)
         desired, _, _ = traj.sample(time.monotonic() - t0)
-        errors.append(np.abs(desired - world.joint_positions()).max())
+        errors.append(np.abs(desired - driver.loop.state().positions).max())
     final = [u for u in updates if u.id == "m"][-1]
     assert final.state == "succeeded", final
-    assert np.abs(world.joint_positions() - goal).max() < 0.02
+    time.sleep(0.02)
+    assert np.abs(driver.loop.state().positions - goal).max() < 0.02
     assert max(errors) < 0.05
