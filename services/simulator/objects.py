@@ -116,7 +116,7 @@ def _plate(rng: np.random.Generator) -> _Draw:
     base_r = R * rng.uniform(0.55, 0.7)
     t = 0.005
     geoms = [_disc(base_r, t / 2, t / 2)]
-    geoms += shapes.revolved_wall([(base_r, t / 2), (R, h)], t, 24)
+    geoms += shapes.revolved_wall([(base_r, t), (R, h)], t, 24)
     return _Draw(
         geoms,
         rng.uniform(1800, 2500),
@@ -133,7 +133,7 @@ def _bowl(rng: np.random.Generator) -> _Draw:
     t = 0.005
     u = np.linspace(0.0, 1.0, 4)
     profile = [
-        (base_r + (R - base_r) * np.sin(s * np.pi / 2), t / 2 + depth * (1 - np.cos(s * np.pi / 2)))
+        (base_r + (R - base_r) * np.sin(s * np.pi / 2), t + depth * (1 - np.cos(s * np.pi / 2)))
         for s in u
     ]
     geoms = [_disc(base_r, t / 2, t / 2), *shapes.revolved_wall(profile, t, 18)]
@@ -160,7 +160,7 @@ def _vessel(r_bottom: float, r_top: float, height: float, t: float, n_tiles: int
     """An open vessel: a bottom disc and a straight (possibly tapered) wall."""
     return [
         _disc(r_bottom, t / 2, t / 2),
-        *shapes.revolved_wall([(r_bottom, t / 2), (r_top, height)], t, n_tiles),
+        *shapes.revolved_wall([(r_bottom, t), (r_top, height)], t, n_tiles),
     ]
 
 
