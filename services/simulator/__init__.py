@@ -1,1 +1,1 @@
-"""The simulated world: MuJoCo physics of the WAM, the BarrettHand, a table and objects; virtual CAN and sensors."""
+"""The simulated world: MuJoCo physics of the WAM, hand, table and objects; virtual CAN; sensors."""

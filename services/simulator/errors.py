@@ -1,4 +1,4 @@
-"""The simulator's one exception family: every error the simulator raises on purpose is a SimulatorError."""
+"""The simulator's one exception family: every error it raises on purpose is a SimulatorError."""
 
 from __future__ import annotations
 
