@@ -1,0 +1,233 @@
+"""Stages 1-5 of Table 1 below the orchestrator: grasp points from the cloud, palm poses from
+points and orientations, arm IK, and the finger configuration with which nothing collides.
+
+Grasp points without images (`cloud_points`): the cloud less the table (the scene's plane, else
+the dominant near-horizontal plane that RANSAC finds) and less what the arm cannot reach, thinned
+to one point per voxel and sampled uniformly over the voxels, so large surfaces do not drown
+small objects.
+
+A candidate's finger configuration (`FingerSelector`): the (spread, preshape) options are tried
+in order and the first is kept with which (a) the open hand presses no more than the tolerance
+into the cloud's octree or the table, (b) its approach from APPROACH_DISTANCE back is clear, and
+(c) unless hand-only, no arm link (J3 on, and the hand's base) comes within `arm_clearance` of
+them. Every returned candidate passed all three: none is kept unchecked.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from sklearn.linear_model import RANSACRegressor
+
+from stair_grasp.common.robot import params
+from stair_grasp.grasp_planner import kinematics
+from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker, cloud_octree
+from stair_grasp.grasp_planner.hand_model import (
+    HandCollisionChecker,
+    box_half_extents,
+    box_poses,
+    make_octree,
+)
+from stair_grasp.grasp_planner.settings import FingerParams, IKParams, PointParams
+
+log = logging.getLogger(__name__)
+
+#: RANSAC: a table plane holds at least this share of the cloud and is this close to level.
+_TABLE_MIN_SHARE = 0.2
+_TABLE_MIN_NZ = 0.95
+_RANSAC_THRESHOLD = 0.004
+_PALM = 0  # the palm's index among the hand's boxes
+_NO_POINTS = np.zeros((0, 3))
+#: Radius of the balls that test the palm's swept volume for cloud points (metres).
+_PRUNE_RADIUS = 0.02
+
+
+def estimate_table_plane(points: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
+    """The dominant near-level plane (a, b, c, d), normal up, or None if there is none."""
+    if len(points) < 50:
+        return None
+    sample = points[rng.choice(len(points), size=min(len(points), 4000), replace=False)]
+    ransac = RANSACRegressor(
+        residual_threshold=_RANSAC_THRESHOLD, random_state=int(rng.integers(2**31))
+    )
+    try:
+        ransac.fit(sample[:, :2], sample[:, 2])
+    except ValueError:
+        return None
+    a, b = ransac.estimator_.coef_
+    c0 = ransac.estimator_.intercept_
+    normal = np.array([-a, -b, 1.0])
+    norm = float(np.linalg.norm(normal))
+    if ransac.inlier_mask_.mean() < _TABLE_MIN_SHARE or 1.0 / norm < _TABLE_MIN_NZ:
+        return None
+    return np.array([*(normal / norm), -c0 / norm])
+
+
+def above_plane(points: np.ndarray, plane: np.ndarray | None, clearance: float) -> np.ndarray:
+    """Mask (N,) of the points more than `clearance` above the plane (all, without one)."""
+    if plane is None:
+        return np.ones(len(points), bool)
+    return np.asarray(points @ plane[:3] + plane[3] > clearance)
+
+
+def cloud_points(
+    points: np.ndarray, plane: np.ndarray | None, params: PointParams, rng: np.random.Generator
+) -> np.ndarray:
+    """Up to params.count grasp points (P, 3) sampled from the cloud, one per occupied voxel."""
+    keep = above_plane(points, plane, params.table_clearance)
+    keep &= np.linalg.norm(points, axis=1) <= params.max_reach
+    keep &= points[:, 2] >= params.min_height
+    candidates = points[keep]
+    if len(candidates) == 0:
+        return np.zeros((0, 3))
+    voxels = np.floor(candidates / params.voxel).astype(np.int64)
+    _, first = np.unique(voxels, axis=0, return_index=True)
+    pick = rng.choice(first, size=min(params.count, len(first)), replace=False)
+    return np.asarray(candidates[np.sort(pick)])
+
+
+def palm_poses(
+    points: np.ndarray,
+    rotations: np.ndarray,
+    standoff: tuple[float, float],
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Palm poses (M, 4, 4) from points (P, 3) and rotations (P, R, 3, 3), and each pose's point
+    index (M,). The palm surface sits a random standoff back from the point along -approach."""
+    P, R = rotations.shape[:2]
+    rot = rotations.reshape(P * R, 3, 3)
+    index = np.repeat(np.arange(P), R)
+    back = rng.uniform(*standoff, size=len(rot))
+    T = np.zeros((len(rot), 4, 4))
+    T[:, :3, :3] = rot
+    T[:, :3, 3] = points[index] - rot[:, :, 2] * back[:, None]
+    T[:, 3, 3] = 1.0
+    return T, index
+
+
+def palm_sweep_blocked(
+    poses: np.ndarray, cloud: cKDTree, plane: np.ndarray | None, tolerance: float
+) -> np.ndarray:
+    """Mask (M,) of palm poses (M, 4, 4) whose palm, on its way in, would press into the scene.
+
+    The volume the palm box sweeps over the approach (one box from APPROACH_DISTANCE back to the
+    pose, as the hand checker sweeps it), shrunk by the tolerance, holding a cloud point or
+    reaching below the table plane. Whatever it flags, the hand checker rejects for every finger
+    configuration (the octree voxel of such a point meets the same box), so it prunes candidates
+    before IK without changing any outcome. Cheaply: balls of _PRUNE_RADIUS packed inside the
+    box are tested for a cloud point; a point in the box outside every ball is left to coal.
+    """
+    if len(poses) == 0:
+        return np.zeros(0, bool)
+    half = box_half_extents()[_PALM] + [0.0, 0.0, params.APPROACH_DISTANCE / 2] - tolerance
+    centre_z = box_poses(0.0, 0.0)[_PALM][2, 3] - params.APPROACH_DISTANCE / 2
+    R, origin = poses[:, :3, :3], poses[:, :3, 3]
+    centres = origin + centre_z * R[:, :, 2]
+    blocked = np.zeros(len(poses), bool)
+    if plane is not None:
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        corners = centres[:, None] + np.einsum("mij,cj->mci", R, signs * half)
+        blocked |= (corners @ plane[:3] + plane[3] < 0).any(axis=1)
+    r = min(_PRUNE_RADIUS, float(half.min()))
+    axes = [np.linspace(-h + r, h - r, max(1, int(np.ceil((h - r) / r)) + 1)) for h in half]
+    lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    balls = centres[:, None] + np.einsum("mij,kj->mki", R, lattice)
+    dist, _ = cloud.query(balls.reshape(-1, 3), k=1, distance_upper_bound=r, workers=-1)
+    blocked |= np.isfinite(dist).reshape(len(poses), -1).any(axis=1)
+    return blocked
+
+
+def solve_ik(poses: np.ndarray, params: IKParams) -> tuple[np.ndarray, np.ndarray]:
+    """One joint solution per palm pose (M, 7), nearest the reference posture, and found (M,)."""
+    if len(poses) == 0:
+        return np.zeros((0, 7)), np.zeros(0, bool)
+    lo, hi = kinematics.DEFAULT_REDUNDANCY[0], kinematics.DEFAULT_REDUNDANCY[-1]
+    q, valid = kinematics.ik_palm(poses, np.linspace(lo, hi, params.redundancy_samples))
+    return kinematics.choose_solution(q, valid, np.asarray(params.reference, float))
+
+
+@dataclass(frozen=True)
+class FingerChoice:
+    """Per candidate: the chosen spread and preshape, whether one was found, and why not."""
+
+    spread: np.ndarray  # (M,)
+    preshape: np.ndarray  # (M,)
+    ok: np.ndarray  # (M,) bool
+    rejected: dict[str, int]  # per failed candidate: the last check other than the hand's own
+    # collision that one of its options failed (hand_collision if every option collided)
+
+
+class FingerSelector:
+    """Chooses each candidate's finger configuration against one scene (built once per scene).
+
+    points: the cloud (N, 3) in `base`; table_plane: (a, b, c, d) or None. The arm checker (one
+    per finger configuration, built when first needed) tests the arm's links against the cloud
+    and the table and against each other; the hand is left to the hand checker's tolerance.
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        table_plane: np.ndarray | None,
+        params: FingerParams,
+        with_arm: bool,
+    ) -> None:
+        self.params = params
+        self._plane = table_plane
+        self._arm_octree = cloud_octree(points) if with_arm and len(points) else None
+        halfspaces = np.zeros((0, 4)) if table_plane is None else _solid_below(table_plane)
+        octree = make_octree(points) if len(points) else None
+        self.hand = HandCollisionChecker(octree, halfspaces, params.tolerance)
+        self._with_arm = with_arm
+        self._arm: dict[tuple[float, float], ArmCollisionChecker] = {}
+
+    def _arm_checker(self, spread: float, preshape: float) -> ArmCollisionChecker:
+        key = (float(spread), float(preshape))
+        if key not in self._arm:
+            self._arm[key] = ArmCollisionChecker(
+                self._arm_octree,
+                self._plane,
+                *key,
+                hand_points=_NO_POINTS,  # the hand is the hand checker's, with its tolerance
+                padding=self.params.arm_clearance,
+            )
+        return self._arm[key]
+
+    def choose(self, poses: np.ndarray, spreads: np.ndarray, q: np.ndarray | None) -> FingerChoice:
+        """For poses (M, 4, 4), each with its sampled spread (M,), the first preshape that passes.
+
+        q (M, 7): the arm's joints for each pose (None: hand only, the arm is not checked).
+        """
+        M = len(poses)
+        preshape = np.full(M, np.nan)
+        ok = np.zeros(M, bool)
+        rejected = {"hand_collision": 0, "approach_blocked": 0, "arm_collision": 0}
+        check_arm = self._with_arm and q is not None
+        for i in range(M):
+            why = "hand_collision"
+            for p in self.params.preshapes:
+                if self.hand.collides(poses[i], spreads[i], p):
+                    continue
+                if not self.hand.approach_clear(poses[i], spreads[i], p):
+                    why = "approach_blocked"
+                    continue
+                if check_arm and not self._arm_checker(spreads[i], p).is_valid(q[i]):
+                    why = "arm_collision"
+                    continue
+                preshape[i], why = p, ""
+                break
+            if why:
+                rejected[why] += 1
+            else:
+                ok[i] = True
+        spread = np.asarray(spreads, float)
+        return FingerChoice(spread=spread, preshape=preshape, ok=ok, rejected=rejected)
+
+
+def _solid_below(plane: np.ndarray) -> np.ndarray:
+    """The half-space row (n, d) with n . x <= d below the table plane (a, b, c, d)."""
+    n = np.asarray(plane[:3], float)
+    return np.array([[*n, -float(plane[3])]])

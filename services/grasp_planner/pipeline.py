@@ -1,0 +1,254 @@
+"""The grasp planner's orchestrator: the paper's Table 1 as separately timed, numbered stages.
+
+    1. points        grasp points: the 2-D image classifier through the registered depth,
+                     or, with no usable images, points sampled from the cloud
+    2. orientations  hand orientations per point (uniform over SO(3) and/or informed), and the
+                     palm poses they give
+    3. ik            arm inverse kinematics (skipped hand-only)
+    4. fingers       a finger configuration with which neither hand nor arm collides and whose
+                     approach is clear
+    5. features      the 19 features of each remaining candidate's local cloud
+    6. score         the grasp classifier's probability of success
+    7. rank          best first, the top k as Grasps
+
+Each stage is delegated; `plan` returns a GraspList with per-stage timings and counts, and when
+it is empty, the reason.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Protocol
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from stair_grasp.grasp_planner import candidates, image_points, orientations
+from stair_grasp.grasp_planner.errors import ModelError
+from stair_grasp.grasp_planner.features import FEATURE_NAMES, compute_features
+from stair_grasp.grasp_planner.scene_input import SceneInput, checked
+from stair_grasp.grasp_planner.settings import PlannerSettings
+from stair_grasp.schemas import Grasp, GraspList, Pose
+
+log = logging.getLogger(__name__)
+
+STAGES = ("points", "orientations", "ik", "fingers", "features", "score", "rank")
+
+
+class Scorer(Protocol):
+    """The grasp classifier: `predict_proba(features (M, 19)) -> (M,)` in [0, 1]."""
+
+    def predict_proba(self, features: np.ndarray) -> np.ndarray: ...
+
+
+class _Clock:
+    """Times the stages into `timings` (seconds)."""
+
+    def __init__(self) -> None:
+        self.timings: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[name] = time.perf_counter() - start
+
+
+class Planner:
+    """Plans ranked grasps on scenes with one settings object and its models (loaded once).
+
+    scorer defaults to the packaged grasp classifier, point_classifier to the packaged 2-D
+    grasp-point model (without it, and for scenes without images, grasp points are sampled from
+    the cloud).
+    """
+
+    def __init__(
+        self,
+        settings: PlannerSettings | None = None,
+        *,
+        scorer: Scorer | None = None,
+        point_classifier: image_points.PointClassifier | None = None,
+    ) -> None:
+        self.settings = settings or PlannerSettings()
+        if scorer is None:
+            from stair_grasp.grasp_planner.classifier import GraspClassifier
+
+            scorer = GraspClassifier.load(self.settings.grasp_model or None)
+        self.scorer = scorer
+        self.point_classifier = point_classifier
+        if point_classifier is None and self.settings.points.use_images:
+            try:
+                self.point_classifier = image_points.PointClassifier.load(
+                    self.settings.point_model or None
+                )
+            except ModelError as exc:
+                log.warning("no 2-D grasp-point model (%s): grasp points come from the cloud", exc)
+
+    def plan(
+        self, scene: SceneInput, request_id: str = "", hand_only: bool = False, top_k: int = 0
+    ) -> GraspList:
+        """Ranked grasps on the scene (raises SceneInputError on input no plan can come from)."""
+        s = self.settings
+        top_k = top_k or s.top_k
+        scene = checked(scene, s.scene_checks)
+        rng = np.random.default_rng(s.seed)
+        clock = _Clock()
+        counts: dict[str, int] = {"cloud": len(scene.points)}
+        if scene.dropped_nonfinite:
+            counts["dropped_nonfinite"] = scene.dropped_nonfinite
+
+        def result(grasps: list[Grasp], reason: str = "") -> GraspList:
+            clock.timings["total"] = sum(clock.timings.values())
+            if reason:
+                log.info("plan %s: no grasp: %s", request_id, reason)
+            return GraspList(
+                request_id=request_id,
+                stamp=time.time(),
+                grasps=grasps,
+                reason=reason,
+                timings=dict(clock.timings),
+                counts=counts,
+            )
+
+        # 1. grasp points
+        with clock.stage("points"):
+            plane = scene.table_plane
+            if plane is None:
+                plane = candidates.estimate_table_plane(scene.points, rng)
+            points, from_images = self._points(scene, plane, rng)
+        counts["points"], counts["points_from_images"] = len(points), int(from_images)
+        if len(points) == 0:
+            return result([], _no_points_reason(scene.points, plane, s))
+
+        # 2. orientations -> palm poses
+        with clock.stage("orientations"):
+            tree = cKDTree(scene.points)
+            rot = orientations.sample(points, tree, s.orientations, rng, scene.viewpoints)
+            poses, _ = candidates.palm_poses(points, rot, s.orientations.standoff, rng)
+            if len(poses) > s.max_candidates:
+                poses = poses[np.sort(rng.choice(len(poses), s.max_candidates, replace=False))]
+            counts["candidates"] = len(poses)
+            blocked = candidates.palm_sweep_blocked(
+                poses, tree, scene.table_plane, s.fingers.tolerance
+            )
+            poses = poses[~blocked]
+        counts["rejected_palm_sweep"] = int(blocked.sum())
+
+        # 3. arm IK
+        q: np.ndarray | None = None
+        with clock.stage("ik"):
+            if not hand_only:
+                q, found = candidates.solve_ik(poses, s.ik)
+                poses, q = poses[found], q[found]
+        counts["ik"] = len(poses)
+        if len(poses) == 0:
+            if counts["rejected_palm_sweep"] == counts["candidates"]:
+                return result([], "every candidate's palm would press into the cloud or table")
+            return result([], _out_of_reach_reason(points))
+
+        # 4. finger configuration, collision and approach
+        with clock.stage("fingers"):
+            selector = candidates.FingerSelector(
+                scene.points, scene.table_plane, s.fingers, with_arm=not hand_only
+            )
+            spreads = rng.choice(np.asarray(s.fingers.spreads, float), size=len(poses))
+            choice = selector.choose(poses, spreads, q)
+            keep = choice.ok
+            poses, spread, preshape = poses[keep], choice.spread[keep], choice.preshape[keep]
+            q = None if q is None else q[keep]
+        counts["collision_free"] = len(poses)
+        counts.update({f"rejected_{k}": v for k, v in choice.rejected.items()})
+        if len(poses) == 0:
+            return result([], _collision_reason(choice.rejected))
+
+        # 5. features
+        with clock.stage("features"):
+            features = compute_features(scene.points, poses, spread, preshape)
+
+        # 6. score
+        with clock.stage("score"):
+            scores = np.clip(self.scorer.predict_proba(features), 0.0, 1.0)
+
+        # 7. rank
+        with clock.stage("rank"):
+            order = np.argsort(-scores, kind="stable")[:top_k]
+            grasps = [
+                _grasp(
+                    r + 1,
+                    scores[i],
+                    poses[i],
+                    spread[i],
+                    preshape[i],
+                    None if q is None else q[i],
+                    dict(zip(FEATURE_NAMES, features[i], strict=True)),
+                )
+                for r, i in enumerate(order)
+            ]
+        counts["grasps"] = len(grasps)
+        return result(grasps)
+
+    def _points(
+        self, scene: SceneInput, plane: np.ndarray | None, rng: np.random.Generator
+    ) -> tuple[np.ndarray, bool]:
+        """Stage 1: image points when a model and registered views exist, else cloud samples."""
+        p = self.settings.points
+        usable = [v for v in scene.views if v.image is not None and v.depth is not None]
+        if p.use_images and self.point_classifier is not None and usable:
+            pts, _ = image_points.image_points(usable, self.point_classifier, p)
+            keep = candidates.above_plane(pts, plane, p.table_clearance)
+            keep &= np.linalg.norm(pts, axis=1) <= p.max_reach
+            if keep.any():
+                return pts[keep], True
+            log.info("no image grasp point above the table within reach: sampling the cloud")
+        return candidates.cloud_points(scene.points, plane, p, rng), False
+
+
+def _grasp(
+    rank: int,
+    score: float,
+    pose: np.ndarray,
+    spread: float,
+    preshape: float,
+    joints: np.ndarray | None,
+    features: dict[str, float],
+) -> Grasp:
+    quat = Rotation.from_matrix(pose[:3, :3]).as_quat()
+    return Grasp(
+        rank=rank,
+        score=float(score),
+        palm_pose=Pose(position=np.asarray(pose[:3, 3], float), quaternion=np.asarray(quat)),
+        spread=float(spread),
+        preshape=float(preshape),
+        joints=None if joints is None else np.asarray(joints, float),
+        features={k: float(v) for k, v in features.items()},
+    )
+
+
+def _no_points_reason(points: np.ndarray, plane: np.ndarray | None, s: PlannerSettings) -> str:
+    above = candidates.above_plane(points, plane, s.points.table_clearance)
+    if not above.any():
+        return "nothing above the table: the cloud holds only the table plane"
+    nearest = float(np.linalg.norm(points[above], axis=1).min())
+    return (
+        f"no grasp point within the arm's reach: the nearest point above the table is "
+        f"{nearest:.2f} m from the shoulder (reach {s.points.max_reach:.2f} m)"
+    )
+
+
+def _out_of_reach_reason(points: np.ndarray) -> str:
+    nearest = float(np.linalg.norm(points, axis=1).min())
+    return (
+        f"no candidate has an arm IK solution within the joint limits: the object is out of "
+        f"reach (nearest grasp point {nearest:.2f} m from the shoulder)"
+    )
+
+
+def _collision_reason(rejected: dict[str, int]) -> str:
+    parts = ", ".join(f"{n} by {k.replace('_', ' ')}" for k, n in rejected.items() if n)
+    return f"every candidate collides or is blocked ({parts})"

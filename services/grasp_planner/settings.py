@@ -1,0 +1,159 @@
+"""The grasp planner's settings: typed parameter structs per pipeline stage, read once.
+
+Defaults, then a TOML file (`STAIR_PLANNER_CONFIG`, sections named after the structs' fields of
+`PlannerSettings`, e.g. `[orientations] per_point = 30`), then `STAIR_PLANNER_<FIELD>` variables
+for the top-level scalars. Stages receive their own struct; none of them reads configuration.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from stair_grasp.common.robot import params
+from stair_grasp.grasp_planner.errors import SettingsError
+
+ORIENTATION_MODES = ("uniform", "informed", "mixed")
+
+
+@dataclass(frozen=True)
+class SceneChecks:
+    """What a plausible cloud in `base` looks like (metres); outside it the input is refused."""
+
+    max_extent: float = 6.0  # bounding-box diagonal: more is millimetres or a far-off frame
+    min_extent: float = 0.01  # less is a cloud in kilometres, or one point repeated
+    max_median_height: float = 0.8  # above the shoulder: a camera-frame cloud (z = depth)
+    max_median_distance: float = 3.0  # from the shoulder: not the robot's scene
+
+
+@dataclass(frozen=True)
+class PointParams:
+    """Stage 1-2: grasp points, from the 2-D image classifier or sampled from the cloud."""
+
+    count: int = 50  # grasp points kept
+    use_images: bool = True  # False: always sample the cloud
+    image_stride: int = 6  # pixels between the image classifier's test patches
+    image_min_separation: int = 12  # pixels between two kept image points
+    image_min_probability: float = 0.3  # image points scored below this are not kept
+    voxel: float = 0.01  # cloud sampling: one point per voxel of this size
+    table_clearance: float = 0.01  # points this close to the table plane are the table
+    max_reach: float = 1.1  # from the shoulder: farther points cannot be grasped
+    min_height: float = -0.5  # below the shoulder: nothing to grasp there
+
+
+@dataclass(frozen=True)
+class OrientationParams:
+    """Stage 3: hand orientations per point; `mode` uniform (the paper), informed or mixed."""
+
+    per_point: int = 20
+    mode: str = "mixed"
+    uniform_fraction: float = 0.25  # in "mixed": this share is drawn uniformly over SO(3)
+    normal_radius: float = 0.02  # neighbourhood that gives a surface normal
+    object_radius: float = 0.06  # neighbourhood that gives the object's principal axes
+    standoff: tuple[float, float] = (0.01, 0.05)  # palm surface to grasp point, along the approach
+    jitter: float = 0.15  # rad of random tilt around informed proposals
+
+    def __post_init__(self) -> None:
+        if self.mode not in ORIENTATION_MODES:
+            raise SettingsError(f"orientation mode must be one of {ORIENTATION_MODES}")
+        if self.per_point < 1 or not 0.0 <= self.uniform_fraction <= 1.0:
+            raise SettingsError("per_point must be >= 1 and uniform_fraction in [0, 1]")
+
+
+@dataclass(frozen=True)
+class IKParams:
+    """Stage 4: arm inverse kinematics; solutions nearest `reference` are chosen."""
+
+    redundancy_samples: int = 7  # J3 angles tried per target
+    reference: tuple[float, ...] = tuple(params.WAM_READY)
+
+
+@dataclass(frozen=True)
+class FingerParams:
+    """Stage 5: finger configurations tried in order, the first collision-free one is kept."""
+
+    spreads: tuple[float, ...] = (0.0, math.pi / 3)
+    preshapes: tuple[float, ...] = (0.7, 1.1, 0.35)
+    tolerance: float = params.COLLISION_TOLERANCE
+    arm_clearance: float = 0.01  # arm links (not the hand) keep this far from the scene
+
+    def __post_init__(self) -> None:
+        lo, hi = params.SPREAD_RANGE
+        if not self.spreads or not all(lo <= s <= hi for s in self.spreads):
+            raise SettingsError(f"spreads must be in [{lo}, {hi}]")
+        plo, phi = params.PRESHAPE_RANGE
+        if not self.preshapes or not all(plo <= p <= phi for p in self.preshapes):
+            raise SettingsError(f"preshapes must be in [{plo}, {phi}]")
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Everything the planner is told."""
+
+    seed: int = 0
+    top_k: int = 10
+    max_candidates: int = 1000  # points x orientations are cut to this many before IK
+    grasp_model: str = ""  # path of the grasp classifier; "" = the packaged one
+    point_model: str = ""  # path of the 2-D grasp-point classifier; "" = the packaged one
+    scene_checks: SceneChecks = field(default_factory=SceneChecks)
+    points: PointParams = field(default_factory=PointParams)
+    orientations: OrientationParams = field(default_factory=OrientationParams)
+    ik: IKParams = field(default_factory=IKParams)
+    fingers: FingerParams = field(default_factory=FingerParams)
+
+    def __post_init__(self) -> None:
+        if self.top_k < 1 or self.max_candidates < 1:
+            raise SettingsError("top_k and max_candidates must be >= 1")
+
+    @classmethod
+    def load(cls, env: dict[str, str] | None = None) -> PlannerSettings:
+        """Defaults, then the TOML file named by STAIR_PLANNER_CONFIG, then STAIR_PLANNER_*."""
+        source = os.environ if env is None else env
+        settings = cls()
+        path = source.get("STAIR_PLANNER_CONFIG")
+        if path:
+            settings = settings.with_toml(Path(path))
+        values: dict[str, Any] = {}
+        for f in fields(cls):
+            raw = source.get(f"STAIR_PLANNER_{f.name.upper()}")
+            if raw is None:
+                continue
+            kind = type(getattr(settings, f.name))
+            if kind not in (int, float, str):
+                raise SettingsError(f"STAIR_PLANNER_{f.name.upper()}: set sections in the TOML")
+            try:
+                values[f.name] = kind(raw)
+            except ValueError as exc:
+                raise SettingsError(f"STAIR_PLANNER_{f.name.upper()}={raw!r}: {exc}") from None
+        return replace(settings, **values)
+
+    def with_toml(self, path: Path) -> PlannerSettings:
+        """These settings overridden by a TOML file's keys."""
+        try:
+            table = tomllib.loads(path.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise SettingsError(f"cannot read planner settings {path}: {exc}") from None
+        return _merge(self, table, str(path))
+
+
+def _merge(obj: Any, table: dict[str, Any], where: str) -> Any:
+    names = {f.name for f in fields(obj)}
+    values: dict[str, Any] = {}
+    for name, value in table.items():
+        if name not in names:
+            raise SettingsError(f"{where}: unknown setting {name!r}")
+        current = getattr(obj, name)
+        if isinstance(value, dict):
+            values[name] = _merge(current, value, f"{where}[{name}]")
+        elif isinstance(current, tuple):
+            values[name] = tuple(value)
+        else:
+            values[name] = type(current)(value)
+    try:
+        return replace(obj, **values)
+    except (TypeError, ValueError) as exc:
+        raise SettingsError(f"{where}: {exc}") from None
