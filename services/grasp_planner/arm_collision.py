@@ -1,0 +1,210 @@
+"""State validity of the WAM with the BarrettHand: arm and hand links against a scene and itself.
+
+The robot's collision geometry is the shared URDF's (`common.robot.model.arm_collision_model`,
+the hand locked at the grasp's spread and preshape, its self-collision pairs between links at
+least two joints apart). The scene is added to it as Pinocchio geometry objects, so one call of
+`pin.computeCollisions` does forward kinematics and every coal test in C++:
+
+- the cloud as a coal octree (voxels `OCTREE_RESOLUTION` wide), tested against every moving link;
+  the hand's boxes (palm and fingers) may be given a cloud of their own, e.g. the cloud without the
+  object being grasped (see `points_outside`);
+- the table as a coal half-space (the solid below the plane), tested against links from the
+  shoulder (J2) outward: the base and the J1 housing sit at or below the table top by design.
+
+Scene pairs are padded by `padding` (coal's security margin): motions are checked only at a
+resolution (`motion_resolution`), so the padding must cover how far a link moves between two
+checked states. Self-collision pairs get `self_padding`.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from stair_grasp.common.robot import model, params
+from stair_grasp.grasp_planner import hand_model
+
+#: Voxel size of the cloud's octree for the arm (metres): coarser than the hand's, the links are
+#: padded by more than a voxel anyway.
+OCTREE_RESOLUTION = 0.01
+#: Default clearance kept between the robot and the scene (metres).
+DEFAULT_PADDING = 0.015
+#: Cloud points this close above the table plane are the table's (metres).
+TABLE_BAND = 0.01
+#: Default clearance between the robot's own links (metres).
+DEFAULT_SELF_PADDING = 0.0
+#: About the farthest a collision shape reaches from the shoulder (upper arm, forearm, wrist,
+#: flange to palm, fingers), metres: a joint step dq moves no link point much more than
+#: REACH * |dq| (an estimate: the levers of the wrist joints are far shorter).
+REACH = 1.2
+_HAND_PREFIXES = ("bh_palm", "bh_f")
+_CLOUD, _HAND_CLOUD, _TABLE = "scene_cloud", "scene_hand_cloud", "scene_table"
+#: Links below this joint index are not tested against the table (base and J1 housing).
+_FIRST_TABLE_JOINT = 2
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A colliding pair, by geometry name (robot link shapes or scene_cloud/scene_table)."""
+
+    first: str
+    second: str
+
+    def __str__(self) -> str:
+        return f"{self.first} vs {self.second}"
+
+
+def points_outside(
+    points: np.ndarray, palm_pose: np.ndarray, lower: np.ndarray, upper: np.ndarray
+) -> np.ndarray:
+    """The points (N, 3) in `base` outside the box lower <= p <= upper (3,) of the palm frame."""
+    local = hand_model.points_in_palm_frame(points, palm_pose)
+    inside = np.all((local >= lower) & (local <= upper), axis=1)
+    return np.asarray(points)[~inside]
+
+
+def points_above_table(points: np.ndarray, table_plane: np.ndarray, band: float) -> np.ndarray:
+    """The points (N, 3) more than `band` above the table plane (a, b, c, d): the table's own
+    points (and what lies below it) are the half-space's job, exactly and far cheaper."""
+    plane = np.asarray(table_plane, dtype=float)
+    norm = float(np.linalg.norm(plane[:3]))
+    pts = np.asarray(points)
+    return pts[(pts @ plane[:3] + plane[3]) / norm > band]
+
+
+def _octree(points: np.ndarray | coal.OcTree | None) -> coal.OcTree | None:
+    if points is None or isinstance(points, coal.OcTree):
+        return points
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {pts.shape}")
+    return hand_model.make_octree(pts, OCTREE_RESOLUTION) if len(pts) else None
+
+
+def cloud_octree(points: np.ndarray) -> coal.OcTree | None:
+    """The octree the checker builds from points (N, 3) (None for no points), to share it."""
+    return _octree(points)
+
+
+def table_halfspace(table_plane: np.ndarray) -> coal.Halfspace:
+    """The solid below a table plane (a, b, c, d), normal up, n . p + d = 0 on the top."""
+    plane = np.asarray(table_plane, dtype=float)
+    if plane.shape != (4,) or not np.all(np.isfinite(plane)):
+        raise ValueError(f"table_plane must be 4 finite numbers, got {plane.shape}")
+    norm = float(np.linalg.norm(plane[:3]))
+    if norm < 1e-9:
+        raise ValueError("table_plane needs a non-zero normal")
+    return coal.Halfspace(plane[:3] / norm, -plane[3] / norm)
+
+
+class ArmCollisionChecker:
+    """Tests arm configurations q (7,) of the arm holding its hand at (spread, preshape).
+
+    points: the cloud (N, 3) in `base` (or its `cloud_octree`), or None. hand_points: the cloud
+    the hand's boxes are tested against (None: the same; no points: none). table_plane:
+    (a, b, c, d) or None.
+    Thread-safe (one check at a time); `checks` counts the configurations tested.
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray | coal.OcTree | None,
+        table_plane: np.ndarray | None,
+        spread: float,
+        preshape: float,
+        *,
+        hand_points: np.ndarray | coal.OcTree | None = None,
+        padding: float = DEFAULT_PADDING,
+        self_padding: float = DEFAULT_SELF_PADDING,
+    ) -> None:
+        if not (padding >= 0.0 and self_padding >= 0.0):
+            raise ValueError(f"paddings must be >= 0, got {padding}, {self_padding}")
+        self.spread, self.preshape, self.padding = float(spread), float(preshape), float(padding)
+        self._model = model.arm_model(self.spread, self.preshape)
+        geom = model.arm_collision_model(self.spread, self.preshape)
+        # (name, parent joint) per robot shape, copied: adding objects reallocates the vector.
+        robot = [(o.name, int(o.parentJoint)) for o in geom.geometryObjects]
+        n_self = len(geom.collisionPairs)
+        cloud = _octree(points)
+        hand_cloud = cloud if hand_points is None else _octree(hand_points)
+        scene = []
+        if cloud is not None:
+            scene.append((_CLOUD, cloud, lambda name, joint: not _is_hand(name)))
+        if hand_cloud is not None:
+            scene.append((_HAND_CLOUD, hand_cloud, lambda name, joint: _is_hand(name)))
+        if table_plane is not None:
+            table = table_halfspace(table_plane)
+            scene.append((_TABLE, table, lambda name, joint: joint >= _FIRST_TABLE_JOINT))
+        for name, shape, tested in scene:
+            index = geom.addGeometryObject(pin.GeometryObject(name, 0, pin.SE3.Identity(), shape))
+            for i, (link, joint) in enumerate(robot):
+                if joint > 0 and tested(link, joint):
+                    geom.addCollisionPair(pin.CollisionPair(i, index))
+        self._geom = geom
+        self._data = self._model.createData()
+        self._geom_data = pin.GeometryData(geom)
+        for k, request in enumerate(self._geom_data.collisionRequests):
+            request.security_margin = self_padding if k < n_self else self.padding
+        # coal's functors keep raw pointers to the shapes: keep them alive with the checker.
+        self._shapes = [s for _, s, _ in scene]
+        self._lock = threading.Lock()
+        self.checks = 0
+
+    def is_valid(self, q: np.ndarray) -> bool:
+        """Whether q (7,) is within the joint limits and collision-free (with the paddings)."""
+        q = np.asarray(q, dtype=float)
+        if not ((q >= params.WAM_LOWER).all() and (q <= params.WAM_UPPER).all()):
+            return False
+        return self.collision_free(q)
+
+    def collision_free(self, q: np.ndarray) -> bool:
+        """Whether q (7 floats, within the limits: not checked here) is collision-free."""
+        with self._lock:
+            self.checks += 1
+            return not pin.computeCollisions(
+                self._model, self._data, self._geom, self._geom_data, q, True
+            )
+
+    def contacts(self, q: np.ndarray) -> list[Contact]:
+        """Every colliding pair at q (7,), for reasons a person can read."""
+        q = np.asarray(q, dtype=float)
+        with self._lock:
+            pin.computeCollisions(self._model, self._data, self._geom, self._geom_data, q, False)
+            objects = self._geom.geometryObjects
+            return [
+                Contact(objects[p.first].name, objects[p.second].name)
+                for p, result in zip(
+                    self._geom.collisionPairs, self._geom_data.collisionResults, strict=True
+                )
+                if result.isCollision()
+            ]
+
+    def why_invalid(self, q: np.ndarray) -> str:
+        """A short reason q is invalid ('' if it is valid)."""
+        q = np.asarray(q, dtype=float)
+        out = np.flatnonzero((q < params.WAM_LOWER) | (q > params.WAM_UPPER))
+        if len(out):
+            return "outside the joint limits of " + ", ".join(f"J{j + 1}" for j in out)
+        found = self.contacts(q)
+        return "" if not found else "collides: " + "; ".join(str(c) for c in found[:3])
+
+    def motion_valid(self, q0: np.ndarray, q1: np.ndarray) -> bool:
+        """Whether the straight joint-space motion q0 -> q1 is valid at `motion_resolution`."""
+        a, b = np.asarray(q0, float), np.asarray(q1, float)
+        steps = max(1, int(np.ceil(np.linalg.norm(b - a) / self.motion_resolution)))
+        return all(self.is_valid(a + (b - a) * t) for t in np.linspace(0.0, 1.0, steps + 1)[1:])
+
+    @property
+    def motion_resolution(self) -> float:
+        """Largest joint step (rad, Euclidean) between checked states: a link point moves about
+        twice the padding at most between two of them, so every point between lies within the
+        padding of a checked one."""
+        return max(2.0 * self.padding, 1e-3) / REACH
+
+
+def _is_hand(name: str) -> bool:
+    return name.startswith(_HAND_PREFIXES)

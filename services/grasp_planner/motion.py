@@ -1,0 +1,461 @@
+"""Arm motions for ranked grasps: OMPL PRM or RRTConnect in the WAM's joint space, then straight
+Cartesian lines, every segment timed within the WAM's limits (the paper's Table 1, lines 15-20).
+
+For one grasp (`MotionPlanner.plan_grasp`), the hand held at the grasp's spread and preshape all
+along (the executive shapes the hand before the arm moves):
+
+1. the grasp's joints: its own `joints` when given (checked against its palm pose), else the IK
+   solution nearest the start;
+2. the approach line: palm poses from the stand-off (at least APPROACH_DISTANCE back along -z of
+   the palm, farther back if the arm is not clear there) to the grasp, IK per pose with J3 held
+   and each solution the nearest to its neighbour's (a jump larger than `max_joint_step` breaks
+   the line). The hand's own corridor is tested with the hand model's rule (`HandCollisionChecker`,
+   ~4 mm of penetration allowed); the arm (and the hand against the rest of the cloud) with the
+   padded arm checker, the corridor's points left out so the object does not block its own grasp;
+3. the lift: straight up (base +z) by `lift_height`, the grasped object's points left out
+   (everything within `lift_clearance_radius` of the grasp centre, horizontally, above it);
+4. the transit, start -> stand-off, planned by PRM (its roadmap kept per scene and hand shape
+   between queries) or RRTConnect against the whole cloud, then simplified;
+5. segments: "pre_grasp" (the transit), "approach", "lift", then, for placing the object back,
+   "place" (the lift reversed), "retreat" (the approach reversed) and "return" (the transit
+   reversed). Closing and opening the hand are the driver's hand commands, not segments.
+`plan` tries the grasps best first and records why each one it drops was dropped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+from scipy.spatial.transform import Rotation
+
+from stair_grasp.common.robot import model, params
+from stair_grasp.grasp_planner import hand_model, kinematics, timing
+from stair_grasp.grasp_planner.arm_collision import (
+    DEFAULT_PADDING,
+    TABLE_BAND,
+    ArmCollisionChecker,
+    cloud_octree,
+    points_above_table,
+    points_outside,
+)
+from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, TrajectorySegment
+
+log = logging.getLogger(__name__)
+ou.setLogLevel(ou.LOG_WARN)
+
+PLANNERS = ("prm", "rrtconnect")
+
+
+class MotionError(Exception):
+    """A motion request that cannot be served as asked (bad start, bad scene)."""
+
+
+class GraspRejectedError(MotionError):
+    """One grasp for which no motion was found; the message says why."""
+
+
+@dataclass(frozen=True)
+class MotionSettings:
+    """How motions are planned; distances in metres, angles in radians, times in seconds."""
+
+    padding: float = DEFAULT_PADDING
+    prm_neighbors: int = 8
+    max_standoff: float = 0.15
+    line_step: float = 0.01
+    max_joint_step: float = 0.2
+    lift_clearance_radius: float = 0.12
+    simplify_time: float = 0.1
+    roadmaps: int = 4
+    dt: float = timing.DEFAULT_DT
+    max_velocity: tuple[float, ...] = tuple(params.WAM_MAX_VELOCITY)
+    max_acceleration: tuple[float, ...] = tuple(params.WAM_MAX_ACCELERATION)
+
+
+@dataclass(frozen=True)
+class QueryTime:
+    """One OMPL query: which planner, how long it took, whether it found a path."""
+
+    planner: str
+    seconds: float
+    solved: bool
+    milestones: int = 0
+
+
+@dataclass
+class _Scene:
+    key: object
+    points: np.ndarray
+    table_plane: np.ndarray | None
+    octree: object
+    hand: hand_model.HandCollisionChecker
+    free: OrderedDict[tuple[float, float], _FreeSpace] = field(default_factory=OrderedDict)
+
+
+class _FreeSpace:
+    """The transit problem for one hand shape in one scene: checker, OMPL setup, PRM roadmap."""
+
+    def __init__(self, checker: ArmCollisionChecker, prm_neighbors: int) -> None:
+        self.checker = checker
+        self.space = ob.RealVectorStateSpace(params.N_JOINTS)
+        bounds = ob.RealVectorBounds(params.N_JOINTS)
+        for j in range(params.N_JOINTS):
+            bounds.setLow(j, float(params.WAM_LOWER[j]))
+            bounds.setHigh(j, float(params.WAM_UPPER[j]))
+        self.space.setBounds(bounds)
+        self.prm = self._setup()
+        self.prm_planner = og.PRM(self.prm.getSpaceInformation())
+        self.prm_planner.setMaxNearestNeighbors(prm_neighbors)
+        self.prm.setPlanner(self.prm_planner)
+        self.prm_used = False
+
+    def _setup(self) -> og.SimpleSetup:
+        ss = og.SimpleSetup(self.space)
+        # OMPL samples and interpolates within the bounds: only collisions are left to check.
+        check = self.checker.collision_free
+        ss.setStateValidityChecker(lambda s: check(np.fromiter(s[0:7], float, 7)))
+        si = ss.getSpaceInformation()
+        si.setStateValidityCheckingResolution(
+            self.checker.motion_resolution / self.space.getMaximumExtent()
+        )
+        return ss
+
+    def solve(
+        self, planner: str, start: np.ndarray, goal: np.ndarray, timeout: float, simplify: float
+    ) -> tuple[np.ndarray | None, QueryTime]:
+        if planner == "prm":
+            ss = self.prm
+            if self.prm_used:
+                self.prm_planner.clearQuery()
+            self.prm_used = True
+        else:
+            ss = self._setup()
+            ss.setPlanner(og.RRTConnect(ss.getSpaceInformation()))
+        a, b = self.space.allocState(), self.space.allocState()
+        a[0:7] = [float(v) for v in start]
+        b[0:7] = [float(v) for v in goal]
+        ss.setStartAndGoalStates(a, b)
+        t0 = time.perf_counter()
+        ss.solve(float(timeout))
+        solved = bool(ss.haveExactSolutionPath())
+        seconds = time.perf_counter() - t0
+        milestones = int(self.prm_planner.milestoneCount()) if planner == "prm" else 0
+        query = QueryTime(planner, seconds, solved, milestones)
+        if not solved:
+            return None, query
+        ss.simplifySolution(float(simplify))
+        path = np.array([s[0:7] for s in ss.getSolutionPath().getStates()], dtype=float)
+        path[0], path[-1] = start, goal
+        return path, query
+
+
+#: How far (rad) a start may lie outside the joint limits (encoder noise at a limit): clipped.
+START_LIMIT_SLACK = 0.01
+
+
+def checked_start(start: np.ndarray) -> np.ndarray:
+    """The start joints (7,), clipped into the limits; MotionError if they are far outside."""
+    q = np.asarray(start, dtype=float)
+    if q.shape != (params.N_JOINTS,) or not np.all(np.isfinite(q)):
+        raise MotionError(f"the start must be 7 finite joint angles, got shape {q.shape}")
+    lo, hi = params.WAM_LOWER - START_LIMIT_SLACK, params.WAM_UPPER + START_LIMIT_SLACK
+    out = np.flatnonzero((q < lo) | (q > hi))
+    if len(out):
+        joints = ", ".join(f"J{j + 1}={q[j]:.3f}" for j in out)
+        raise MotionError(f"the start is outside the joint limits: {joints}")
+    return np.clip(q, params.WAM_LOWER, params.WAM_UPPER)
+
+
+def palm_matrix(grasp: Grasp) -> np.ndarray:
+    """The grasp's palm pose as a 4x4 matrix in `base`."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(np.asarray(grasp.palm_pose.quaternion, float)).as_matrix()
+    T[:3, 3] = grasp.palm_pose.position
+    return T
+
+
+def _shifted(T: np.ndarray, offsets: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Poses (K, 4, 4): T translated by each offset along `axis` (3,) given in `base`."""
+    poses = np.repeat(T[None], len(offsets), axis=0)
+    poses[:, :3, 3] += offsets[:, None] * axis[None]
+    return poses
+
+
+class MotionPlanner:
+    """Plans arm motions for grasps in the current scene (see the module docstring)."""
+
+    def __init__(self, settings: MotionSettings | None = None) -> None:
+        self.settings = settings or MotionSettings()
+        self._scene: _Scene | None = None
+        self._lock = threading.RLock()
+        self.queries: list[QueryTime] = []
+
+    # ------------------------------------------------------------------------------- scene
+
+    def set_scene(self, points: np.ndarray, table_plane: np.ndarray | None, key: object) -> None:
+        """Use this scene (cloud (N, 3) in `base`, table plane or None) from now on.
+
+        Roadmaps are kept while `key` stays the same (the same scene) and dropped when it changes.
+        """
+        with self._lock:
+            if self._scene is not None and self._scene.key == key:
+                return
+            pts = np.asarray(points, dtype=float)
+            if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
+                raise MotionError(f"scene points must be finite, shape (N, 3), got {pts.shape}")
+            plane = None if table_plane is None else np.asarray(table_plane, float)
+            if plane is not None:
+                if plane.shape != (4,) or not np.all(np.isfinite(plane)) or not plane[:3].any():
+                    raise MotionError(f"table_plane must be (a, b, c, d), normal non-zero: {plane}")
+                pts = points_above_table(pts, plane, TABLE_BAND)
+            halfspaces = None if plane is None else np.array([[*plane[:3], -plane[3]]])
+            self._scene = _Scene(
+                key=key,
+                points=pts,
+                table_plane=plane,
+                octree=cloud_octree(pts),
+                hand=hand_model.HandCollisionChecker(pts, halfspaces),
+            )
+            log.info("motion scene %s: %d points above the table, roadmaps cleared", key, len(pts))
+
+    def _free(self, scene: _Scene, spread: float, preshape: float) -> _FreeSpace:
+        key = (round(spread, 4), round(preshape, 4))
+        if key in scene.free:
+            scene.free.move_to_end(key)
+            return scene.free[key]
+        checker = ArmCollisionChecker(
+            scene.octree, scene.table_plane, spread, preshape, padding=self.settings.padding
+        )
+        scene.free[key] = free = _FreeSpace(checker, self.settings.prm_neighbors)
+        while len(scene.free) > self.settings.roadmaps:
+            scene.free.popitem(last=False)
+        return free
+
+    # ------------------------------------------------------------------------------- lines
+
+    def _follow(self, poses: np.ndarray, q_from: np.ndarray) -> tuple[np.ndarray, int]:
+        """IK along palm poses (K, 4, 4) continuing from q_from: joints (k, 7) of the first k poses
+        reached continuously, and k."""
+        q, valid = kinematics.ik_palm(poses, redundancy=np.array([q_from[2]]))
+        path, prev = [], np.asarray(q_from, float)
+        for k in range(len(poses)):
+            cost = np.where(valid[k], np.linalg.norm(q[k] - prev, axis=1), np.inf)
+            best = int(np.argmin(cost))
+            if not np.isfinite(cost[best]) or np.max(np.abs(q[k, best] - prev)) > (
+                self.settings.max_joint_step
+            ):
+                break
+            prev = q[k, best]
+            path.append(prev)
+        return np.array(path).reshape(-1, params.N_JOINTS), len(path)
+
+    def _grasp_joints(self, grasp: Grasp, T: np.ndarray, start: np.ndarray) -> np.ndarray:
+        if grasp.joints is not None:
+            q = np.asarray(grasp.joints, float)
+            reached = model.fk_palm(model.arm_model(), q).homogeneous
+            if np.linalg.norm(reached[:3, 3] - T[:3, 3]) > 0.005 or not np.allclose(
+                reached[:3, :3], T[:3, :3], atol=0.01
+            ):
+                raise GraspRejectedError("its joints do not put the palm at its pose")
+            return q
+        q, found = kinematics.choose_solution(*kinematics.ik_palm(T), reference=start)
+        if not found[0]:
+            raise GraspRejectedError("no IK for the grasp pose")
+        return np.asarray(q[0])
+
+    # ------------------------------------------------------------------------------- one grasp
+
+    def plan_grasp(
+        self,
+        start: np.ndarray,
+        grasp: Grasp,
+        planner: str = "prm",
+        timeout: float = 1.0,
+        lift_height: float = 0.20,
+    ) -> list[TrajectorySegment]:
+        """The segments for one grasp from joints `start` (7,); raises GraspRejectedError."""
+        with self._lock:
+            if self._scene is None:
+                raise MotionError("no scene to plan in")
+            if planner not in PLANNERS:
+                raise MotionError(f"unknown planner {planner!r}, expected one of {PLANNERS}")
+            return self._plan_grasp(self._scene, start, grasp, planner, timeout, lift_height)
+
+    def _plan_grasp(
+        self,
+        scene: _Scene,
+        start: np.ndarray,
+        grasp: Grasp,
+        planner: str,
+        timeout: float,
+        lift_height: float,
+    ) -> list[TrajectorySegment]:
+        cfg = self.settings
+        spread, preshape = float(grasp.spread), float(grasp.preshape)
+        T = palm_matrix(grasp)
+        q_grasp = self._grasp_joints(grasp, T, start)
+        free = self._free(scene, spread, preshape)
+        if not free.checker.is_valid(start):
+            raise GraspRejectedError(
+                f"the start is in collision: {free.checker.why_invalid(start)}"
+            )
+
+        # The approach line, from the grasp backwards; the stand-off is its first clear pose.
+        n_min = int(np.ceil(params.APPROACH_DISTANCE / cfg.line_step))
+        offsets = np.arange(0, int(np.ceil(cfg.max_standoff / cfg.line_step)) + 1) * cfg.line_step
+        back, reached = self._follow(_shifted(T, -offsets, T[:3, 2]), q_grasp)
+        if reached <= n_min:
+            raise GraspRejectedError(
+                f"no IK for pre-grasp ({offsets[reached] * 100:.0f} cm back along the approach)"
+            )
+        clear = [k for k in range(n_min, reached) if free.checker.is_valid(back[k])]
+        if not clear:
+            k = min(n_min, reached - 1)
+            raise GraspRejectedError(f"pre-grasp in collision: {free.checker.why_invalid(back[k])}")
+        n_pre = clear[0]
+        standoff = float(offsets[n_pre])
+        steps = int(np.ceil(standoff / hand_model.SWEEP_STEP)) + 1
+        for offset in np.linspace(0.0, standoff, steps):
+            pose = _shifted(T, np.array([-offset]), T[:3, 2])[0]
+            if scene.hand.collides(pose, spread, preshape):
+                raise GraspRejectedError(
+                    f"the hand meets the scene {offset * 100:.1f} cm before the grasp"
+                )
+        approach = back[: n_pre + 1][::-1]
+        near = self._near_checker(scene, T, spread, preshape, standoff, lift=False)
+        self._check_line(near, approach, "approach")
+
+        # The lift, straight up.
+        lift_offsets = np.linspace(
+            0.0, lift_height, max(2, int(np.ceil(lift_height / cfg.line_step)) + 1)
+        )
+        lift, reached = self._follow(_shifted(T, lift_offsets, np.array([0.0, 0.0, 1.0])), q_grasp)
+        if reached < len(lift_offsets):
+            raise GraspRejectedError(
+                f"no IK for the lift beyond {lift_offsets[reached - 1] * 100:.0f} cm"
+            )
+        carry = self._near_checker(scene, T, spread, preshape, standoff, lift=True)
+        self._check_line(carry, lift, "lift")
+
+        # The transit.
+        path, query = free.solve(planner, start, approach[0], timeout, cfg.simplify_time)
+        self.queries.append(query)
+        log.info(
+            "%s query %.1f ms, solved %s, %d milestones",
+            planner,
+            query.seconds * 1e3,
+            query.solved,
+            query.milestones,
+        )
+        if path is None:
+            raise GraspRejectedError(f"{planner.upper()} found no path in {timeout:.1f} s")
+        timed = [
+            ("pre_grasp", path),
+            ("approach", approach),
+            ("lift", lift),
+            ("place", lift[::-1]),
+            ("retreat", approach[::-1]),
+            ("return", path[::-1]),
+        ]
+        vmax, amax = np.array(cfg.max_velocity), np.array(cfg.max_acceleration)
+        return [timing.timed_segment(name, w, vmax, amax, cfg.dt) for name, w in timed]
+
+    def _near_checker(
+        self,
+        scene: _Scene,
+        T: np.ndarray,
+        spread: float,
+        preshape: float,
+        standoff: float,
+        lift: bool,
+    ) -> ArmCollisionChecker:
+        """The checker near the object: the hand's corridor (its boxes from the stand-off to the
+        grasp and the region the closing fingers sweep) left out of the hand's cloud; for the lift
+        also the grasped object's column."""
+        cfg = self.settings
+        corners = _box_corners(spread, preshape)
+        margin = cfg.padding + 2 * hand_model.OCTREE_RESOLUTION
+        lower = corners.min(axis=0) - margin - np.array([0.0, 0.0, standoff])
+        upper = corners.max(axis=0) + margin
+        pts = points_outside(scene.points, T, lower, upper)
+        local = hand_model.points_in_palm_frame(pts, T)
+        pts = pts[~hand_model.points_in_grasp_region(local, spread, preshape)]
+        if lift:
+            centre = T[:3, 3] + T[:3, 2] * hand_model.fingertip_reach(preshape) / 2
+            horizontal = np.linalg.norm(pts[:, :2] - centre[:2], axis=1)
+            above = pts[:, 2] > centre[2] - cfg.lift_clearance_radius
+            pts = pts[~((horizontal < cfg.lift_clearance_radius) & above)]
+        return ArmCollisionChecker(
+            scene.octree,
+            scene.table_plane,
+            spread,
+            preshape,
+            hand_points=pts,
+            padding=cfg.padding,
+        )
+
+    @staticmethod
+    def _check_line(checker: ArmCollisionChecker, path: np.ndarray, name: str) -> None:
+        for a, b in itertools.pairwise(path):
+            if not checker.motion_valid(a, b):
+                raise GraspRejectedError(
+                    f"the {name} collides: {checker.why_invalid(b) or 'between waypoints'}"
+                )
+
+    # ------------------------------------------------------------------------------- fallback
+
+    def plan(self, request: MotionRequest) -> MotionPlan:
+        """Try the request's grasps best first; the first one planned wins (Table 1, 15-20)."""
+        t0 = time.perf_counter()
+        rejections: list[str] = []
+        try:
+            start = checked_start(request.start)
+        except MotionError as exc:
+            return MotionPlan(request_id=request.request_id, reason=str(exc))
+        for grasp in sorted(request.grasps, key=lambda g: g.rank):
+            try:
+                segments = self.plan_grasp(
+                    start, grasp, request.planner, request.timeout, request.lift_height
+                )
+            except GraspRejectedError as exc:
+                rejections.append(f"grasp {grasp.rank}: {exc}")
+                continue
+            except MotionError as exc:
+                return MotionPlan(
+                    request_id=request.request_id,
+                    rejections=rejections,
+                    reason=str(exc),
+                    planning_time=time.perf_counter() - t0,
+                )
+            return MotionPlan(
+                request_id=request.request_id,
+                grasp=grasp,
+                segments=segments,
+                rejections=rejections,
+                planning_time=time.perf_counter() - t0,
+            )
+        reason = "no grasps to plan" if not request.grasps else "no grasp could be planned"
+        return MotionPlan(
+            request_id=request.request_id,
+            rejections=rejections,
+            reason=reason,
+            planning_time=time.perf_counter() - t0,
+        )
+
+
+def _box_corners(spread: float, preshape: float) -> np.ndarray:
+    """The corners (56, 3) of the open hand's boxes in the palm frame."""
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    half, poses = hand_model.box_half_extents(), hand_model.box_poses(spread, preshape)
+    local = signs[None] * half[:, None, :]
+    return np.asarray(
+        (np.einsum("kij,kcj->kci", poses[:, :3, :3], local) + poses[:, None, :3, 3]).reshape(-1, 3)
+    )
