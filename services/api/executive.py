@@ -1,0 +1,385 @@
+"""The job executive: runs one grasp job at a time through the bus, stage by stage.
+
+perceive (a scene newer than the job) → plan (ranked grasps, then arm motions for them, tried in
+order by the planner) → move (preshape the hand, approach) → grasp (close until the fingers
+stall) → lift → verify (fingers still blocked, the object gone from the table) → place (the
+default: set it down, open, retreat along the approach) → done. Each stage is timed into the
+job; any failure ends it aborted with a reason, a cancel ends it canceled, the arm holding.
+Nothing is retried or sent twice.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from dataclasses import replace
+from typing import Any, TypeVar
+
+import numpy as np
+
+from stair_grasp.api import verify
+from stair_grasp.api.arm_link import ArmLink
+from stair_grasp.api.errors import JobAbortedError, JobCanceledError, JobStateError
+from stair_grasp.api.events import JobEvents
+from stair_grasp.api.presence import Presence
+from stair_grasp.api.settings import ExecutiveSettings
+from stair_grasp.api.store import JobRow, JobStore
+from stair_grasp.api.waiting import JobGuard, Latest
+from stair_grasp.common.bus import Bus, BusError
+from stair_grasp.schemas import (
+    Grasp,
+    GraspJob,
+    GraspList,
+    HandCommand,
+    Message,
+    MotionPlan,
+    MotionRequest,
+    PlanRequest,
+    Pose,
+    Scene,
+    TrajectorySegment,
+    keys,
+)
+
+log = logging.getLogger(__name__)
+R = TypeVar("R", bound=Message)
+
+NEEDS = ("perception", "grasp_planner", "arm_driver")
+
+
+def grasp_from_json(data: dict[str, Any]) -> Grasp:
+    """The Grasp message of a stored grasp JSON (conventions.md form)."""
+    pose = data["palm_pose"]
+    joints = data.get("joints")
+    return Grasp(
+        rank=data["rank"],
+        score=data["score"],
+        palm_pose=Pose(
+            position=np.array(pose["position"]), quaternion=np.array(pose["quaternion"])
+        ),
+        spread=data["spread"],
+        preshape=data["preshape"],
+        joints=None if joints is None else np.array(joints),
+        features=dict(data.get("features", {})),
+    )
+
+
+def reversed_segment(seg: TrajectorySegment, name: str) -> TrajectorySegment:
+    """The same path travelled backwards, with the same timing."""
+    times = np.asarray(seg.times)
+    return TrajectorySegment(
+        name=name, times=times[-1] - times[::-1], positions=np.asarray(seg.positions)[::-1].copy()
+    )
+
+
+class Executive:
+    """Queue of accepted jobs, run one at a time on a worker thread."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        store: JobStore,
+        events: JobEvents,
+        presence: Presence,
+        settings: ExecutiveSettings,
+    ) -> None:
+        self._bus = bus
+        self._store = store
+        self._events = events
+        self._presence = presence
+        self._settings = settings
+        self._arm = ArmLink(bus, settings)
+        self._scenes: Latest[Scene] = Latest()
+        bus.subscribe(keys.PERCEPTION_SCENE, Scene, self._scenes.put, queue_size=2)
+        self._job_pub = bus.publisher(keys.EXECUTIVE_JOB, GraspJob)
+        self._calls = ThreadPoolExecutor(max_workers=2, thread_name_prefix="planner-call")
+        self._queue: queue.Queue[str] = queue.Queue()
+        self._lock = threading.Lock()  # guards read-modify-write of job rows
+        self._guards: dict[str, JobGuard] = {}
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._run, name="executive", daemon=True)
+
+    # --- the HTTP side ---------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._worker.start()
+
+    def submit(self, job: JobRow) -> None:
+        """Queue an accepted job (it runs after those before it)."""
+        self._publish(job)
+        self._queue.put(job.id)
+
+    def cancel(self, job_id: str) -> JobRow:
+        """Cancel a job: at once if it has not started, else stop the arm and end it canceled."""
+        with self._lock:
+            job = self._store.get(job_id)
+            if job.finished:
+                raise JobStateError(f"job {job_id} already {job.status}")
+            if job.status == "accepted":
+                job = self._write(job, status="canceled", reason="canceled before it started")
+            elif job.status == "executing":
+                job = self._write(job, status="canceling")
+            guard = self._guards.get(job_id)
+        if guard is not None:
+            guard.cancel.set()
+        return job
+
+    def close(self) -> None:
+        self._stop.set()
+        for guard in list(self._guards.values()):
+            guard.cancel.set()
+        self._worker.join(timeout=5.0)
+        self._arm.close()
+        self._calls.shutdown(wait=False, cancel_futures=True)
+
+    # --- job bookkeeping -------------------------------------------------------------------
+
+    def _write(self, job: JobRow, **changes: Any) -> JobRow:
+        job = self._store.update(replace(job, **changes))
+        self._publish(job)
+        return job
+
+    def _change(self, job_id: str, **changes: Any) -> JobRow:
+        """Apply `changes` to the stored job; a cancel in progress keeps status canceling."""
+        with self._lock:
+            job = self._store.get(job_id)
+            if job.status == "canceling" and changes.get("status") == "executing":
+                changes.pop("status")
+            return self._write(job, **changes)
+
+    def _publish(self, job: JobRow) -> None:
+        self._events.publish(job)
+        try:
+            self._job_pub.put(
+                GraspJob(
+                    id=job.id,
+                    status=job.status,
+                    stage=job.stage,
+                    reason=job.reason,
+                    grasp=None if job.grasp is None else grasp_from_json(job.grasp),
+                    timings=job.timings,
+                    stamp=job.updated,
+                )
+            )
+        except Exception:  # the bus may be closing; the store and SSE already have it
+            log.exception("could not publish job %s on the bus", job.id)
+
+    @contextmanager
+    def _stage(self, guard: JobGuard, job_id: str, stage: str) -> Iterator[None]:
+        guard.stage = stage
+        self._change(job_id, status="executing", stage=stage)
+        t0 = time.monotonic()
+        try:
+            yield
+        finally:
+            timings = dict(self._store.get(job_id).timings)
+            timings[stage] = round(time.monotonic() - t0, 4)
+            self._change(job_id, timings=timings)
+
+    # --- the worker ------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                job_id = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            guard = JobGuard(self._presence, NEEDS)
+            with self._lock:
+                job = self._store.get(job_id)
+                if job.status != "accepted":
+                    continue  # canceled while queued
+                self._guards[job_id] = guard
+                self._write(job, status="executing")
+            self._run_job(job, guard)
+
+    def _run_job(self, job: JobRow, guard: JobGuard) -> None:
+        log.info("job %s started: %s", job.id, job.request)
+        try:
+            self._execute(job, guard)
+            self._change(job.id, status="succeeded", stage="done", reason="")
+            log.info("job %s succeeded", job.id)
+        except JobCanceledError:
+            self._change(job.id, status="canceled", reason="canceled by request; the arm holds")
+            log.info("job %s canceled", job.id)
+        except JobAbortedError as exc:
+            self._change(job.id, status="aborted", reason=str(exc))
+            log.warning("job %s aborted at %s: %s", job.id, guard.stage, exc)
+        except Exception as exc:  # a bug must not leave the job executing forever
+            log.exception("job %s failed", job.id)
+            self._arm.stop("executive error")
+            self._change(job.id, status="aborted", reason=f"internal error in the executive: {exc}")
+        finally:
+            self._bus.health.count(f"jobs_{self._store.get(job.id).status}")
+            self._arm.heartbeat(False)
+            with self._lock:
+                self._guards.pop(job.id, None)
+
+    def _call(
+        self, guard: JobGuard, topic: str, msg: Message, reply: type[R], timeout: float, what: str
+    ) -> R:
+        """A planner request in a helper thread, so cancel and presence are watched meanwhile."""
+        future = self._calls.submit(self._bus.request, topic, msg, reply, timeout)
+
+        def done() -> R | None:
+            if not future.done():
+                return None
+            try:
+                return future.result()
+            except BusError as exc:
+                raise JobAbortedError(f"{what} failed: {exc}") from None
+
+        return guard.wait(done, timeout + 1.0, f"{what}: no answer within {timeout:.0f} s")
+
+    def _execute(self, job: JobRow, guard: JobGuard) -> None:
+        s = self._settings
+        request, started = job.request, time.monotonic()
+        guard.check()  # every service it needs is on the bus, or abort at once
+
+        # 1. perceive: a scene perception publishes after the job was accepted
+        with self._stage(guard, job.id, "perceive"):
+            scene = guard.wait(
+                lambda: self._scenes.newer_than(started),
+                s.scene_timeout,
+                f"perception published no scene within {s.scene_timeout:.0f} s",
+            )
+
+        # 2. plan: ranked grasps, then the planner tries them in order for an arm motion
+        with self._stage(guard, job.id, "plan"):
+            grasps = self._call(
+                guard,
+                keys.PLANNER_PLAN,
+                PlanRequest(request_id=job.id, top_k=s.top_k, scene=scene),
+                GraspList,
+                s.plan_timeout,
+                "grasp planning",
+            )
+            if not grasps.grasps:
+                raise JobAbortedError(f"the planner found no grasp: {grasps.reason or 'none'}")
+            start = self._arm.current(guard)
+            if start.mode != "hold":
+                raise JobAbortedError(_arm_not_ready(start.mode, start.faults))
+            motion = self._call(
+                guard,
+                keys.PLANNER_MOTION,
+                MotionRequest(
+                    request_id=job.id,
+                    grasps=grasps.grasps,
+                    start=start.positions,
+                    planner=request["planner"],
+                    timeout=s.motion_planning_time,
+                    lift_height=s.lift_height,
+                ),
+                MotionPlan,
+                s.motion_timeout,
+                "motion planning",
+            )
+            self._change(job.id, rejections=list(motion.rejections))
+            if motion.grasp is None:
+                raise JobAbortedError(
+                    f"no reachable grasp among {len(grasps.grasps)}: {motion.reason or 'none'}"
+                )
+            self._change(job.id, grasp=motion.grasp.to_json())
+            names = [seg.name for seg in motion.segments]
+            if "lift" not in names:
+                raise JobAbortedError(f"the motion plan has no lift segment (segments: {names})")
+        cut = names.index("lift")
+        approach, lift = motion.segments[:cut], motion.segments[cut:]
+        grasp = motion.grasp
+        self._arm.heartbeat(True)
+
+        # 3. move: preshape the hand, then bring the palm to the grasp pose
+        with self._stage(guard, job.id, "move"):
+            fingers = np.full(3, grasp.preshape)
+            self._hand(guard, job.id, "preshape", spread=grasp.spread, fingers=fingers)
+            for seg in approach:
+                self._arm.move(guard, f"{job.id}-{seg.name}", seg.times, seg.positions, seg.name)
+
+        # 4. grasp: close until the fingers stall on the object
+        with self._stage(guard, job.id, "grasp"):
+            self._hand(guard, job.id, "close")
+            hand = self._arm.current(guard).hand
+            if not verify.holds_object(hand, s.empty_hand_margin):
+                raise JobAbortedError(_empty_hand(hand))
+
+        # 5. lift
+        with self._stage(guard, job.id, "lift"):
+            lifted = time.monotonic()
+            for seg in lift:
+                self._arm.move(guard, f"{job.id}-{seg.name}", seg.times, seg.positions, seg.name)
+
+        # 6. verify: still held, and gone from where it stood
+        with self._stage(guard, job.id, "verify"):
+            self._verify(guard, grasp, scene, lifted)
+
+        # 7. place (the default) or hold
+        if request["after"] == "place":
+            with self._stage(guard, job.id, "place"):
+                for seg in reversed(lift):
+                    back = reversed_segment(seg, f"un{seg.name}")
+                    self._arm.move(
+                        guard,
+                        f"{job.id}-{back.name}",
+                        back.times,
+                        back.positions,
+                        f"set-down ({back.name})",
+                    )
+                self._hand(guard, job.id, "open")
+                for seg in reversed(approach):
+                    back = reversed_segment(seg, f"retreat-{seg.name}")
+                    self._arm.move(
+                        guard,
+                        f"{job.id}-{back.name}",
+                        back.times,
+                        back.positions,
+                        f"retreat ({seg.name} reversed)",
+                    )
+
+    def _hand(self, guard: JobGuard, job_id: str, what: str, **kwargs: Any) -> None:
+        action = "move" if what == "preshape" else what
+        command = HandCommand(id=f"{job_id}-hand-{what}", action=action, **kwargs)
+        self._arm.hand(guard, command, f"hand {what}")
+
+    def _verify(self, guard: JobGuard, grasp: Grasp, before: Scene, lifted: float) -> None:
+        s = self._settings
+        hand = self._arm.current(guard).hand
+        if not verify.holds_object(hand, s.empty_hand_margin):
+            raise JobAbortedError("the object slipped out during the lift: " + _empty_hand(hand))
+        after = guard.wait(
+            lambda: self._scenes.newer_than(lifted),
+            s.scene_timeout,
+            f"perception published no scene within {s.scene_timeout:.0f} s after the lift",
+        )
+        center = verify.grasp_point(grasp)
+        top = 0.5 * s.lift_height
+        try:
+            n0 = verify.table_points_near(before, center, s.verify_radius, top)
+            n1 = verify.table_points_near(after, center, s.verify_radius, top)
+        except ValueError as exc:
+            raise JobAbortedError(f"cannot verify the lift: {exc}") from None
+        if n0 < s.verify_min_points:
+            raise JobAbortedError(
+                f"cannot verify the lift: only {n0} cloud points near the grasp before lifting"
+            )
+        if n1 > s.verify_keep_fraction * n0:
+            raise JobAbortedError(
+                f"the object still stands on the table after the lift ({n1} of {n0} points "
+                "remain): the hand may hold only part of it or something else"
+            )
+
+
+def _arm_not_ready(mode: str, faults: list[str]) -> str:
+    detail = f" (faults: {', '.join(faults)})" if faults else ""
+    if mode == "idle":
+        return f"the arm is idle{detail}: activate it (Shift-Activate on the pendant) and retry"
+    return f"the arm is {mode}{detail}, not holding: it cannot start a grasp"
+
+
+def _empty_hand(hand: np.ndarray) -> str:
+    angles = ", ".join(f"{np.degrees(a):.0f}°" for a in hand[:3])
+    return f"the fingers closed on nothing (F1, F2, F3 at {angles}); the arm holds"

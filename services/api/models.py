@@ -1,0 +1,93 @@
+"""Request and response bodies of the HTTP API (storage rows live in store.py)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from stair_grasp.api.store import JobRow
+
+Status = Literal["accepted", "executing", "canceling", "succeeded", "canceled", "aborted"]
+Stage = Literal["perceive", "plan", "move", "grasp", "lift", "verify", "place", "done"]
+
+
+class GraspRequest(BaseModel):
+    """The optional body of POST /grasp."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    after: Literal["place", "hold"] = Field(
+        "place",
+        description="after a verified lift: set the object back down and retreat, or hold it",
+    )
+    planner: Literal["prm", "rrtconnect"] = Field("prm", description="the OMPL motion planner")
+    scene: Literal["latest"] = Field(
+        "latest", description="plan on the first scene perception publishes after the request"
+    )
+
+
+class PoseOut(BaseModel):
+    position: list[float] = Field(min_length=3, max_length=3)
+    quaternion: list[float] = Field(min_length=4, max_length=4, description="[x, y, z, w]")
+
+
+class GraspOut(BaseModel):
+    """A grasp as conventions.md's JSON, in the job's `frame_id`."""
+
+    rank: int
+    score: float
+    palm_pose: PoseOut
+    spread: float
+    preshape: float
+    joints: list[float] | None
+    features: dict[str, float]
+
+
+class JobOut(BaseModel):
+    """A grasp job: its status (ROS 2 action states), stage, chosen grasp, timings, reason."""
+
+    id: str
+    status: Status
+    stage: Stage | None = Field(description="the current (or last) stage; null before it starts")
+    reason: str = Field(description="why it ended badly, in words a person can act on")
+    request: GraspRequest
+    frame_id: Literal["base"] = "base"
+    grasp: GraspOut | None
+    timings: dict[str, float] = Field(description="seconds spent in each stage")
+    rejections: list[str] = Field(description="grasps the motion planner dropped, and why")
+    created: float = Field(description="Unix time")
+    updated: float = Field(description="Unix time")
+
+    @classmethod
+    def of(cls, job: JobRow) -> JobOut:
+        return cls(
+            id=job.id,
+            status=job.status,  # type: ignore[arg-type]
+            stage=job.stage or None,  # type: ignore[arg-type]
+            reason=job.reason,
+            request=GraspRequest(**job.request),
+            grasp=GraspOut(**job.grasp) if job.grasp is not None else None,
+            timings=job.timings,
+            rejections=job.rejections,
+            created=job.created,
+            updated=job.updated,
+        )
+
+
+class JobList(BaseModel):
+    jobs: list[JobOut]
+
+
+class ErrorOut(BaseModel):
+    detail: Any
+
+
+class Readiness(BaseModel):
+    ready: bool
+    alive: list[str] = Field(description="services whose liveliness tokens are on the bus")
+    missing: list[str] = Field(description="required services not on the bus")
+
+
+class Liveness(BaseModel):
+    status: Literal["ok"] = "ok"

@@ -1,0 +1,128 @@
+"""The grasp job resource: POST /grasp, GET /grasp, GET /grasp/{id}, cancel, SSE events."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator
+from typing import Annotated
+
+from fastapi import APIRouter, Body, Depends, Header, HTTPException, Path, Query, Response, status
+from fastapi.sse import EventSourceResponse, ServerSentEvent
+
+from stair_grasp.api.deps import Authorized, Parts
+from stair_grasp.api.errors import IdempotencyConflictError, JobNotFoundError, JobStateError
+from stair_grasp.api.models import ErrorOut, GraspRequest, JobList, JobOut, Status
+from stair_grasp.api.store import JobRow
+
+router = APIRouter(tags=["grasp"])
+
+JobId = Annotated[str, Path(description="the job id", max_length=64)]
+NOT_FOUND = {404: {"model": ErrorOut, "description": "no such job"}}
+UNAUTHORIZED = {401: {"model": ErrorOut, "description": "missing or wrong bearer token"}}
+KEEPALIVE = 15.0
+
+
+def existing_job(parts: Parts, job_id: JobId) -> JobRow:
+    """The job named in the path, or 404 (before any response, streams included)."""
+    try:
+        return parts.store.get(job_id)
+    except JobNotFoundError as exc:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from None
+
+
+Job = Annotated[JobRow, Depends(existing_job)]
+
+
+@router.post(
+    "/grasp",
+    status_code=status.HTTP_202_ACCEPTED,
+    dependencies=[Authorized],
+    responses={
+        **UNAUTHORIZED,
+        409: {"model": ErrorOut, "description": "Idempotency-Key reused with another body"},
+        202: {
+            "headers": {"Location": {"description": "/grasp/<id>", "schema": {"type": "string"}}}
+        },
+    },
+)
+def create_grasp(
+    parts: Parts,
+    response: Response,
+    body: Annotated[GraspRequest | None, Body()] = None,
+    idempotency_key: Annotated[
+        str | None,
+        Header(max_length=200, description="a retried request with this key returns the first job"),
+    ] = None,
+) -> JobOut:
+    """Start a grasp job. The job runs after those before it; follow it at its Location."""
+    request = (body or GraspRequest()).model_dump()
+    try:
+        job, new = parts.store.create(request, idempotency_key or None)
+    except IdempotencyConflictError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    if new:
+        parts.runner.submit(job)
+    response.headers["Location"] = f"/grasp/{job.id}"
+    return JobOut.of(job)
+
+
+@router.get("/grasp")
+def list_grasps(
+    parts: Parts,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    status_: Annotated[Status | None, Query(alias="status")] = None,
+) -> JobList:
+    """The newest jobs first."""
+    return JobList(jobs=[JobOut.of(j) for j in parts.store.list(limit, status_)])
+
+
+@router.get("/grasp/{job_id}", responses=NOT_FOUND)
+def get_grasp(job: Job) -> JobOut:
+    """One job: status, stage, chosen grasp, per-stage timings and, if it ended badly, why."""
+    return JobOut.of(job)
+
+
+@router.post(
+    "/grasp/{job_id}/cancel",
+    dependencies=[Authorized],
+    responses={
+        **NOT_FOUND,
+        **UNAUTHORIZED,
+        409: {"model": ErrorOut, "description": "the job has already finished"},
+    },
+)
+def cancel_grasp(parts: Parts, job: Job) -> JobOut:
+    """Cancel a job: a queued one at once; a running one stops the arm (status canceling)."""
+    try:
+        return JobOut.of(parts.runner.cancel(job.id))
+    except JobStateError as exc:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(exc)) from None
+    except JobNotFoundError as exc:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from None
+
+
+def _event(job: JobRow) -> ServerSentEvent:
+    return ServerSentEvent(
+        data=JobOut.of(job).model_dump(mode="json"), event="job", id=f"{job.updated:.6f}"
+    )
+
+
+@router.get("/grasp/{job_id}/events", response_class=EventSourceResponse, responses=NOT_FOUND)
+async def grasp_events(parts: Parts, job: Job) -> AsyncIterator[ServerSentEvent]:
+    """The job as an `event: job` on every change, until it ends (then the stream closes)."""
+    job_id = job.id
+    queue = parts.events.listen(job_id)
+    try:
+        job = await asyncio.to_thread(parts.store.get, job_id)  # no change missed since
+        yield _event(job)
+        while not job.finished:
+            try:
+                changed = await asyncio.wait_for(queue.get(), KEEPALIVE)
+            except TimeoutError:
+                yield ServerSentEvent(comment="keep-alive")
+                continue
+            if changed.updated >= job.updated:
+                job = changed
+                yield _event(job)
+    finally:
+        parts.events.unlisten(job_id, queue)

@@ -1,0 +1,111 @@
+"""The API service's settings: one typed object, read once at start-up (environment STAIR_API_*).
+
+Defaults: HTTP on 127.0.0.1:8765; the database, token and logs in the data directory
+(`platformdirs.user_data_dir("stair-grasp")`, or STAIR_DATA_DIR, which the launcher sets).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import platformdirs
+
+from stair_grasp.api.errors import SettingsError
+
+DEFAULT_HTTP_PORT = 8765
+APP_NAME = "stair-grasp"
+
+
+def default_data_dir() -> Path:
+    """The user's data directory for stair-grasp (STAIR_DATA_DIR overrides it)."""
+    return Path(os.environ.get("STAIR_DATA_DIR") or platformdirs.user_data_dir(APP_NAME))
+
+
+@dataclass(frozen=True)
+class ExecutiveSettings:
+    """How long the executive waits for each exchange, and how it judges a lift. Seconds, metres."""
+
+    scene_timeout: float = 10.0  # for a scene newer than the job's start
+    plan_timeout: float = 30.0  # PlanRequest -> GraspList
+    motion_timeout: float = 30.0  # MotionRequest -> MotionPlan
+    motion_planning_time: float = 1.0  # given to the planner per grasp
+    command_timeout: float = 3.0  # a JointTrajectory/HandCommand request's reply
+    command_margin: float = 5.0  # beyond a trajectory's duration before it counts as stuck
+    hand_timeout: float = 10.0  # for a hand command to finish
+    state_max_age: float = 0.5  # an ArmState older than this is not the arm's state
+    heartbeat_rate: float = 20.0  # Hz while the arm moves
+    top_k: int = 10  # grasps asked of the planner
+    lift_height: float = 0.20
+    empty_hand_margin: float = 0.15  # rad below full closure that counts as a blocked finger
+    verify_radius: float = 0.06  # around the grasp point, in the table plane
+    verify_min_points: int = 20  # object points needed to judge the cloud
+    verify_keep_fraction: float = 0.3  # at most this share of the object may remain on the table
+
+
+@dataclass(frozen=True)
+class ApiSettings:
+    """Everything the API service is told."""
+
+    host: str = "127.0.0.1"
+    port: int = DEFAULT_HTTP_PORT
+    data_dir: Path = field(default_factory=default_data_dir)
+    db_path: Path | None = None  # default: <data_dir>/jobs.sqlite3
+    token: str = ""  # a configured token is used as is and never written to disk
+    token_path: Path | None = None  # default: <data_dir>/token
+    required_services: tuple[str, ...] = ("perception", "grasp_planner", "arm_driver")
+    executive: ExecutiveSettings = field(default_factory=ExecutiveSettings)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.port < 65536:
+            raise SettingsError(f"port {self.port} outside 1..65535")
+        if self.token and len(self.token) < 16:
+            raise SettingsError("a configured token must have at least 16 characters")
+
+    @property
+    def database(self) -> Path:
+        return self.db_path or self.data_dir / "jobs.sqlite3"
+
+    @property
+    def token_file(self) -> Path:
+        return self.token_path or self.data_dir / "token"
+
+    @classmethod
+    def from_env(cls, env: Mapping[str, str] | None = None) -> ApiSettings:
+        """Settings from STAIR_API_<FIELD> (and STAIR_EXEC_<FIELD> for the executive)."""
+        source = os.environ if env is None else env
+        values = _read(cls, "STAIR_API_", source, skip=frozenset({"executive"}))
+        if "STAIR_DATA_DIR" in source and "data_dir" not in values:
+            values["data_dir"] = Path(source["STAIR_DATA_DIR"])
+        values["executive"] = ExecutiveSettings(**_read(ExecutiveSettings, "STAIR_EXEC_", source))
+        return cls(**values)
+
+
+def _read(
+    cls: type, prefix: str, source: Mapping[str, str], skip: frozenset[str] = frozenset()
+) -> dict[str, Any]:
+    """Typed values of `cls`'s fields from `prefix + FIELD` variables that are set."""
+    values: dict[str, Any] = {}
+    for f in fields(cls):
+        name = prefix + f.name.upper()
+        raw = source.get(name)
+        if raw is None or f.name in skip:
+            continue
+        kind = str(f.type)
+        try:
+            if "Path" in kind:
+                values[f.name] = Path(raw)
+            elif kind.startswith("tuple"):
+                values[f.name] = tuple(s.strip() for s in raw.split(",") if s.strip())
+            elif kind == "int":
+                values[f.name] = int(raw)
+            elif kind == "float":
+                values[f.name] = float(raw)
+            else:
+                values[f.name] = raw
+        except ValueError as exc:
+            raise SettingsError(f"{name}={raw!r}: {exc}") from None
+    return values

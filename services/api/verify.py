@@ -1,0 +1,49 @@
+"""How the executive judges a grasp and a lift: finger positions and the cloud on the table."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from stair_grasp.common.robot import params
+from stair_grasp.schemas import Grasp, Scene
+
+#: How far past the palm surface, along the approach, the object is taken to be.
+GRASP_DEPTH = 0.05
+
+
+def blocked_fingers(hand: np.ndarray, margin: float) -> int:
+    """How many of F1, F2, F3 stopped more than `margin` rad short of full closure.
+
+    `hand` is ArmState.hand: [F1, F2, F3 proximal, spread]. A finger that closes on nothing
+    runs to the end of its range; one that stalls earlier is blocked by something.
+    """
+    closed = params.PROXIMAL_RANGE[1] - margin
+    return int(np.count_nonzero(np.asarray(hand[:3]) < closed))
+
+
+def holds_object(hand: np.ndarray, margin: float) -> bool:
+    """Whether the fingers show an object between them (at least two blocked fingers)."""
+    return blocked_fingers(hand, margin) >= 2
+
+
+def grasp_point(grasp: Grasp) -> np.ndarray:
+    """Where the object is: GRASP_DEPTH beyond the palm along its +z (the approach)."""
+    pose = grasp.palm_pose
+    approach = Rotation.from_quat(np.asarray(pose.quaternion)).apply([0.0, 0.0, 1.0])
+    return np.asarray(pose.position, dtype=float) + GRASP_DEPTH * approach
+
+
+def table_points_near(scene: Scene, center: np.ndarray, radius: float, top: float) -> int:
+    """Cloud points within `radius` of `center` along the table and 1 cm..`top` above it.
+
+    Raises ValueError when the scene has no table plane.
+    """
+    if scene.table_plane is None:
+        raise ValueError("perception gave no table plane")
+    normal, offset = np.asarray(scene.table_plane[:3]), float(scene.table_plane[3])
+    pts = np.asarray(scene.points, dtype=float)
+    height = pts @ normal + offset
+    along = (pts - center) - np.outer((pts - center) @ normal, normal)
+    near = np.linalg.norm(along, axis=1) < radius
+    return int(np.count_nonzero(near & (height > 0.01) & (height < top)))
