@@ -2,15 +2,19 @@
 
 Threads: one steps the World at the real-time factor; the socketcand server's thread serves the
 virtual pucks (the arm driver connects to it with python-can, as to a real robot's socketcand);
-the bus answers `sim/ground_truth` and `sim/reset` (tests and evaluation only) and publishes
-health at 1 Hz. Run: `python -m stair_grasp.simulator.service [--scene clutter --seed 3]`.
+another renders the ToF camera and the stereo pair and publishes them (sensor_feed.py); the bus
+answers `sim/ground_truth` and `sim/reset` (tests and evaluation only) and publishes health at
+1 Hz. Run: `python -m stair_grasp.simulator.service [--scene clutter --seed 3]`.
 """
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is first imported
+
 import argparse
 import logging
-import os
 import signal
 import threading
 import time
@@ -35,7 +39,10 @@ from stair_grasp.simulator.errors import SimulatorError
 from stair_grasp.simulator.objects import ALL_CLASSES
 from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
 from stair_grasp.simulator.scenes import Scene
+from stair_grasp.simulator.sensor_feed import SensorFeed
+from stair_grasp.simulator.sensors import StereoSettings, ToFSettings
 from stair_grasp.simulator.socketcand_server import SocketcandServer
+from stair_grasp.simulator.textures import apply_textures
 from stair_grasp.simulator.world import World, WorldSettings
 
 log = logging.getLogger(__name__)
@@ -57,10 +64,12 @@ class SimSettings:
     scene_file: str = ""
     classes: tuple[str, ...] = ()
     realtime_factor: float = 1.0
+    tof_hz: float = ToFSettings.rate_hz  # 0 turns a camera off
+    stereo_hz: float = StereoSettings.rate_hz
 
     @classmethod
     def from_env(cls) -> SimSettings:
-        """Read STAIR_SIM_{CAN_PORT, SCENE, SEED, SCENE_FILE, RTF} (real-time factor)."""
+        """Read STAIR_SIM_{CAN_PORT, SCENE, SEED, SCENE_FILE, RTF, TOF_HZ, STEREO_HZ}."""
         env = os.environ
         return cls(
             can_port=int(env.get("STAIR_SIM_CAN_PORT", DEFAULT_CAN_PORT)),
@@ -68,6 +77,8 @@ class SimSettings:
             seed=int(env.get("STAIR_SIM_SEED", 0)),
             scene_file=env.get("STAIR_SIM_SCENE_FILE", ""),
             realtime_factor=float(env.get("STAIR_SIM_RTF", 1.0)),
+            tof_hz=float(env.get("STAIR_SIM_TOF_HZ", cls.tof_hz)),
+            stereo_hz=float(env.get("STAIR_SIM_STEREO_HZ", cls.stereo_hz)),
         )
 
 
@@ -114,7 +125,8 @@ class SimulatorService:
     def __init__(self, settings: SimSettings, bus_config: BusConfig | None = None) -> None:
         self.settings = settings
         scene = make_scene(settings.scene, settings.seed, settings.scene_file, settings.classes)
-        self.world = World(scene, WorldSettings(realtime_factor=settings.realtime_factor))
+        world_settings = WorldSettings(realtime_factor=settings.realtime_factor)
+        self.world = World(scene, world_settings, prepare=apply_textures)
         self.pucks = VirtualPucks(self.world, self.world, PuckSettings())
         self.can = SocketcandServer(self.pucks, settings.can_host, settings.can_port)
         self._stop = threading.Event()
@@ -123,6 +135,7 @@ class SimulatorService:
         )
         self._bus_config = bus_config
         self.bus: Bus | None = None
+        self.sensors: SensorFeed | None = None
 
     def start(self) -> SimulatorService:
         self.can.start()
@@ -130,6 +143,8 @@ class SimulatorService:
         bus = self.bus = Bus(SERVICE, self._bus_config)
         bus.serve(keys.SIM_GROUND_TRUTH, GroundTruthRequest, lambda _req: ground_truth(self.world))
         bus.serve(keys.SIM_RESET, SimReset, self.reset)
+        s = self.settings
+        self.sensors = SensorFeed(self.world, bus, s.tof_hz, s.stereo_hz).start()
         bus.health.state = "ok"
         bus.publish_health()
         log.info(
@@ -153,6 +168,8 @@ class SimulatorService:
         return SimStatus(ok=True, objects=[p.obj.name for p in scene.objects])
 
     def stop(self) -> None:
+        if self.sensors is not None:
+            self.sensors.stop()
         self._stop.set()
         self._physics.join(timeout=2.0)
         self.can.stop()
@@ -172,6 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scene-file", default=env.scene_file)
     parser.add_argument("--can-port", type=int, default=env.can_port)
     parser.add_argument("--realtime-factor", type=float, default=env.realtime_factor)
+    parser.add_argument("--tof-hz", type=float, default=env.tof_hz)
+    parser.add_argument("--stereo-hz", type=float, default=env.stereo_hz)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     settings = SimSettings(
@@ -181,6 +200,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         seed=args.seed,
         scene_file=args.scene_file,
         realtime_factor=args.realtime_factor,
+        tof_hz=args.tof_hz,
+        stereo_hz=args.stereo_hz,
     )
     try:
         service = SimulatorService(settings).start()

@@ -6,12 +6,13 @@ import os
 import socket
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
 
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.schemas import keys
+from stair_grasp.schemas import DepthImage, StereoImages, keys
 from stair_grasp.schemas.simulator import GroundTruthRequest, ObjectPoses, SimReset, SimStatus
 from stair_grasp.simulator import physics, scenes, service
 from stair_grasp.simulator.errors import SimulatorError
@@ -42,6 +43,10 @@ def test_ground_truth_and_reset_without_the_bus() -> None:
     assert len(service.ground_truth(svc.world).objects) == len(status.objects)  # unchanged
 
 
+def _count(frames: dict[str, int], name: str, msg: DepthImage | StereoImages) -> None:
+    frames[name] += 1
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -65,13 +70,21 @@ def test_the_simulator_process_serves_the_bus_and_can(router: BusConfig) -> None
     proc = subprocess.Popen(cmd, env={**os.environ, **router.env()})
     try:
         with Bus("api", router) as bus:
+            frames: dict[str, int] = {"tof": 0, "stereo": 0}
+            bus.subscribe(keys.TOF_DEPTH, DepthImage, lambda m: _count(frames, "tof", m))
+            bus.subscribe(keys.STEREO_IMAGES, StereoImages, lambda m: _count(frames, "stereo", m))
             assert not bus.wait_for({"simulator"}, timeout=20.0)
             truth = bus.request(keys.SIM_GROUND_TRUTH, GroundTruthRequest(), ObjectPoses)
             assert len(truth.objects) == 1
             status = bus.request(keys.SIM_RESET, SimReset(kind="clutter", seed=2), SimStatus)
             assert status.ok and len(status.objects) > 5
+            frames.update(tof=0, stereo=0)
             truth = bus.request(keys.SIM_GROUND_TRUTH, GroundTruthRequest(), ObjectPoses)
             assert {o.name for o in truth.objects} == set(status.objects)
+            deadline = time.monotonic() + 10.0
+            while min(frames.values()) < 2 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert min(frames.values()) >= 2, frames  # cameras keep publishing across the reset
         with socket.create_connection(("127.0.0.1", can_port), timeout=5.0) as sock:
             assert sock.recv(64).startswith(b"< hi >")
     finally:
