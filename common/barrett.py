@@ -55,6 +55,9 @@ FEEDBACK_SECONDARY = 7
 #: The safety module's periodic broadcast, which drivers ignore.
 SAFETY_BROADCAST_ID = 0x540
 
+#: socketcand's TCP port: the simulator's CAN server listens there, the driver connects there.
+SOCKETCAND_PORT = 29536
+
 
 def can_id(to: int, from_: int = HOST_ID) -> int:
     """Identifier of a frame from node `from_` to node or group `to`: (to & 0x41F) | (from << 5)."""

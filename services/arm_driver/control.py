@@ -314,7 +314,7 @@ class ControlLoop:
                 CommandUpdate(motion.id, "aborted", reason=reason, max_error=motion.max_error)
             )
 
-    def _mode(self, fresh: bool) -> str:
+    def _mode(self) -> str:
         if self.watchdog.lost_in_row >= self.settings.lost_replies_to_idle:
             return "disconnected"
         if self._safety == bt.SafetyMode.ESTOP or self._estopped:
@@ -333,7 +333,7 @@ class ControlLoop:
             positions=q.copy(),
             velocities=qd.copy(),
             torques=tau.copy(),
-            mode=self._mode(True),
+            mode=self._mode(),
             faults=self._faults,
             active_command=motion.id if motion is not None else "",
         )

@@ -34,6 +34,7 @@ log = logging.getLogger(__name__)
 
 SERVICE = "arm_driver"
 RECONNECT_PERIOD = 1.0
+RECONNECT_AFTER = 2.0
 
 
 class ArmService:
@@ -112,30 +113,48 @@ class ArmService:
     # --- serving -------------------------------------------------------------------------------
 
     def run(self, stop: threading.Event) -> None:
-        """Connect (retrying while the arm or simulator is not there), then publish until stop."""
+        """Connect (retrying while the arm or simulator is not there), publish until stop;
+        reconnect when the CAN link has been gone for RECONNECT_AFTER seconds."""
+        threading.Thread(
+            target=self._publish_updates, args=(stop,), name="arm-status", daemon=True
+        ).start()
+        while self._connect(stop):
+            self._serve(stop)
+            if stop.is_set():
+                return
+            log.warning("no CAN replies for %.0f s: reconnecting", RECONNECT_AFTER)
+            self.driver.close()
+
+    def _connect(self, stop: threading.Event) -> bool:
         health = self.bus.health
         while not stop.is_set():
             try:
                 self.driver.connect()
-                break
+                return True
             except ArmDriverError as exc:
                 health.state, health.detail = "degraded", f"cannot reach the arm: {exc}"
                 log.warning("cannot reach the arm (%s); retrying", exc)
                 stop.wait(RECONNECT_PERIOD)
-        threading.Thread(
-            target=self._publish_updates, args=(stop,), name="arm-status", daemon=True
-        ).start()
+        return False
+
+    def _serve(self, stop: threading.Event) -> None:
         period = 1.0 / self.settings.state_rate
         next_t = time.monotonic()
+        lost_since: float | None = None
         while not stop.is_set():
-            self._publish_state()
+            mode = self._publish_state()
+            now = time.monotonic()
+            lost_since = (lost_since or now) if mode == "disconnected" else None
+            if lost_since is not None and now - lost_since > RECONNECT_AFTER:
+                return
             next_t += period
             stop.wait(max(0.0, next_t - time.monotonic()))
 
-    def _publish_state(self) -> None:
+    def _publish_state(self) -> str:
+        """Publish one ArmState and set health from it; returns the arm's mode."""
         loop = self.driver.loop
         if loop is None:
-            return
+            return "disconnected"
         s = loop.state()
         self._state_pub.put(
             ArmState(
@@ -156,6 +175,7 @@ class ArmService:
         counters.detail = (
             "" if active else f"arm {s.mode}" + (f": {', '.join(s.faults)}" if s.faults else "")
         )
+        return s.mode
 
     def _publish_updates(self, stop: threading.Event) -> None:
         while not stop.is_set():

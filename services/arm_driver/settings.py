@@ -11,9 +11,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from stair_grasp.arm_driver.errors import SettingsError
-
-#: socketcand's default TCP port.
-SOCKETCAND_PORT = 29536
+from stair_grasp.common.barrett import SOCKETCAND_PORT
 
 
 @dataclass(frozen=True)

@@ -72,7 +72,7 @@ class SocketcandServer:
         self,
         pucks: VirtualPucks,
         host: str = "127.0.0.1",
-        port: int = 0,
+        port: int = bt.SOCKETCAND_PORT,  # 0: any free port (tests)
         channel: str = "can0",
         tick_period: float = 0.002,
     ) -> None:

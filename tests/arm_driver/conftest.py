@@ -110,7 +110,7 @@ def serve_world(q0: np.ndarray, address: Connection, stop: EventType) -> None:
     world = World()
     world.reset_state(q0)
     pucks = VirtualPucks(world, world, PuckSettings(wake_time=0.02, auto_activate_after=0.1))
-    with SocketcandServer(pucks) as server:
+    with SocketcandServer(pucks, port=0) as server:
         address.send(server.address)
         world.run_realtime(stop)
 
@@ -159,7 +159,7 @@ def sim_bus() -> Iterator[SimBus]:
     # tests are about behaviour, not timing (test_arm_mujoco runs two processes, as deployed).
     puck_settings = PuckSettings(wake_time=0.02, auto_activate_after=0.1, heartbeat_timeout=0.25)
     pucks = VirtualPucks(arm, arm, puck_settings)
-    with SocketcandServer(pucks) as server:
+    with SocketcandServer(pucks, port=0) as server:
         host, port = server.address
         settings = ArmDriverSettings(
             can_host=host,

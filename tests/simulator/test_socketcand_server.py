@@ -45,7 +45,7 @@ class StillArm:
 def server() -> Iterator[SocketcandServer]:
     arm = StillArm()
     pucks = VirtualPucks(arm, arm, PuckSettings(start_awake=True, auto_activate_after=None))
-    with SocketcandServer(pucks) as srv:
+    with SocketcandServer(pucks, port=0) as srv:
         yield srv
 
 
