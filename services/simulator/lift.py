@@ -4,7 +4,8 @@ One trial (conventions.md): the open hand (fingers at the grasp's preshape, its 
 APPROACH_DISTANCE back along -z of the palm pose and moves along +z to it; the fingers close
 until each stalls (no progress for stall_time, like a puck's TSTOP) and the TorqueSwitch lets a
 blocked finger's distal link curl on; the hand lifts 20 cm straight up and holds 1 s. Success: the
-object the hand touched most rose more than success_rise and still touches the hand at the end.
+object the hand touched most hangs more than success_clearance above the table and still touches
+the hand at the end.
 A hand that, open at the pose or at the start of the approach, presses more than
 collision_tolerance into the table or an object fails at once.
 
@@ -56,7 +57,7 @@ class LiftSettings:
     lift_height: float = 0.20
     lift_speed: float = 0.4
     hold_time: float = 1.0
-    success_rise: float = 0.10
+    success_clearance: float = 0.10  # the object's lowest point above the table top, m
     collision_tolerance: float = params.COLLISION_TOLERANCE
 
 
@@ -164,11 +165,22 @@ class LiftTester:
             self._control_step(T[:3, 3] + (top - T[:3, 3]) * _smooth(k / n))
         for _ in range(round(s.hold_time / self._dt)):
             self._control_step(top)
-        rise = float(d.qpos[self._obj_qadr[target] + 2] - z0[target])
+        adr = self._obj_qadr[target]
+        rise = float(d.qpos[adr + 2] - z0[target])
+        placed = self.scene.objects[target]
+        R = Rotation.from_quat(d.qpos[adr + 3 : adr + 7], scalar_first=True).as_matrix()
+        clearance = float(placed.obj.bounds(R)[0, 2] + d.qpos[adr + 2] - self.scene.table.top_z)
         contacts = int(self._touch_counts()[target])
-        ok = rise > s.success_rise and contacts > 0
-        name = self.scene.objects[target].obj.name
-        return self._result(ok, "lifted" if ok else "dropped", t0, name, rise, contacts=contacts)
+        ok = clearance > s.success_clearance and contacts > 0
+        return self._result(
+            ok,
+            "lifted" if ok else "dropped",
+            t0,
+            placed.obj.name,
+            rise,
+            contacts=contacts,
+            extra={"clearance": clearance},
+        )
 
     @property
     def _dt(self) -> float:

@@ -41,6 +41,7 @@ def test_a_good_grasp_lifts_the_block(tester: lift.LiftTester, block_scene: Scen
     r = tester.trial(_palm(0.55, 0.0, _top(block_scene) + 0.03), spread=0.0, preshape=0.6)
     assert r.success and r.reason == "lifted"
     assert r.object_name == "block" and r.rise > 0.15 and r.contacts > 0
+    assert r.extra["clearance"] > 0.1
 
 
 def test_an_off_centre_grasp_drops_the_block(tester: lift.LiftTester, block_scene: Scene) -> None:
