@@ -1,0 +1,131 @@
+"""Arm + hand state validity against a cloud, the table and the robot itself (real coal)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from stair_grasp.common.robot import model, params
+from stair_grasp.grasp_planner.arm_collision import (
+    ArmCollisionChecker,
+    points_above_table,
+    points_outside,
+    table_halfspace,
+)
+
+TABLE = np.array([0.0, 0.0, 1.0, 0.10])  # top at z = -0.10
+
+
+def palm_at(q: np.ndarray) -> np.ndarray:
+    return np.asarray(model.fk_palm(model.arm_model(0.0, 0.6), q).homogeneous)
+
+
+def blob(centre: np.ndarray, radius: float = 0.01, n: int = 200) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    return centre + rng.uniform(-radius, radius, (n, 3))
+
+
+def test_ready_pose_is_free_in_an_empty_scene_above_the_table() -> None:
+    checker = ArmCollisionChecker(None, TABLE, 0.0, 0.6)
+    assert checker.is_valid(params.WAM_READY)
+    assert checker.why_invalid(params.WAM_READY) == ""
+    assert checker.checks == 1
+
+
+def test_joint_limits_are_invalid_and_named() -> None:
+    checker = ArmCollisionChecker(None, None, 0.0, 0.6)
+    q = params.WAM_READY.copy()
+    q[3] = params.WAM_UPPER[3] + 0.1
+    assert not checker.is_valid(q)
+    assert "J4" in checker.why_invalid(q)
+
+
+def test_cloud_in_front_of_the_palm_collides_with_the_hand() -> None:
+    q = params.WAM_READY
+    T = palm_at(q)
+    pts = blob(T[:3, 3] + T[:3, 2] * 0.005, radius=0.005)
+    checker = ArmCollisionChecker(pts, None, 0.0, 0.6)
+    assert not checker.is_valid(q)
+    assert any(c.second == "scene_hand_cloud" for c in checker.contacts(q))
+    # The same cloud left out of the hand's own cloud: nothing else is near it.
+    assert ArmCollisionChecker(pts, None, 0.0, 0.6, hand_points=np.zeros((0, 3))).is_valid(q)
+
+
+def test_cloud_on_the_forearm_collides_with_the_arm_even_when_the_hand_ignores_it() -> None:
+    q = params.WAM_READY
+    arm = model.arm_model(0.0, 0.6)
+    data = arm.createData()
+    pin.framesForwardKinematics(arm, data, q)
+    elbow = data.oMi[4].translation
+    wrist = data.oMi[6].translation
+    pts = blob((elbow + wrist) / 2, radius=0.01)
+    checker = ArmCollisionChecker(pts, None, 0.0, 0.6, hand_points=np.zeros((0, 3)))
+    assert not checker.is_valid(q)
+    assert all(c.second == "scene_cloud" for c in checker.contacts(q))
+
+
+def test_padding_keeps_the_robot_that_far_from_the_cloud() -> None:
+    q = params.WAM_READY
+    T = palm_at(q)
+    pts = blob(T[:3, 3] + T[:3, 2] * 0.03, radius=0.002)  # 3 cm out from the palm's centre
+    gap = 0.03 - 0.002 - 0.01  # less a voxel
+    assert ArmCollisionChecker(pts, None, 0.0, 0.6, padding=gap / 3).is_valid(q)
+    assert not ArmCollisionChecker(pts, None, 0.0, 0.6, padding=0.035).is_valid(q)
+
+
+def test_table_above_the_hand_collides_but_never_the_base() -> None:
+    q = params.WAM_READY
+    z = palm_at(q)[2, 3]
+    high = np.array([0.0, 0.0, 1.0, -(z + 0.05)])
+    checker = ArmCollisionChecker(None, high, 0.0, 0.6)
+    assert not checker.is_valid(q)
+    names = {c.first for c in checker.contacts(q)}
+    assert all(c.second == "scene_table" for c in checker.contacts(q))
+    assert not names & {"base_link_0", "wam_link1_0"}
+
+
+def test_some_folded_configurations_collide_with_the_robot_itself() -> None:
+    checker = ArmCollisionChecker(None, None, 0.0, 0.6)
+    rng = np.random.default_rng(1)
+    qs = rng.uniform(params.WAM_LOWER, params.WAM_UPPER, (400, 7))
+    invalid = [q for q in qs if not checker.is_valid(q)]
+    assert 0 < len(invalid) < len(qs) / 2
+    contacts = checker.contacts(invalid[0])
+    assert contacts and not any(c.second.startswith("scene_") for c in contacts)
+
+
+def test_motion_through_an_obstacle_is_invalid_though_its_ends_are_free() -> None:
+    a, b = params.WAM_READY.copy(), params.WAM_READY.copy()
+    a[0], b[0] = -0.6, 0.6
+    pts = blob(palm_at(params.WAM_READY)[:3, 3], radius=0.02)
+    checker = ArmCollisionChecker(pts, None, 0.0, 0.6)
+    assert checker.is_valid(a) and checker.is_valid(b)
+    assert not checker.motion_valid(a, b)
+    c = a.copy()
+    c[0] = -1.0  # turning away from it
+    assert checker.motion_valid(a, c)
+
+
+def test_points_outside_a_palm_box_and_above_the_table() -> None:
+    T = np.eye(4)
+    T[:3, 3] = [0.5, 0.0, 0.0]
+    pts = np.array([[0.5, 0.0, 0.01], [0.5, 0.0, 0.2], [0.5, 0.0, -0.095], [0.5, 0.0, -0.05]])
+    kept = points_outside(pts, T, np.array([-0.05, -0.05, -0.02]), np.array([0.05, 0.05, 0.02]))
+    np.testing.assert_array_equal(kept, pts[1:])
+    np.testing.assert_array_equal(points_above_table(pts, TABLE, 0.01), pts[[0, 1, 3]])
+
+
+@pytest.mark.parametrize("plane", [np.zeros(4), np.array([0.0, 0.0, 1.0]), np.full(4, np.nan)])
+def test_bad_table_planes_are_refused(plane: np.ndarray) -> None:
+    with pytest.raises(ValueError):
+        table_halfspace(plane)
+
+
+def test_bad_settings_are_refused() -> None:
+    with pytest.raises(ValueError):
+        ArmCollisionChecker(None, None, 0.0, 0.6, padding=-0.01)
+    with pytest.raises(ValueError):
+        ArmCollisionChecker(np.zeros((3, 2)), None, 0.0, 0.6)
+    with pytest.raises(ValueError):
+        ArmCollisionChecker(None, None, 4.0, 0.6)
