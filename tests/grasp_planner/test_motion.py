@@ -1,0 +1,189 @@
+"""Motion planning for grasps in a small tabletop scene (real OMPL, Pinocchio and coal)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stair_grasp.common.robot import model, params
+from stair_grasp.grasp_planner import kinematics
+from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker
+from stair_grasp.grasp_planner.motion import MotionError, MotionPlanner, palm_matrix
+from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, Pose
+
+TABLE = np.array([0.0, 0.0, 1.0, 0.10])  # top at z = -0.10
+OBJECT_CENTRE = np.array([0.6, 0.0, -0.05])  # a 6 x 6 x 10 cm box standing on the table
+DOWN = (1.0, 0.0, 0.0, 0.0)  # palm +z pointing down
+NAMES = ["pre_grasp", "approach", "lift", "place", "retreat", "return"]
+
+
+def box_surface(
+    rng: np.random.Generator, centre: np.ndarray, size: np.ndarray, n: int
+) -> np.ndarray:
+    pts = rng.uniform(-0.5, 0.5, (n, 3)) * size
+    face = rng.integers(0, 3, n)
+    pts[np.arange(n), face] = np.sign(rng.uniform(-1, 1, n)) * size[face] / 2
+    return pts + centre
+
+
+def tabletop() -> np.ndarray:
+    rng = np.random.default_rng(0)
+    table = np.c_[rng.uniform(0.25, 1.05, 4000), rng.uniform(-0.6, 0.6, 4000), np.full(4000, -0.1)]
+    obj = box_surface(rng, OBJECT_CENTRE, np.array([0.06, 0.06, 0.10]), 2000)
+    return np.concatenate([table, obj])
+
+
+def top_grasp(rank: int = 1, height: float = 0.06, joints: np.ndarray | None = None) -> Grasp:
+    position = (float(OBJECT_CENTRE[0]), float(OBJECT_CENTRE[1]), height)
+    return Grasp(
+        rank=rank,
+        score=0.9,
+        palm_pose=Pose(position=position, quaternion=DOWN),
+        spread=0.0,
+        preshape=0.6,
+        joints=joints,
+    )
+
+
+@pytest.fixture(scope="module")
+def planner() -> MotionPlanner:
+    p = MotionPlanner()
+    p.set_scene(tabletop(), TABLE, key="tabletop")
+    return p
+
+
+def request(
+    *grasps: Grasp, planner: str = "prm", start: np.ndarray = params.WAM_READY
+) -> MotionRequest:
+    return MotionRequest(request_id="r", grasps=list(grasps), start=start, planner=planner)
+
+
+def palm(q: np.ndarray) -> np.ndarray:
+    return np.asarray(model.fk_palm(model.arm_model(), q).homogeneous)
+
+
+@pytest.mark.parametrize("which", ["prm", "rrtconnect"])
+def test_a_top_grasp_gets_every_segment(planner: MotionPlanner, which: str) -> None:
+    grasp = top_grasp()
+    plan = planner.plan(request(grasp, planner=which))
+    assert plan.reason == "" and plan.rejections == [] and plan.grasp == grasp
+    seg = {s.name: s.positions for s in plan.segments}
+    assert [s.name for s in plan.segments] == NAMES
+    np.testing.assert_allclose(seg["pre_grasp"][0], params.WAM_READY, atol=1e-9)
+    for a, b in [("pre_grasp", "approach"), ("approach", "lift"), ("lift", "place")]:
+        np.testing.assert_allclose(seg[a][-1], seg[b][0], atol=1e-9)
+    np.testing.assert_allclose(seg["return"][-1], params.WAM_READY, atol=1e-9)
+    np.testing.assert_allclose(seg["retreat"], seg["approach"][::-1], atol=1e-9)
+
+    # The approach comes in along the palm's +z, from at least 5 cm back, to the grasp pose.
+    T = palm_matrix(grasp)
+    ends = palm(seg["approach"][-1])
+    np.testing.assert_allclose(ends[:3, 3], T[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(ends[:3, :3], T[:3, :3], atol=1e-6)
+    along = np.array([palm(q)[:3, 3] - T[:3, 3] for q in seg["approach"]])
+    offsets = along @ T[:3, 2]
+    # Samples between IK waypoints (1 cm apart) are joint-space blends: off the line by < 0.1 mm.
+    np.testing.assert_allclose(along - offsets[:, None] * T[:3, 2], 0.0, atol=1e-4)
+    assert offsets[0] <= -params.APPROACH_DISTANCE + 1e-9 and np.all(np.diff(offsets) >= -1e-9)
+
+    # The lift goes straight up by the requested height, the hand's orientation kept.
+    top = palm(seg["lift"][-1])
+    np.testing.assert_allclose(top[:3, 3], T[:3, 3] + [0.0, 0.0, 0.20], atol=1e-6)
+    np.testing.assert_allclose(top[:3, :3], T[:3, :3], atol=1e-6)
+
+    # Every sample of the transit is free of the whole cloud, the table and the robot itself.
+    exact = ArmCollisionChecker(tabletop(), TABLE, 0.0, 0.6, padding=0.0)
+    assert all(exact.is_valid(q) for q in seg["pre_grasp"])
+
+    for s in plan.segments:
+        v = np.diff(s.positions, axis=0) / np.diff(s.times)[:, None]
+        assert np.all(np.abs(v) <= params.WAM_MAX_VELOCITY * (1 + 1e-9)), s.name
+
+
+def test_fallback_drops_grasps_and_records_why(planner: MotionPlanner) -> None:
+    unreachable = Grasp(
+        rank=1,
+        score=0.95,
+        palm_pose=Pose(position=(2.0, 0.0, 0.0), quaternion=DOWN),
+        spread=0.0,
+        preshape=0.6,
+    )
+    inside = top_grasp(rank=2, height=-0.03)  # the palm inside the object
+    good = top_grasp(rank=3)
+    plan = planner.plan(request(good, inside, unreachable))  # tried by rank, not by order given
+    assert plan.grasp == good
+    assert len(plan.rejections) == 2
+    assert plan.rejections[0] == "grasp 1: no IK for the grasp pose"
+    assert plan.rejections[1].startswith("grasp 2: ")
+    assert "meets the scene" in plan.rejections[1] or "collision" in plan.rejections[1]
+
+
+def test_no_grasp_planned_gives_a_reason(planner: MotionPlanner) -> None:
+    inside = top_grasp(rank=1, height=-0.03)
+    plan = planner.plan(request(inside))
+    assert plan.grasp is None and plan.segments == []
+    assert plan.reason == "no grasp could be planned" and len(plan.rejections) == 1
+    assert planner.plan(request()).reason == "no grasps to plan"
+
+
+def test_the_grasps_own_joints_are_kept(planner: MotionPlanner) -> None:
+    T = palm_matrix(top_grasp())
+    q, found = kinematics.choose_solution(*kinematics.ik_palm(T), reference=params.WAM_READY)
+    assert found[0]
+    plan = planner.plan(request(top_grasp(joints=q[0])))
+    assert plan.grasp is not None
+    approach = next(s for s in plan.segments if s.name == "approach")
+    np.testing.assert_allclose(approach.positions[-1], q[0], atol=1e-9)
+
+    wrong = q[0] + 0.3
+    plan = planner.plan(request(top_grasp(joints=wrong)))
+    assert plan.rejections == ["grasp 1: its joints do not put the palm at its pose"]
+
+
+def test_prm_keeps_its_roadmap_until_the_scene_changes() -> None:
+    p = MotionPlanner()
+    cloud = tabletop()
+    p.set_scene(cloud, TABLE, key=1)
+    assert p.plan(request(top_grasp())).grasp is not None
+    p.set_scene(cloud, TABLE, key=1)
+    assert p.plan(request(top_grasp())).grasp is not None
+    first, second = p.queries
+    assert second.milestones >= first.milestones + 2  # the new start and goal join the old ones
+    p.set_scene(cloud, TABLE, key=2)
+    assert p.plan(request(top_grasp())).grasp is not None
+    assert p.queries[2].milestones < second.milestones
+
+
+def test_a_start_outside_the_limits_is_refused(planner: MotionPlanner) -> None:
+    start = params.WAM_READY.copy()
+    start[3] = params.WAM_UPPER[3] + 0.5
+    plan = planner.plan(request(top_grasp(), start=start))
+    assert plan.grasp is None and "J4" in plan.reason
+
+
+def test_a_start_in_collision_is_a_rejection(planner: MotionPlanner) -> None:
+    T = palm_matrix(top_grasp(height=-0.03))
+    q, _ = kinematics.choose_solution(*kinematics.ik_palm(T), reference=params.WAM_READY)
+    plan = planner.plan(request(top_grasp(), start=q[0]))
+    assert plan.grasp is None
+    assert plan.rejections[0].startswith("grasp 1: the start is in collision")
+
+
+def test_planning_needs_a_scene_and_a_known_planner() -> None:
+    p = MotionPlanner()
+    assert p.plan(request(top_grasp())).reason == "no scene to plan in"
+    p.set_scene(tabletop(), TABLE, key=0)
+    with pytest.raises(MotionError):
+        p.plan_grasp(params.WAM_READY, top_grasp(), planner="rrt*")
+    with pytest.raises(MotionError):
+        p.set_scene(np.zeros((4, 2)), TABLE, key=1)
+    with pytest.raises(MotionError):
+        p.set_scene(tabletop(), np.zeros(4), key=2)
+
+
+def test_plans_are_messages(planner: MotionPlanner) -> None:
+    from stair_grasp.schemas import decode_as, encode
+
+    plan = planner.plan(request(top_grasp(), planner="rrtconnect"))
+    back = decode_as(encode(plan), MotionPlan)
+    assert [s.name for s in back.segments] == NAMES
