@@ -9,8 +9,8 @@ small objects.
 A candidate's finger configuration (`FingerSelector`): the (spread, preshape) options are tried
 in order and the first is kept with which (a) the open hand presses no more than the tolerance
 into the cloud's octree or the table, (b) its approach from APPROACH_DISTANCE back is clear, and
-(c) unless hand-only, no arm link (J3 on, and the hand's base) comes within `arm_clearance` of
-them. Every returned candidate passed all three: none is kept unchecked.
+(c) unless hand-only, the arm is free of self-collision and no arm link (the hand's base
+included) comes within `arm_clearance` of the cloud. Every returned candidate passed all three: none is kept unchecked.
 """
 
 from __future__ import annotations
@@ -165,7 +165,8 @@ class FingerSelector:
 
     points: the cloud (N, 3) in `base`; table_plane: (a, b, c, d) or None. The arm checker (one
     per finger configuration, built when first needed) tests the arm's links against the cloud
-    and the table and against each other; the hand is left to the hand checker's tolerance.
+    (the seen table included) and against each other. The hand is left to the hand checker,
+    with the conventions' tolerance, against the cloud and the table plane.
     """
 
     def __init__(
@@ -176,7 +177,6 @@ class FingerSelector:
         with_arm: bool,
     ) -> None:
         self.params = params
-        self._plane = table_plane
         self._arm_octree = cloud_octree(points) if with_arm and len(points) else None
         halfspaces = np.zeros((0, 4)) if table_plane is None else _solid_below(table_plane)
         octree = make_octree(points) if len(points) else None
@@ -189,7 +189,7 @@ class FingerSelector:
         if key not in self._arm:
             self._arm[key] = ArmCollisionChecker(
                 self._arm_octree,
-                self._plane,
+                None,  # its table pair pads the hand too; the hand is the hand checker's
                 *key,
                 hand_points=_NO_POINTS,  # the hand is the hand checker's, with its tolerance
                 padding=self.params.arm_clearance,

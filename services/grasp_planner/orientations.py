@@ -7,11 +7,14 @@ in `base`; z the approach, y the closing axis h).
   gives a surface normal (the least-variance axis of the points within `normal_radius`, turned
   toward the camera) and the object's principal axes (within `object_radius`). Approaches: into
   the surface along the normal, straight down, and level from the robot's side; for each, the
-  fingers close across the object's narrowest principal direction or across the next one.
+  fingers close across the object's narrowest principal direction that lies across the
+  approach, or at right angles to it.
   Every proposal is tilted by a small random rotation (`jitter`) so repeats differ.
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -20,10 +23,12 @@ from scipy.spatial.transform import Rotation
 from stair_grasp.grasp_planner.settings import OrientationParams
 
 UP = np.array([0.0, 0.0, 1.0])
-#: Nearest neighbours looked at per point for its local frame (the radius then trims them).
-_NEIGHBOURS = 48
+#: Fewest neighbours a local frame is computed from.
+_MIN_NEIGHBOURS = 8
 #: Proposals per point before repeats: 3 approaches x 2 closing axes.
 N_PROPOSALS = 6
+#: A principal axis whose part normal to the approach is longer than this can be closed across.
+_ACROSS = 0.5
 
 
 def uniform(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -35,21 +40,23 @@ def local_frames(
     points: np.ndarray, cloud: cKDTree, radius: float, viewpoints: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Principal axes (P, 3, 3), columns by decreasing variance, and variances (P, 3) of the cloud
-    points within `radius` of each point (at least the 4 nearest are used).
+    points within `radius` of each point (the _MIN_NEIGHBOURS nearest when fewer are).
 
     The last axis (the normal) is turned toward the nearest viewpoint, or up without any.
     """
-    k = min(_NEIGHBOURS, cloud.n)
-    dist, idx = cloud.query(points, k=k)
-    dist, idx = dist.reshape(len(points), k), idx.reshape(len(points), k)
-    weight = (dist <= radius).astype(float)
-    weight[:, : min(4, k)] = 1.0
-    nbrs = cloud.data[idx]  # (P, k, 3)
-    w = weight / weight.sum(axis=1, keepdims=True)
-    mean = np.einsum("pk,pki->pi", w, nbrs)
-    centred = nbrs - mean[:, None]
-    cov = np.einsum("pk,pki,pkj->pij", w, centred, centred)
-    variances, axes = np.linalg.eigh(cov)  # ascending
+    P = len(points)
+    lists = cloud.query_ball_point(points, r=radius)
+    k = min(_MIN_NEIGHBOURS, cloud.n)
+    nearest = cloud.query(points, k=k)[1].reshape(P, k)
+    lists = [x if len(x) >= k else list(nearest[p]) for p, x in enumerate(lists)]
+    owner = np.repeat(np.arange(P), [len(x) for x in lists])
+    nbrs = cloud.data[np.fromiter(itertools.chain.from_iterable(lists), np.int64, len(owner))]
+    count = np.bincount(owner, minlength=P)[:, None]
+    mean = np.stack([np.bincount(owner, nbrs[:, i], P) for i in range(3)], 1) / count
+    d = nbrs - mean[owner]
+    outer = (d[:, :, None] * d[:, None, :]).reshape(-1, 9)
+    cov = np.stack([np.bincount(owner, outer[:, i], P) for i in range(9)], 1).reshape(P, 3, 3)
+    variances, axes = np.linalg.eigh(cov / count[:, :, None])  # ascending
     axes, variances = axes[:, :, ::-1], variances[:, ::-1]
     normal = axes[:, :, 2]
     if viewpoints is not None and len(viewpoints):
@@ -62,14 +69,16 @@ def local_frames(
     return axes, variances
 
 
-def _frame(z: np.ndarray, y_hint: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """Rotations (..., 3, 3) with columns (y x z, y, z): z given, y the hint made normal to z."""
-    y = y_hint - np.einsum("...i,...i->...", y_hint, z)[..., None] * z
-    norm = np.linalg.norm(y, axis=-1, keepdims=True)
-    alt = fallback - np.einsum("...i,...i->...", fallback, z)[..., None] * z
-    y = np.where(norm > 1e-6, y / np.maximum(norm, 1e-12), alt)
-    y /= np.linalg.norm(y, axis=-1, keepdims=True)
-    return np.stack([np.cross(y, z), y, z], axis=-1)
+def _closing_axes(z: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Per approach z (P, A, 3): the object's narrowest principal axis (of axes (P, 3, 3),
+    columns by decreasing variance) that lies mostly across z, made normal to z, (P, A, 3)."""
+    u = np.swapaxes(axes, 1, 2)[:, None, ::-1]  # (P, 1, 3 axes narrow first, 3)
+    dots = (u * z[:, :, None]).sum(axis=-1)  # (P, A, 3)
+    proj = u - dots[..., None] * z[:, :, None]
+    norm = np.linalg.norm(proj, axis=-1)  # (P, A, 3)
+    first = np.argmax(norm > _ACROSS, axis=-1)  # the narrowest one across (one always is)
+    y = np.take_along_axis(proj, first[..., None, None], axis=2)[:, :, 0]
+    return np.asarray(y / np.linalg.norm(y, axis=-1, keepdims=True))
 
 
 def informed(
@@ -88,12 +97,10 @@ def informed(
     norm = np.linalg.norm(horizontal, axis=1, keepdims=True)
     side = np.where(norm > 1e-6, horizontal / np.maximum(norm, 1e-12), [1.0, 0.0, 0.0])
     approaches = np.stack([-normals, np.broadcast_to(-UP, (P, 3)), side], axis=1)  # (P, 3, 3)
-    narrow, middle = axes[:, :, 2], axes[:, :, 1]
-    closing = np.stack([narrow, middle], axis=1)  # (P, 2, 3)
+    y = _closing_axes(approaches, axes)  # (P, 3, 3)
+    y = np.stack([y, np.cross(approaches, y)], axis=2).reshape(P, N_PROPOSALS, 3)
     z = np.repeat(approaches, 2, axis=1)  # (P, 6, 3)
-    y = np.tile(closing, (1, 3, 1))
-    fallback = np.tile(np.stack([middle, axes[:, :, 0]], axis=1), (1, 3, 1))
-    base = _frame(z, y, fallback)  # (P, 6, 3, 3)
+    base = np.stack([np.cross(y, z), y, z], axis=-1)  # (P, 6, 3, 3)
     order = np.arange(n) % N_PROPOSALS
     rotations = base[:, order]
     if params.jitter > 0:

@@ -1,0 +1,132 @@
+"""The grasp planner on the bus: keeps the latest perceived scene, answers plan requests.
+
+- subscribes `perception/scene` (only the newest is kept);
+- serves `planner/plan`: PlanRequest -> GraspList, on `request.scene` when it carries one, else
+  on the latest scene; bad input or a missing scene is an empty GraspList with the reason;
+- liveliness "grasp_planner" and health at 1 Hz (scenes received, plans, empty plans, errors);
+- `planner/motion` (MotionRequest -> MotionPlan in the latest scene): motion_service's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+import time
+
+from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.grasp_planner.errors import PlannerError
+from stair_grasp.grasp_planner.motion_service import register_motion
+from stair_grasp.grasp_planner.pipeline import Planner
+from stair_grasp.grasp_planner.scene_input import from_scene
+from stair_grasp.grasp_planner.settings import PlannerSettings
+from stair_grasp.schemas import GraspList, PlanRequest, Scene, keys
+
+log = logging.getLogger(__name__)
+
+SERVICE = "grasp_planner"
+
+
+class PlannerService:
+    """Connects a Planner to the bus; `run(stop)` serves until `stop` is set."""
+
+    def __init__(
+        self,
+        settings: PlannerSettings,
+        bus_config: BusConfig | None = None,
+        planner: Planner | None = None,
+    ) -> None:
+        self.settings = settings
+        self._lock = threading.Lock()
+        self._latest: Scene | None = None
+        self.planner: Planner | None = planner
+        self._planner_error = ""
+        if planner is None:  # models load before the service announces itself
+            try:
+                self.planner = Planner(settings)
+            except PlannerError as exc:
+                self._planner_error = f"the planner cannot start: {exc}"
+                log.error("%s", self._planner_error)
+        self.bus = Bus(SERVICE, bus_config)
+        health = self.bus.health
+        health.set_missing("scene", "no scene from perception yet")
+        health.state = "error" if self._planner_error else "ok"
+        health.detail = self._planner_error
+        self.bus.subscribe(keys.PERCEPTION_SCENE, Scene, self._on_scene, queue_size=1)
+        self.bus.serve(keys.PLANNER_PLAN, PlanRequest, self.handle_plan)
+        register_motion(self.bus, self.latest_scene)
+        self.bus.publish_health()
+
+    def latest_scene(self) -> Scene | None:
+        """The newest scene perception published (None before the first)."""
+        with self._lock:
+            return self._latest
+
+    def _on_scene(self, scene: Scene) -> None:
+        with self._lock:
+            self._latest = scene
+        self.bus.health.count("scenes")
+        self.bus.health.clear_missing("scene")
+
+    def handle_plan(self, request: PlanRequest) -> GraspList:
+        """Plan on the request's scene or the latest; never raises (the reason says what failed)."""
+        health = self.bus.health
+        health.count("plans")
+
+        def empty(reason: str) -> GraspList:
+            health.count("plans_empty")
+            log.info("plan %s: %s", request.request_id, reason)
+            return GraspList(request_id=request.request_id, stamp=time.time(), reason=reason)
+
+        if self.planner is None:
+            return empty(self._planner_error)
+        scene = request.scene if request.scene is not None else self.latest_scene()
+        if scene is None:
+            return empty("no scene: perception has published none and the request carries none")
+        source = "request" if request.scene is not None else f"perception/scene #{scene.seq}"
+        try:
+            result = self.planner.plan(
+                from_scene(scene, source), request.request_id, request.hand_only, request.top_k
+            )
+        except PlannerError as exc:
+            health.count("plans_bad_input")
+            return empty(str(exc))
+        except Exception as exc:  # a planner bug must not take the service down
+            health.count("plans_failed")
+            log.exception("plan %s failed", request.request_id)
+            return empty(f"internal planner error: {type(exc).__name__}: {exc}")
+        if not result.grasps:
+            health.count("plans_empty")
+        return result
+
+    def run(self, stop: threading.Event) -> None:
+        log.info("grasp planner serving %s", self.bus.key(keys.PLANNER_PLAN))
+        stop.wait()
+
+    def close(self) -> None:
+        self.bus.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m stair_grasp.grasp_planner`: serve until SIGINT/SIGTERM."""
+    parser = argparse.ArgumentParser(prog="python -m stair_grasp.grasp_planner")
+    parser.add_argument("--log-level", default="INFO")
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
+    try:
+        settings = PlannerSettings.load()
+    except PlannerError as exc:
+        log.error("%s", exc)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    service = PlannerService(settings)
+    try:
+        service.run(stop)
+    finally:
+        service.close()
+    return 0

@@ -1,0 +1,163 @@
+"""Candidate generation: table plane, cloud grasp points, palm poses, pruning, IK, finger choice."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.spatial import cKDTree
+
+from stair_grasp.common.robot import model, params
+from stair_grasp.grasp_planner import candidates
+from stair_grasp.grasp_planner.hand_model import HandCollisionChecker
+from stair_grasp.grasp_planner.settings import FingerParams, IKParams, PointParams
+
+TABLE_Z = -0.10
+PLANE = np.array([0.0, 0.0, 1.0, -TABLE_Z])
+DOWN = np.diag([1.0, -1.0, -1.0])  # palm +z along -z of base
+
+
+def table(step=0.006) -> np.ndarray:
+    gx, gy = np.meshgrid(np.arange(0.3, 1.0, step), np.arange(-0.4, 0.4, step))
+    return np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, TABLE_Z)]
+
+
+def box(centre, half, step=0.005) -> np.ndarray:
+    """The surface of an axis-aligned box, without its bottom face."""
+    faces = []
+    for axis in range(3):
+        u, v = (a for a in range(3) if a != axis)
+        gu, gv = np.meshgrid(*(np.arange(-half[a], half[a] + 1e-9, step) for a in (u, v)))
+        for sign in (-1, 1) if axis != 2 else (1,):
+            f = np.zeros((gu.size, 3))
+            f[:, u], f[:, v], f[:, axis] = gu.ravel(), gv.ravel(), sign * half[axis]
+            faces.append(f)
+    return np.concatenate(faces) + centre
+
+
+BOX_CENTRE, BOX_HALF = np.array([0.6, 0.0, TABLE_Z + 0.05]), np.array([0.03, 0.03, 0.05])
+SCENE = np.r_[table(), box(BOX_CENTRE, BOX_HALF)]
+
+
+def pose(R: np.ndarray, p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def test_table_plane_found_and_refused() -> None:
+    rng = np.random.default_rng(0)
+    plane = candidates.estimate_table_plane(SCENE, rng)
+    assert plane is not None and np.allclose(plane, PLANE, atol=2e-3)
+    blob = rng.normal(size=(2000, 3)) * 0.05 + [0.6, 0.0, 0.0]
+    assert candidates.estimate_table_plane(blob, rng) is None
+    wall = np.c_[np.full(2000, 0.6), rng.uniform(-0.2, 0.2, (2000, 2))]
+    assert candidates.estimate_table_plane(wall, rng) is None  # not level
+
+
+def test_cloud_points_skip_table_and_unreachable() -> None:
+    far = box(np.array([1.5, 0.0, TABLE_Z + 0.05]), BOX_HALF)
+    cloud = np.r_[SCENE, far]
+    rng = np.random.default_rng(0)
+    pts = candidates.cloud_points(cloud, PLANE, PointParams(count=40), rng)
+    assert len(pts) == 40
+    assert np.all(pts[:, 2] > TABLE_Z + 0.01)
+    assert np.all(np.linalg.norm(pts, axis=1) <= 1.1)
+    assert np.all(np.abs(pts - BOX_CENTRE) <= BOX_HALF + 1e-9)
+    # one per voxel: no two points share a 1 cm voxel
+    assert len(np.unique(np.floor(pts / 0.01), axis=0)) == 40
+    assert len(candidates.cloud_points(table(), PLANE, PointParams(), rng)) == 0
+
+
+def test_palm_poses_put_the_point_in_front_of_the_palm() -> None:
+    rng = np.random.default_rng(0)
+    pts = np.array([[0.6, 0.0, 0.0], [0.5, 0.1, 0.0]])
+    R = np.broadcast_to(DOWN, (2, 3, 3, 3)).copy()
+    T, index = candidates.palm_poses(pts, R, (0.01, 0.05), rng)
+    assert T.shape == (6, 4, 4) and list(index) == [0, 0, 0, 1, 1, 1]
+    local = np.einsum("mji,mj->mi", T[:, :3, :3], pts[index] - T[:, :3, 3])
+    assert np.allclose(local[:, :2], 0.0) and np.all((local[:, 2] >= 0.01) & (local[:, 2] <= 0.05))
+
+
+def test_palm_sweep_pruning_is_sound() -> None:
+    rng = np.random.default_rng(3)
+    from scipy.spatial.transform import Rotation
+
+    n = 300
+    R = Rotation.random(n, random_state=rng).as_matrix()
+    p = BOX_CENTRE + rng.uniform(-0.08, 0.08, (n, 3))
+    poses = np.array([pose(r, x) for r, x in zip(R, p, strict=True)])
+    blocked = candidates.palm_sweep_blocked(poses, cKDTree(SCENE), PLANE, 0.004)
+    assert 0 < blocked.sum() < n
+    checker = HandCollisionChecker(SCENE, np.array([[0, 0, 1.0, TABLE_Z]]))
+    for i in np.flatnonzero(blocked):
+        for preshape in (0.0, 0.7, 1.4):
+            assert checker.collides(poses[i], 0.0, preshape) or not checker.approach_clear(
+                poses[i], 0.0, preshape
+            )
+    above = pose(DOWN, BOX_CENTRE + np.array([0, 0, BOX_HALF[2] + 0.03]))
+    inside = pose(DOWN, BOX_CENTRE)
+    below_table = pose(np.eye(3), [0.5, 0.3, TABLE_Z - 0.02])
+    got = candidates.palm_sweep_blocked(
+        np.array([above, inside, below_table]), cKDTree(SCENE), PLANE, 0.004
+    )
+    assert list(got) == [False, True, True]
+
+
+def test_ik_solutions_reach_the_pose() -> None:
+    targets = np.array([pose(DOWN, [0.55, 0.1, 0.05]), pose(DOWN, [2.5, 0.0, 0.0])])
+    q, found = candidates.solve_ik(targets, IKParams())
+    assert list(found) == [True, False] and np.isnan(q[1]).all()
+    palm = model.fk_palm(model.arm_model(), q[0])
+    assert np.allclose(palm.homogeneous, targets[0], atol=1e-6)
+
+
+def arm_joints_for(T: np.ndarray) -> np.ndarray:
+    q, found = candidates.solve_ik(T[None], IKParams())
+    assert found[0]
+    return q[0]
+
+
+def test_finger_selection_picks_a_free_preshape_and_rejects_collisions() -> None:
+    fingers = FingerParams(spreads=(0.0,), preshapes=(0.7, 1.1))
+    selector = candidates.FingerSelector(SCENE, PLANE, fingers, with_arm=True)
+    above = pose(DOWN, BOX_CENTRE + np.array([0, 0, BOX_HALF[2] + 0.01]))
+    inside = pose(DOWN, BOX_CENTRE + np.array([0, 0, 0.02]))
+    poses = np.array([above, inside])
+    q = np.array([arm_joints_for(above), arm_joints_for(inside)])
+    choice = selector.choose(poses, np.zeros(2), q)
+    assert list(choice.ok) == [True, False]
+    assert choice.preshape[0] in fingers.preshapes and np.isnan(choice.preshape[1])
+    assert choice.rejected["hand_collision"] == 1
+    checker = HandCollisionChecker(SCENE, np.array([[0, 0, 1.0, TABLE_Z]]))
+    assert not checker.collides(above, 0.0, choice.preshape[0])
+    assert checker.approach_clear(above, 0.0, choice.preshape[0])
+
+
+def test_arm_collision_rejects_a_free_hand_whose_forearm_hits_the_cloud() -> None:
+    above = pose(DOWN, BOX_CENTRE + np.array([0, 0, BOX_HALF[2] + 0.01]))
+    q = arm_joints_for(above)
+    arm = model.arm_model()
+    data = arm.createData()
+    pin.forwardKinematics(arm, data, q)
+    elbow = data.oMi[4].translation  # the J4 origin, far from the hand
+    g = np.linspace(-0.04, 0.04, 9)
+    blob = elbow + np.stack(np.meshgrid(g, g, g), -1).reshape(-1, 3)
+    fingers = FingerParams(spreads=(0.0,), preshapes=(0.7,))
+    with_blob = candidates.FingerSelector(np.r_[SCENE, blob], PLANE, fingers, with_arm=True)
+    choice = with_blob.choose(above[None], np.zeros(1), q[None])
+    assert not choice.ok[0] and choice.rejected["arm_collision"] == 1
+    hand_only = candidates.FingerSelector(np.r_[SCENE, blob], PLANE, fingers, with_arm=False)
+    assert hand_only.choose(above[None], np.zeros(1), None).ok[0]
+
+
+@pytest.mark.parametrize("bad", [{"spreads": (4.0,)}, {"preshapes": ()}, {"preshapes": (3.0,)}])
+def test_finger_params_are_checked(bad: dict) -> None:
+    from stair_grasp.grasp_planner.errors import SettingsError
+
+    with pytest.raises(SettingsError):
+        FingerParams(**bad)
+
+
+def test_tolerance_is_the_conventions() -> None:
+    assert FingerParams().tolerance == params.COLLISION_TOLERANCE
