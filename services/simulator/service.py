@@ -9,12 +9,9 @@ answers `sim/ground_truth` and `sim/reset` (tests and evaluation only) and publi
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")  # before MuJoCo is first imported
-
 import argparse
 import logging
+import os
 import signal
 import threading
 import time

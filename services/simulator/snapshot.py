@@ -1,18 +1,13 @@
 """A picture of the simulated cell (table, objects, WAM and hand) rendered with mujoco.Renderer.
 
 `python -m stair_grasp.simulator.snapshot OUT.png [--scene clutter --seed 3 --joints ready]`;
-the `stair-grasp sim snapshot OUT.png` command calls `main`. MuJoCo picks its GL backend when it
-is first imported, so MUJOCO_GL (default here: egl, headless) is set before that.
+the `stair-grasp sim snapshot OUT.png` command calls `main`. Rendering is headless (EGL) unless
+MUJOCO_GL says otherwise (see the package's __init__).
 """
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 import argparse
-import logging
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -23,8 +18,6 @@ import numpy as np
 from stair_grasp.common.robot import params
 from stair_grasp.simulator.errors import SimulatorError
 from stair_grasp.simulator.world import World
-
-log = logging.getLogger(__name__)
 
 POSES = {"home": params.WAM_HOME, "ready": params.WAM_READY}
 
