@@ -31,11 +31,11 @@ def motion_handler(
     """The request handler: plans in the latest scene; `count` receives outcome counter names."""
 
     def handle(request: MotionRequest) -> MotionPlan:
-        scene = latest_scene_getter()
-        if scene is None:
-            count("motion/no_scene")
-            return MotionPlan(request_id=request.request_id, reason="no scene perceived yet")
         try:
+            scene = latest_scene_getter()
+            if scene is None:
+                count("motion/no_scene")
+                return MotionPlan(request_id=request.request_id, reason="no scene perceived yet")
             planner.set_scene(scene.points, scene.table_plane, scene_key(scene))
             plan = planner.plan(request)
         except MotionError as exc:
