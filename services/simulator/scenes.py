@@ -39,6 +39,7 @@ WORKSPACE_MARGIN = 0.05
 SETTLE_MIN_TIME = 0.3
 SETTLE_MAX_TIME = 3.0
 SETTLE_SPEED = 0.005  # m/s and rad/s below which an object counts as at rest
+SETTLE_CHECKS = 4  # consecutive 50 ms checks at rest
 
 
 @dataclass(frozen=True)
@@ -180,11 +181,12 @@ def settle_scene(scene: Scene, max_time: float = SETTLE_MAX_TIME) -> Scene:
     """Let the objects fall and come to rest; drop those that leave the workspace (a new Scene)."""
     model = physics.compile_spec(build_spec(scene, "settle"))
     data = mujoco.MjData(model)
-    steps_per_check = 25
+    steps_per_check, still = 25, 0
     while data.time < max_time:
         mujoco.mj_step(model, data, steps_per_check)
         resting = np.max(np.abs(data.qvel), initial=0.0) < SETTLE_SPEED
-        if resting and data.time >= SETTLE_MIN_TIME:
+        still = still + 1 if resting else 0  # at rest for several checks: not a rocking turn
+        if still >= SETTLE_CHECKS and data.time >= SETTLE_MIN_TIME:
             break
     kept: list[PlacedObject] = []
     for p in scene.objects:
