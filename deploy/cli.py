@@ -154,14 +154,20 @@ def build_parser() -> argparse.ArgumentParser:
     router.set_defaults(func=cmd_router)
 
     for svc in SERVICE_CLIS:
-        try:
-            module = importlib.import_module(f"stair_grasp.{svc}.cli")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"stair_grasp.{svc}.cli":
-                raise
-            continue
-        module.register(sub)
+        _register(svc, sub)
     return parser
+
+
+def _register(svc: str, sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add `stair_grasp.<svc>.cli`'s commands; a broken one is reported, never fatal."""
+    name = f"stair_grasp.{svc}.cli"
+    try:
+        importlib.import_module(name).register(sub)
+    except ModuleNotFoundError as exc:
+        if exc.name != name:
+            print(f"stair-grasp: {svc} commands unavailable: {exc}", file=sys.stderr)
+    except Exception as exc:  # another service's bug must not take up/status/router down
+        print(f"stair-grasp: {svc} commands unavailable: {exc!r}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import FastAPI
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
+from fastapi.responses import JSONResponse, Response
+from starlette.exceptions import HTTPException
+from starlette.routing import Match
 
 from stair_grasp.api import routes_grasp, routes_system
 from stair_grasp.api.deps import ApiParts
@@ -17,4 +23,34 @@ def build_app(parts: ApiParts) -> FastAPI:
     app.state.parts = parts
     app.include_router(routes_grasp.router)
     app.include_router(routes_system.router)
+
+    @app.exception_handler(HTTPException)
+    async def allow_all_methods(request: Request, exc: HTTPException) -> Response:
+        """405s list every method the path has (Starlette names only the first route's)."""
+        if exc.status_code != 405:
+            return await http_exception_handler(request, exc)
+        methods = {
+            m
+            for route in app.routes
+            if route.matches(request.scope)[0] != Match.NONE
+            for m in getattr(route, "methods", None) or ()
+        }
+        return JSONResponse(
+            {"detail": "Method Not Allowed"}, 405, headers={"Allow": ", ".join(sorted(methods))}
+        )
+
+    plain_openapi = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        """The OpenAPI document; an SSE response is described by its itemSchema alone."""
+        doc = plain_openapi()
+        for operations in doc["paths"].values():
+            for op in operations.values():
+                for response in op.get("responses", {}).values():
+                    stream = response.get("content", {}).get("text/event-stream", {})
+                    if "itemSchema" in stream:
+                        stream.pop("schema", None)
+        return doc
+
+    app.openapi = openapi  # type: ignore[method-assign]
     return app

@@ -69,14 +69,6 @@ def grasp_from_json(data: dict[str, Any]) -> Grasp:
     )
 
 
-def reversed_segment(seg: TrajectorySegment, name: str) -> TrajectorySegment:
-    """The same path travelled backwards, with the same timing."""
-    times = np.asarray(seg.times)
-    return TrajectorySegment(
-        name=name, times=times[-1] - times[::-1], positions=np.asarray(seg.positions)[::-1].copy()
-    )
-
-
 class Executive:
     """Queue of accepted jobs, run one at a time on a worker thread."""
 
@@ -285,11 +277,7 @@ class Executive:
                     f"no reachable grasp among {len(grasps.grasps)}: {motion.reason or 'none'}"
                 )
             self._change(job.id, grasp=motion.grasp.to_json())
-            names = [seg.name for seg in motion.segments]
-            if "lift" not in names:
-                raise JobAbortedError(f"the motion plan has no lift segment (segments: {names})")
-        cut = names.index("lift")
-        approach, lift = motion.segments[:cut], motion.segments[cut:]
+            approach, lift, place, retreat = _split(motion.segments, request["after"])
         grasp = motion.grasp
         self._arm.heartbeat(True)
 
@@ -317,27 +305,17 @@ class Executive:
         with self._stage(guard, job.id, "verify"):
             self._verify(guard, grasp, scene, lifted)
 
-        # 7. place (the default) or hold
+        # 7. place (the default: set it down, open, retreat) or hold
         if request["after"] == "place":
             with self._stage(guard, job.id, "place"):
-                for seg in reversed(lift):
-                    back = reversed_segment(seg, f"un{seg.name}")
+                for seg in place:
                     self._arm.move(
-                        guard,
-                        f"{job.id}-{back.name}",
-                        back.times,
-                        back.positions,
-                        f"set-down ({back.name})",
+                        guard, f"{job.id}-{seg.name}", seg.times, seg.positions, seg.name
                     )
                 self._hand(guard, job.id, "open")
-                for seg in reversed(approach):
-                    back = reversed_segment(seg, f"retreat-{seg.name}")
+                for seg in retreat:
                     self._arm.move(
-                        guard,
-                        f"{job.id}-{back.name}",
-                        back.times,
-                        back.positions,
-                        f"retreat ({seg.name} reversed)",
+                        guard, f"{job.id}-{seg.name}", seg.times, seg.positions, seg.name
                     )
 
     def _hand(self, guard: JobGuard, job_id: str, what: str, **kwargs: Any) -> None:
@@ -371,6 +349,27 @@ class Executive:
                 f"the object still stands on the table after the lift ({n1} of {n0} points "
                 "remain): the hand may hold only part of it or something else"
             )
+
+
+Segments = list[TrajectorySegment]
+
+
+def _split(segments: Segments, after: str) -> tuple[Segments, Segments, Segments, Segments]:
+    """The plan's segments as (to the grasp, lift, set-down, retreat), by the planner's names.
+
+    Those before "lift" bring the palm to the grasp; "lift" (and any up to "place") lifts; for
+    `after` == "place", "place" sets the object down and those after it retreat.
+    """
+    names = [seg.name for seg in segments]
+    if "lift" not in names:
+        raise JobAbortedError(f"the motion plan has no lift segment (segments: {names})")
+    cut = names.index("lift")
+    if after != "place":
+        return segments[:cut], segments[cut : cut + 1], [], []
+    if "place" not in names[cut:]:
+        raise JobAbortedError(f"the motion plan has no place segment (segments: {names})")
+    put = names.index("place", cut)
+    return segments[:cut], segments[cut:put], segments[put : put + 1], segments[put + 1 :]
 
 
 def _arm_not_ready(mode: str, faults: list[str]) -> str:

@@ -7,7 +7,7 @@ from collections.abc import AsyncIterator
 from typing import Annotated
 
 from fastapi import APIRouter, Body, Depends, Header, HTTPException, Path, Query, Response, status
-from fastapi.sse import EventSourceResponse, ServerSentEvent
+from fastapi.responses import StreamingResponse
 
 from stair_grasp.api.deps import Authorized, Parts
 from stair_grasp.api.errors import IdempotencyConflictError, JobNotFoundError, JobStateError
@@ -35,13 +35,19 @@ Job = Annotated[JobRow, Depends(existing_job)]
 
 @router.post(
     "/grasp",
+    operation_id="create_grasp",
     status_code=status.HTTP_202_ACCEPTED,
     dependencies=[Authorized],
     responses={
         **UNAUTHORIZED,
+        400: {"model": ErrorOut, "description": "the body is not valid JSON"},
         409: {"model": ErrorOut, "description": "Idempotency-Key reused with another body"},
         202: {
-            "headers": {"Location": {"description": "/grasp/<id>", "schema": {"type": "string"}}}
+            "links": {
+                op: {"operationId": op, "parameters": {"job_id": "$response.body#/id"}}
+                for op in ("get_grasp", "cancel_grasp", "grasp_events")
+            },
+            "headers": {"Location": {"description": "/grasp/<id>", "schema": {"type": "string"}}},
         },
     },
 )
@@ -66,7 +72,7 @@ def create_grasp(
     return JobOut.of(job)
 
 
-@router.get("/grasp")
+@router.get("/grasp", operation_id="list_grasps")
 def list_grasps(
     parts: Parts,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
@@ -76,7 +82,7 @@ def list_grasps(
     return JobList(jobs=[JobOut.of(j) for j in parts.store.list(limit, status_)])
 
 
-@router.get("/grasp/{job_id}", responses=NOT_FOUND)
+@router.get("/grasp/{job_id}", operation_id="get_grasp", responses=NOT_FOUND)
 def get_grasp(job: Job) -> JobOut:
     """One job: status, stage, chosen grasp, per-stage timings and, if it ended badly, why."""
     return JobOut.of(job)
@@ -84,6 +90,7 @@ def get_grasp(job: Job) -> JobOut:
 
 @router.post(
     "/grasp/{job_id}/cancel",
+    operation_id="cancel_grasp",
     dependencies=[Authorized],
     responses={
         **NOT_FOUND,
@@ -101,25 +108,60 @@ def cancel_grasp(parts: Parts, job: Job) -> JobOut:
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(exc)) from None
 
 
-def _event(job: JobRow) -> ServerSentEvent:
-    return ServerSentEvent(
-        data=JobOut.of(job).model_dump(mode="json"), event="job", id=f"{job.updated:.6f}"
-    )
+SSE_EVENT = {
+    "type": "object",
+    "required": ["event", "data"],
+    "properties": {
+        "event": {"type": "string", "enum": ["job"]},
+        "id": {"type": "string"},
+        "data": {
+            "type": "string",
+            "contentMediaType": "application/json",
+            "contentSchema": {"$ref": "#/components/schemas/JobOut"},
+        },
+    },
+}
 
 
-@router.get("/grasp/{job_id}/events", response_class=EventSourceResponse, responses=NOT_FOUND)
-async def grasp_events(parts: Parts, job: Job) -> AsyncIterator[ServerSentEvent]:
+class EventStream(StreamingResponse):
+    media_type = "text/event-stream"
+
+
+def _event(job: JobRow) -> bytes:
+    data = JobOut.of(job).model_dump_json()
+    return f"event: job\nid: {job.updated:.6f}\ndata: {data}\n\n".encode()
+
+
+@router.get(
+    "/grasp/{job_id}/events",
+    operation_id="grasp_events",
+    response_class=EventStream,
+    responses={
+        200: {
+            "description": "Server-Sent Events: `event: job`, `data:` the job as JSON (JobOut)",
+            "content": {"text/event-stream": {"itemSchema": SSE_EVENT}},
+        },
+        404: {
+            "description": "no such job",
+            "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorOut"}}},
+        },
+    },
+)
+async def grasp_events(parts: Parts, job: Job) -> EventStream:
     """The job as an `event: job` on every change, until it ends (then the stream closes)."""
-    job_id = job.id
-    queue = parts.events.listen(job_id)
+    queue = parts.events.listen(job.id)
+    return EventStream(_stream(parts, job.id, queue))
+
+
+async def _stream(parts: Parts, job_id: str, queue: asyncio.Queue[JobRow]) -> AsyncIterator[bytes]:
     try:
-        job = await asyncio.to_thread(parts.store.get, job_id)  # no change missed since
+        job = await asyncio.to_thread(parts.store.get, job_id)  # no change missed since listen
         yield _event(job)
         while not job.finished:
             try:
                 changed = await asyncio.wait_for(queue.get(), KEEPALIVE)
             except TimeoutError:
-                yield ServerSentEvent(comment="keep-alive")
+                yield b": keep-alive\n\n"
                 continue
             if changed.updated >= job.updated:
                 job = changed

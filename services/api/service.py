@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import uvicorn
+import zenoh
 
 from stair_grasp.api.app import build_app
 from stair_grasp.api.auth import load_or_create_token
@@ -46,7 +47,10 @@ def serve(settings: ApiSettings, bus_config: BusConfig | None = None) -> int:
     store = JobStore(settings.database)
     for job in store.recover():
         log.warning("job %s: %s", job.id, job.reason)
-    bus = Bus(SERVICE, bus_config)
+    try:
+        bus = Bus(SERVICE, bus_config)
+    except zenoh.ZError as exc:
+        raise ApiError(f"cannot reach the bus ({exc}); is the router running?") from None
     presence = Presence(bus)
     events = JobEvents()
     executive = Executive(bus, store, events, presence, settings.executive)
