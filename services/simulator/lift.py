@@ -38,6 +38,10 @@ from stair_grasp.simulator.scenes import PlacedObject, Scene
 #: Physics steps per control update (10 ms).
 CONTROL_STEPS = 5
 HAND_FREE_JOINT = "bh_float"
+#: While lifting and holding, the object is looked for every LOST_CHECK_EVERY control steps; not
+#: touching the hand LOST_CHECKS times in a row ends the trial early (it can only be "dropped").
+LOST_CHECK_EVERY = 5
+LOST_CHECKS = 3
 HAND_TARGET_BODY = "bh_target"
 #: The weld between the hand and its target: stiff, critically damped.
 WELD_SOLREF = (0.004, 1.0)
@@ -161,10 +165,15 @@ class LiftTester:
         # lift straight up, then hold
         top = T[:3, 3] + np.array([0.0, 0.0, s.lift_height])
         n = max(1, round(s.lift_height / s.lift_speed / self._dt))
-        for k in range(1, n + 1):
-            self._control_step(T[:3, 3] + (top - T[:3, 3]) * _smooth(k / n))
-        for _ in range(round(s.hold_time / self._dt)):
-            self._control_step(top)
+        path = [T[:3, 3] + (top - T[:3, 3]) * _smooth(k / n) for k in range(1, n + 1)]
+        path += [top] * round(s.hold_time / self._dt)
+        untouched = 0
+        for k, pos in enumerate(path):
+            self._control_step(pos)
+            if k % LOST_CHECK_EVERY == 0:  # the hand let go: the trial has failed already
+                untouched = 0 if self._touch_counts()[target] else untouched + 1
+                if untouched >= LOST_CHECKS:
+                    break
         adr = self._obj_qadr[target]
         rise = float(d.qpos[adr + 2] - z0[target])
         placed = self.scene.objects[target]
@@ -255,6 +264,14 @@ class LiftTester:
             contacts,
             extra or {},
         )
+
+
+def pose_matrix(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
+    """The (4, 4) palm pose of a grasp's JSON/schema pose: position, quaternion [x, y, z, w]."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(np.asarray(quaternion, dtype=float)).as_matrix()
+    T[:3, 3] = np.asarray(position, dtype=float)
+    return T
 
 
 def _float_hand(spec: mujoco.MjSpec) -> None:

@@ -102,3 +102,9 @@ def test_a_batch_over_worker_processes_gives_the_same_results(block_scene: Scene
     parallel = lift.lift_trials(block_scene, grasps, workers=2)
     assert [r.success for r in parallel] == [True, False, False, True, True]
     assert [(r.reason, r.rise) for r in parallel] == [(r.reason, r.rise) for r in serial]
+
+
+def test_pose_matrix_reads_a_grasp_pose() -> None:
+    T = lift.pose_matrix([0.62, -0.05, 0.11], [0.0, 1.0, 0.0, 0.0])
+    assert np.allclose(T[:3, 3], (0.62, -0.05, 0.11))
+    assert np.allclose(T[:3, :3], np.diag([-1.0, 1.0, -1.0]))  # palm facing down
