@@ -19,6 +19,7 @@ checked states. Self-collision pairs get `self_padding`.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import coal
@@ -64,7 +65,7 @@ def points_outside(
     """The points (N, 3) in `base` outside the box lower <= p <= upper (3,) of the palm frame."""
     local = hand_model.points_in_palm_frame(points, palm_pose)
     inside = np.all((local >= lower) & (local <= upper), axis=1)
-    return np.asarray(points)[~inside]
+    return np.asarray(np.asarray(points)[~inside])
 
 
 def points_above_table(points: np.ndarray, table_plane: np.ndarray, band: float) -> np.ndarray:
@@ -73,7 +74,7 @@ def points_above_table(points: np.ndarray, table_plane: np.ndarray, band: float)
     plane = np.asarray(table_plane, dtype=float)
     norm = float(np.linalg.norm(plane[:3]))
     pts = np.asarray(points)
-    return pts[(pts @ plane[:3] + plane[3]) / norm > band]
+    return np.asarray(pts[(pts @ plane[:3] + plane[3]) / norm > band])
 
 
 def _octree(points: np.ndarray | coal.OcTree | None) -> coal.OcTree | None:
@@ -131,7 +132,7 @@ class ArmCollisionChecker:
         n_self = len(geom.collisionPairs)
         cloud = _octree(points)
         hand_cloud = cloud if hand_points is None else _octree(hand_points)
-        scene = []
+        scene: list[tuple[str, coal.CollisionGeometry, Callable[[str, int], bool]]] = []
         if cloud is not None:
             scene.append((_CLOUD, cloud, lambda name, joint: not _is_hand(name)))
         if hand_cloud is not None:

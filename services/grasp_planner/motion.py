@@ -73,7 +73,7 @@ class MotionSettings:
     line_step: float = 0.01
     max_joint_step: float = 0.2
     lift_clearance_radius: float = 0.12
-    simplify_time: float = 0.1
+    simplify_time: float = 0.02
     roadmaps: int = 4
     dt: float = timing.DEFAULT_DT
     max_velocity: tuple[float, ...] = tuple(params.WAM_MAX_VELOCITY)
@@ -171,7 +171,7 @@ def checked_start(start: np.ndarray) -> np.ndarray:
     if len(out):
         joints = ", ".join(f"J{j + 1}={q[j]:.3f}" for j in out)
         raise MotionError(f"the start is outside the joint limits: {joints}")
-    return np.clip(q, params.WAM_LOWER, params.WAM_UPPER)
+    return np.asarray(np.clip(q, params.WAM_LOWER, params.WAM_UPPER))
 
 
 def palm_matrix(grasp: Grasp) -> np.ndarray:

@@ -13,7 +13,7 @@ from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, Pose
 
 TABLE = np.array([0.0, 0.0, 1.0, 0.10])  # top at z = -0.10
 OBJECT_CENTRE = np.array([0.6, 0.0, -0.05])  # a 6 x 6 x 10 cm box standing on the table
-DOWN = (1.0, 0.0, 0.0, 0.0)  # palm +z pointing down
+DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # palm +z pointing down
 NAMES = ["pre_grasp", "approach", "lift", "place", "retreat", "return"]
 
 
@@ -23,7 +23,7 @@ def box_surface(
     pts = rng.uniform(-0.5, 0.5, (n, 3)) * size
     face = rng.integers(0, 3, n)
     pts[np.arange(n), face] = np.sign(rng.uniform(-1, 1, n)) * size[face] / 2
-    return pts + centre
+    return np.asarray(pts + centre)
 
 
 def tabletop() -> np.ndarray:
@@ -34,7 +34,7 @@ def tabletop() -> np.ndarray:
 
 
 def top_grasp(rank: int = 1, height: float = 0.06, joints: np.ndarray | None = None) -> Grasp:
-    position = (float(OBJECT_CENTRE[0]), float(OBJECT_CENTRE[1]), height)
+    position = np.array([OBJECT_CENTRE[0], OBJECT_CENTRE[1], height])
     return Grasp(
         rank=rank,
         score=0.9,
@@ -104,7 +104,7 @@ def test_fallback_drops_grasps_and_records_why(planner: MotionPlanner) -> None:
     unreachable = Grasp(
         rank=1,
         score=0.95,
-        palm_pose=Pose(position=(2.0, 0.0, 0.0), quaternion=DOWN),
+        palm_pose=Pose(position=np.array([2.0, 0.0, 0.0]), quaternion=DOWN),
         spread=0.0,
         preshape=0.6,
     )

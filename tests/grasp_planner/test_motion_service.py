@@ -30,7 +30,7 @@ def scene(seq: int = 1) -> Scene:
 
 
 def grasp(rank: int = 1, height: float = 0.06) -> Grasp:
-    pose = Pose(position=(0.6, 0.0, height), quaternion=(1.0, 0.0, 0.0, 0.0))
+    pose = Pose(position=np.array([0.6, 0.0, height]), quaternion=np.array([1.0, 0.0, 0.0, 0.0]))
     return Grasp(rank=rank, score=0.8, palm_pose=pose, spread=0.0, preshape=0.6)
 
 

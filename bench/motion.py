@@ -1,0 +1,149 @@
+"""Benchmark: OMPL PRM and RRTConnect queries for grasps in a tabletop scene with a cloud.
+
+The scene: a table (its top sampled every 5 mm, as a fused cloud would hold it) and a few boxes
+and cylinders on it (surface points). Grasps: top grasps over each object at several yaws and
+side grasps from the front. Every grasp is planned in full (`MotionPlanner.plan_grasp`) from the
+ready pose, once per planner, the PRM keeping its roadmap across the queries of the scene.
+Printed: the OMPL query times (median / p90), the whole per-grasp planning time, how many grasps
+got a plan, and the state validity checker's cost.
+Run: python bench/motion.py [--rounds 3] [--objects 6] [--timeout 1.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import Counter
+
+import numpy as np
+from ompl import util as ou
+from scipy.spatial.transform import Rotation
+
+from stair_grasp.common.robot import params
+from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker, points_above_table
+from stair_grasp.grasp_planner.motion import GraspRejectedError, MotionPlanner
+from stair_grasp.schemas import Grasp, Pose
+
+TABLE_Z = -0.10
+TABLE = np.array([0.0, 0.0, 1.0, -TABLE_Z])
+
+
+def surface(rng: np.random.Generator, kind: str, size: np.ndarray, n: int) -> np.ndarray:
+    """Points on a box (size = extents) or an upright cylinder (size = (d, d, h)), centred at 0."""
+    if kind == "box":
+        pts = rng.uniform(-0.5, 0.5, (n, 3)) * size
+        face = rng.integers(0, 3, n)
+        pts[np.arange(n), face] = np.sign(rng.uniform(-1, 1, n)) * size[face] / 2
+        return np.asarray(pts)
+    angle = rng.uniform(0, 2 * np.pi, n)
+    r = np.where(rng.uniform(size=n) < 0.7, 1.0, np.sqrt(rng.uniform(size=n))) * size[0] / 2
+    z = np.where(r < size[0] / 2, size[2] / 2, rng.uniform(-0.5, 0.5, n) * size[2])
+    return np.asarray(np.c_[r * np.cos(angle), r * np.sin(angle), z])
+
+
+def tabletop(rng: np.random.Generator, n_objects: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The cloud (N, 3) and each object's (centre, size)."""
+    xs, ys = np.arange(0.25, 1.05, 0.005), np.arange(-0.6, 0.6, 0.005)
+    gx, gy = np.meshgrid(xs, ys)
+    clouds = [np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, TABLE_Z)]]
+    objects: list[np.ndarray] = []
+    while len(objects) < n_objects:
+        size = rng.uniform([0.04, 0.04, 0.06], [0.12, 0.12, 0.22])
+        centre = np.array([rng.uniform(0.45, 0.85), rng.uniform(-0.4, 0.4), TABLE_Z + size[2] / 2])
+        if any(np.linalg.norm(centre[:2] - o[0][:2]) < 0.18 for o in objects):
+            continue
+        kind = "box" if len(objects) % 2 == 0 else "cylinder"
+        clouds.append(centre + surface(rng, kind, size, 3000))
+        objects.append(np.stack([centre, size]))
+    return np.concatenate(clouds), objects
+
+
+def grasps(objects: list[np.ndarray]) -> list[Grasp]:
+    out = []
+    for centre, size in objects:
+        top = centre[2] + size[2] / 2
+        for yaw in (0.0, np.pi / 4, np.pi / 2):
+            rot = Rotation.from_euler("xz", [np.pi, yaw])  # palm +z down
+            out.append(((centre[0], centre[1], top + 0.06), rot))
+        side = Rotation.from_euler("yz", [np.pi / 2, 0.0])  # palm +z along base +x
+        out.append(((centre[0] - size[0] / 2 - 0.06, centre[1], centre[2]), side))
+    return [
+        Grasp(
+            rank=i + 1,
+            score=0.5,
+            palm_pose=Pose(position=np.array(p, float), quaternion=r.as_quat()),
+            spread=0.0,
+            preshape=0.6,
+        )
+        for i, (p, r) in enumerate(out)
+    ]
+
+
+def stats(values: list[float]) -> str:
+    if not values:
+        return f"{'-':>9} {'-':>9}"
+    v = np.array(values) * 1e3
+    return f"{np.median(v):>9.1f} {np.percentile(v, 90):>9.1f}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--rounds", type=int, default=3, help="passes over the grasps")
+    parser.add_argument("--objects", type=int, default=6)
+    parser.add_argument("--timeout", type=float, default=1.0)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    rng = np.random.default_rng(args.seed)
+    ou.RNG.setSeed(args.seed + 1)
+    cloud, objects = tabletop(rng, args.objects)
+    candidates = grasps(objects)
+    print(f"scene: {len(cloud)} points, {len(objects)} objects, {len(candidates)} grasps")
+
+    checker = ArmCollisionChecker(points_above_table(cloud, TABLE, 0.01), TABLE, 0.0, 0.6)
+    qs = rng.uniform(params.WAM_LOWER, params.WAM_UPPER, (5000, 7))
+    t0 = time.perf_counter()
+    free = sum(checker.collision_free(q) for q in qs)
+    per_check = (time.perf_counter() - t0) / len(qs)
+    print(
+        f"checker: {per_check * 1e6:.1f} us per check, {1 / per_check:.0f} checks/s "
+        f"(random configurations, {100 * free / len(qs):.0f} % free)"
+    )
+
+    print(
+        f"\n{'planner':>10} {'queries':>7} {'solved %':>8} {'query med ms':>12} "
+        f"{'p90':>9} {'grasp med ms':>12} {'p90':>9} {'planned':>8} {'checks/query':>12}"
+    )
+    for planner in ("prm", "rrtconnect"):
+        motion = MotionPlanner()
+        motion.set_scene(cloud, TABLE, key="bench")
+        totals, planned, reasons, checks = [], 0, Counter[str](), []
+        for _ in range(args.rounds):
+            for g in candidates:
+                before = len(motion.queries)
+                free_space = motion._free(motion._scene, g.spread, g.preshape)  # type: ignore[arg-type]
+                c0 = free_space.checker.checks
+                t0 = time.perf_counter()
+                try:
+                    motion.plan_grasp(params.WAM_READY, g, planner, args.timeout)
+                    planned += 1
+                except GraspRejectedError as exc:
+                    reasons[str(exc).split(":")[0].split(" (")[0]] += 1
+                if len(motion.queries) > before:
+                    totals.append(time.perf_counter() - t0)
+                    checks.append(free_space.checker.checks - c0)
+        queries = motion.queries
+        solved = [q.seconds for q in queries if q.solved]
+        print(
+            f"{planner:>10} {len(queries):>7} {100 * len(solved) / max(len(queries), 1):>8.0f} "
+            f"{stats([q.seconds for q in queries]):>22} {stats(totals):>22} "
+            f"{planned:>8} {np.median(checks) if checks else 0:>12.0f}"
+        )
+        if planner == "prm" and queries:
+            size = queries[-1].milestones
+            print(f"{'':>10} roadmap after {len(queries)} queries: {size} milestones")
+        for reason, n in reasons.most_common():
+            print(f"{'':>10} rejected {n}x: {reason}")
+
+
+if __name__ == "__main__":
+    main()
