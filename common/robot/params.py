@@ -54,8 +54,9 @@ WAM_KI = np.array([2.5, 5.0, 2.0, 0.5, 0.5, 0.5, 0.1])
 WAM_MAX_VELOCITY = np.array([1.0, 1.0, 1.0, 1.0, 1.5, 1.5, 1.5])
 WAM_MAX_ACCELERATION = np.array([1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0])
 
-#: Home pose (libbarrett zerocal): folded, resting in its cradle.
-WAM_HOME = np.array([0.0, -2.0, 0.0, 3.13, 0.0, 0.0, 0.0])
+#: Home pose (libbarrett zerocal: J4 = 3.13, past the manual's 3.1 limit): folded in its cradle,
+#: with J4 at the limit so that every check of the limits accepts it.
+WAM_HOME = np.array([0.0, -2.0, 0.0, 3.1, 0.0, 0.0, 0.0])
 
 #: A "ready" pose above the workspace from which grasps start and to which the arm retreats.
 WAM_READY = np.array([0.0, -0.6, 0.0, 2.2, 0.0, 0.4, 0.0])
