@@ -34,6 +34,7 @@ from stair_grasp.common.robot.urdf import hand_urdf
 from stair_grasp.simulator import hand, physics
 from stair_grasp.simulator.errors import CommandError, SceneError
 from stair_grasp.simulator.scenes import PlacedObject, Scene
+from stair_grasp.simulator.shapes import Point
 
 #: Physics steps per control update (10 ms).
 CONTROL_STEPS = 5
@@ -266,7 +267,7 @@ class LiftTester:
         )
 
 
-def pose_matrix(position: Sequence[float], quaternion: Sequence[float]) -> np.ndarray:
+def pose_matrix(position: Point, quaternion: Sequence[float] | np.ndarray) -> np.ndarray:
     """The (4, 4) palm pose of a grasp's JSON/schema pose: position, quaternion [x, y, z, w]."""
     T = np.eye(4)
     T[:3, :3] = Rotation.from_quat(np.asarray(quaternion, dtype=float)).as_matrix()
