@@ -1,1 +1,8 @@
-"""perception."""
+"""perception: sensor frames (ToF depth and amplitude, a rectified stereo pair) to one fused
+cloud in `base`, the table plane and each camera's registered view (the Scene message).
+
+Modules: inputs (frames from the bus, checked and time-aligned), recording (recorded directories:
+write and replay), tof and stereo (depth per camera), geometry, fusion (crop, voxel grid,
+outliers, RANSAC table plane), pipeline (timed stages), bundle (.npz/.pcd/.ply files; numpy and
+file libraries only), capture (scenes as bundles), service, cli (`capture`), settings, errors.
+"""

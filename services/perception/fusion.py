@@ -1,0 +1,87 @@
+"""Cloud fusion steps: workspace crop, voxel down-sampling, outlier removal, the table plane."""
+
+from __future__ import annotations
+
+import numpy as np
+import sklearn
+from scipy.spatial import cKDTree
+from sklearn.linear_model import RANSACRegressor
+
+from stair_grasp.perception.errors import PerceptionError
+
+
+def crop(points: np.ndarray, lower: tuple[float, ...], upper: tuple[float, ...]) -> np.ndarray:
+    """The points inside the axis-aligned box [lower, upper]."""
+    inside = np.all((points >= np.asarray(lower)) & (points <= np.asarray(upper)), axis=1)
+    return points[inside]
+
+
+def voxel_downsample(points: np.ndarray, size: float) -> np.ndarray:
+    """One point per occupied voxel of edge `size`: the mean of the points in it."""
+    if len(points) == 0:
+        return points.reshape(0, 3)
+    cells = np.floor(points / size).astype(np.int64)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1
+    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    sums = np.column_stack([np.bincount(inverse, weights=points[:, i]) for i in range(3)])
+    return sums / counts[:, None]
+
+
+def remove_outliers(
+    points: np.ndarray, neighbours: int, std_ratio: float, radius: float = np.inf
+) -> np.ndarray:
+    """Statistical outlier removal: drop points whose mean distance to their `neighbours`
+    nearest points exceeds the cloud's mean of that distance by `std_ratio` deviations.
+
+    Points with fewer than `neighbours` others within `radius` are dropped outright (the bound
+    also keeps the k-d tree search short).
+    """
+    if len(points) <= neighbours:
+        return points
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    dist, _ = tree.query(points, k=neighbours + 1, distance_upper_bound=radius)
+    near = np.all(np.isfinite(dist), axis=1)
+    mean = dist[:, 1:].mean(axis=1)
+    if not near.any():
+        return points[near]
+    limit = mean[near].mean() + std_ratio * mean[near].std()
+    return points[near & (mean <= limit)]
+
+
+def fit_table_plane(
+    points: np.ndarray, threshold: float, trials: int, sample: int, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The dominant near-horizontal plane by RANSAC (scikit-learn), refined on its inliers.
+
+    Returns the plane (a, b, c, d), unit normal pointing up (+z of `base`), a x + b y + c z + d = 0,
+    and the inlier mask over `points`. Fits z = a' x + b' y + c' on a random subset of `sample`
+    points, so it suits a table seen from above, not a wall.
+    """
+    if len(points) < 3:
+        raise PerceptionError("too few points to fit a table plane")
+    rng = np.random.default_rng(seed)
+    subset = points[rng.choice(len(points), min(sample, len(points)), replace=False)]
+    ransac = RANSACRegressor(
+        residual_threshold=threshold, max_trials=trials, random_state=seed, min_samples=3
+    )
+    try:  # the inputs are checked finite already: skip scikit-learn's per-trial validation
+        with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+            ransac.fit(subset[:, :2], subset[:, 2])
+    except ValueError as exc:  # no consensus set found
+        raise PerceptionError(f"no table plane found: {exc}") from exc
+    a, b = ransac.estimator_.coef_
+    c = ransac.estimator_.intercept_
+    normal = np.array([-a, -b, 1.0])
+    plane = np.append(normal, -c) / np.linalg.norm(normal)
+    inliers = np.abs(points @ plane[:3] + plane[3]) <= threshold
+    # least-squares refinement on all inliers: the normal is the smallest singular vector
+    support = points[inliers]
+    if len(support) >= 3:
+        centre = support.mean(axis=0)
+        normal = np.linalg.svd(support - centre, full_matrices=False)[2][2]
+        normal = normal if normal[2] > 0 else -normal
+        plane = np.append(normal, -normal @ centre)
+        inliers = np.abs(points @ plane[:3] + plane[3]) <= threshold
+    return plane, inliers

@@ -1,0 +1,64 @@
+"""Pinhole geometry: depth images to points, rigid transforms, points back into depth images."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import maximum_filter, minimum_filter
+
+
+def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Camera-frame points (M, 3) of the pixels with depth > 0, in row-major pixel order."""
+    v, u = np.nonzero(depth > 0)
+    z = depth[v, u].astype(np.float64)
+    x = (u - K[0, 2]) / K[0, 0] * z
+    y = (v - K[1, 2]) / K[1, 1] * z
+    return np.column_stack([x, y, z])
+
+
+def transform(points: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Apply the 4x4 rigid transform T to points (N, 3)."""
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+def register_depth(
+    points_base: np.ndarray,
+    K: np.ndarray,
+    T_base_cam: np.ndarray,
+    shape: tuple[int, int],
+    splat: int = 1,
+) -> np.ndarray:
+    """Z-buffer depth (H, W) float32 of points seen by a camera; 0 where no point falls.
+
+    Each point covers a (2*splat+1)^2 pixel square, so a sparse cloud still fills the image
+    where it has surface; the nearest point wins every pixel.
+    """
+    h, w = shape
+    cam = transform(points_base, np.linalg.inv(T_base_cam))
+    cam = cam[cam[:, 2] > 1e-6]
+    u = np.rint(K[0, 0] * cam[:, 0] / cam[:, 2] + K[0, 2]).astype(np.int64)
+    v = np.rint(K[1, 1] * cam[:, 1] / cam[:, 2] + K[1, 2]).astype(np.int64)
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    zbuf = np.full(h * w, np.inf)
+    np.minimum.at(zbuf, v[inside] * w + u[inside], cam[inside, 2])
+    zbuf = minimum_filter(zbuf.reshape(h, w), size=2 * splat + 1)
+    zbuf[~np.isfinite(zbuf)] = 0.0
+    return zbuf.astype(np.float32)
+
+
+def drop_depth_edges(
+    depth: np.ndarray, focal: float, min_angle: float, size: int = 3
+) -> np.ndarray:
+    """Depth with 0 at "veil" pixels: those with a valid neighbour (in a size x size window)
+    so much nearer or farther that the 3-D segment to it lies within `min_angle` (radians) of
+    the viewing ray. Real surfaces seen that steeply give no return; such pixels are the flying
+    pixels of a ToF camera across a depth edge, or the fattened edges of block matching.
+    """
+    valid = depth > 0
+    radius = size // 2
+    # a neighbour r pixels away is r*z/f to the side: a depth step beyond that / tan(min_angle)
+    # means a segment steeper than min_angle from the ray
+    jump = depth * (radius / focal) / np.tan(min_angle)
+    far = maximum_filter(depth, size=size)
+    near = minimum_filter(np.where(valid, depth, np.inf), size=size)
+    edge = (far - depth > jump) | (depth - near > jump)
+    return np.where(valid & ~edge, depth, 0.0).astype(np.float32)

@@ -1,0 +1,177 @@
+"""Sensor inputs: the latest frame and camera info of each sensor, checked, aligned in time.
+
+Frames come from the bus (`subscribe_sensors`), from a recorded directory (recording.py) or from
+tests; all go into a FrameStore. `FrameStore.take()` returns the frames that can be fused now and
+why each other sensor is missing: no frames, stopped, no or stale camera info (the extrinsic), a
+bad frame (wrong size, NaNs), or out of sync with the newest frame. Bad frames are logged once
+per reason, counted in health and skipped.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from stair_grasp.common.bus import Bus
+from stair_grasp.common.health import HealthCounters
+from stair_grasp.perception.errors import FrameError
+from stair_grasp.perception.settings import PerceptionSettings
+from stair_grasp.schemas import CameraInfo, DepthImage, StereoImages, keys
+
+log = logging.getLogger(__name__)
+
+Frame = DepthImage | StereoImages
+
+#: Bus topics of each sensor: (frame topic, frame type, info topic).
+SENSOR_TOPICS: dict[str, tuple[str, type[Frame], str]] = {
+    "tof": (keys.TOF_DEPTH, DepthImage, keys.TOF_INFO),
+    "stereo": (keys.STEREO_IMAGES, StereoImages, keys.STEREO_INFO),
+}
+
+
+@dataclass(frozen=True)
+class SensorFrame:
+    """One sensor's frame with the camera info it is to be read with."""
+
+    sensor: str
+    info: CameraInfo
+    frame: Frame
+
+
+def check_frame(info: CameraInfo, frame: Frame) -> None:
+    """Raise FrameError if the frame does not fit its camera info or holds non-finite values."""
+    size = (info.height, info.width)
+    if isinstance(frame, DepthImage):
+        arrays = {"depth": frame.depth, "amplitude": frame.amplitude}
+        if info.baseline > 0:
+            raise FrameError(f"{info.sensor}: a depth frame with a stereo camera's info")
+    else:
+        arrays = {"left": frame.left, "right": frame.right}
+        if not info.baseline > 0:
+            raise FrameError(f"{info.sensor}: a stereo pair needs a camera info with a baseline")
+    for name, a in arrays.items():
+        if a is None:
+            continue
+        if a.shape[:2] != size:
+            got, want = f"{a.shape[1]}x{a.shape[0]}", f"{size[1]}x{size[0]}"
+            raise FrameError(f"{name} is {got}, its camera info says {want}")
+        if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+            raise FrameError(f"{name} holds NaN or infinity")
+    if not (np.all(np.isfinite(info.K)) and np.all(np.isfinite(info.T_base_cam))):
+        raise FrameError("camera info holds NaN or infinity")
+
+
+@dataclass
+class _Slot:
+    info: CameraInfo | None = None
+    info_time: float = -np.inf
+    frame: Frame | None = None
+    frame_time: float = -np.inf
+    error: str = ""  # why the latest frame was refused
+
+
+class FrameStore:
+    """Thread-safe latest frame and camera info per sensor; `wait()` wakes on each new frame.
+
+    Times of arrival are the local monotonic clock (a sensor has stopped when nothing arrives);
+    alignment compares the frames' own stamps, which the sensors take from one clock.
+    """
+
+    def __init__(self, settings: PerceptionSettings, health: HealthCounters) -> None:
+        self.settings = settings
+        self.health = health
+        self._slots = {name: _Slot() for name in settings.sensor_names}
+        self._lock = threading.Lock()
+        self._new = threading.Event()
+        self._logged: set[tuple[str, str]] = set()
+
+    def put_info(self, sensor: str, info: CameraInfo, now: float | None = None) -> None:
+        if sensor not in self._slots:
+            return
+        with self._lock:
+            slot = self._slots[sensor]
+            slot.info, slot.info_time = info, time.monotonic() if now is None else now
+
+    def put_frame(self, sensor: str, frame: Frame, now: float | None = None) -> None:
+        if sensor not in self._slots:
+            return
+        with self._lock:
+            slot = self._slots[sensor]
+            slot.frame, slot.frame_time = frame, time.monotonic() if now is None else now
+            slot.error = ""
+            if slot.info is not None:
+                self._check(sensor, slot)
+        self._new.set()
+
+    def wait(self, timeout: float) -> bool:
+        """Wait for a new frame; True if one came (and clear the flag)."""
+        got = self._new.wait(timeout)
+        self._new.clear()
+        return got
+
+    def _check(self, sensor: str, slot: _Slot) -> None:
+        """Check the slot's frame against its info; a bad frame is counted, logged and dropped."""
+        assert slot.info is not None and slot.frame is not None
+        try:
+            check_frame(slot.info, slot.frame)
+        except FrameError as exc:
+            reason = str(exc)
+            slot.frame, slot.error = None, reason
+            self.health.count(f"bad_frames/{sensor}")
+            if (sensor, reason) not in self._logged:
+                self._logged.add((sensor, reason))
+                log.warning("skipping a bad %s frame: %s", sensor, reason)
+
+    def take(self, now: float | None = None) -> tuple[dict[str, SensorFrame], dict[str, str]]:
+        """The frames to fuse now, and the reason each other sensor is missing."""
+        now = time.monotonic() if now is None else now
+        s = self.settings
+        ready: dict[str, SensorFrame] = {}
+        missing: dict[str, str] = {}
+        with self._lock:
+            for sensor, slot in self._slots.items():
+                if slot.frame is not None and slot.info is not None:
+                    self._check(sensor, slot)  # a frame may have come before its info
+            slots = {k: _Slot(**vars(v)) for k, v in self._slots.items()}
+        for sensor, slot in slots.items():
+            if now - slot.frame_time > s.sensor_timeout:
+                never = slot.frame_time == -np.inf
+                missing[sensor] = (
+                    "no frames received"
+                    if never
+                    else f"stopped: no frame for {now - slot.frame_time:.1f} s"
+                )
+            elif slot.frame is None:
+                missing[sensor] = f"bad frame: {slot.error}"
+                missing[sensor] = f"stopped: no frame for {now - slot.frame_time:.1f} s"
+            elif slot.info is None:
+                missing[sensor] = "no camera info received"
+            elif now - slot.info_time > s.info_timeout:
+                missing[sensor] = f"stale extrinsic: camera info {now - slot.info_time:.1f} s old"
+            else:
+                ready[sensor] = SensorFrame(sensor, slot.info, slot.frame)
+        if ready:
+            newest = max(f.frame.stamp for f in ready.values())
+            for sensor, f in list(ready.items()):
+                lag = newest - f.frame.stamp
+                if lag > s.sync_tolerance:
+                    missing[sensor] = f"out of sync: {lag:.2f} s behind the newest frame"
+                    del ready[sensor]
+        return ready, missing
+
+
+def subscribe_sensors(bus: Bus, store: FrameStore) -> None:
+    """Feed the store from the sensor keys of DEVELOPERS.md (sensors/<name>/...)."""
+    for sensor in store.settings.sensor_names:
+        if sensor not in SENSOR_TOPICS:
+            log.warning("no bus topics known for sensor %r; it will be reported missing", sensor)
+            continue
+        frame_topic, frame_type, info_topic = SENSOR_TOPICS[sensor]
+        bus.subscribe(info_topic, CameraInfo, lambda m, s=sensor: store.put_info(s, m))
+        bus.subscribe(
+            frame_topic, frame_type, lambda m, s=sensor: store.put_frame(s, m), queue_size=2
+        )

@@ -1,0 +1,130 @@
+"""Frames to one Scene, in timed stages.
+
+Per sensor (cached per frame, so a slower sensor's last frame is not recomputed): depth in its
+camera frame (ToF: filtered depth; stereo: SGBM), points through the extrinsic into `base`, the
+workspace crop. Then for the fused cloud: voxel down-sampling, statistical outlier removal, the
+table plane by RANSAC, and per camera a depth image registered to its image (its own depth,
+filled where it has none with the fused cloud seen from that camera).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+
+from stair_grasp.perception import fusion
+from stair_grasp.perception.errors import PerceptionError
+from stair_grasp.perception.geometry import backproject, register_depth, transform
+from stair_grasp.perception.inputs import SensorFrame
+from stair_grasp.perception.settings import PerceptionSettings
+from stair_grasp.perception.stereo import StereoMatcher
+from stair_grasp.perception.tof import amplitude_image, filter_tof_depth
+from stair_grasp.schemas import CameraView, DepthImage, Scene
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SensorCloud:
+    """What one sensor frame gives: its cropped points in `base`, its view, its own depth."""
+
+    sensor: str
+    points: np.ndarray  # (N, 3) float64, base
+    view: CameraView  # depth: the sensor's own depth, 0 where missing
+    viewpoint: np.ndarray  # (3,) camera origin in base
+
+
+class Timings(dict[str, float]):
+    """Seconds per stage of one run."""
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self[name] = self.get(name, 0.0) + time.perf_counter() - t0
+
+
+class Pipeline:
+    """Turns aligned sensor frames into a Scene; `run()` returns it with per-stage timings."""
+
+    def __init__(self, settings: PerceptionSettings) -> None:
+        self.settings = settings
+        self._stereo = StereoMatcher(settings)
+        self._cache: dict[str, tuple[SensorFrame, SensorCloud]] = {}
+
+    def sensor_cloud(self, f: SensorFrame) -> SensorCloud:
+        """The cloud of one frame (computed once per frame and camera info)."""
+        cached = self._cache.get(f.sensor)
+        if cached is not None and cached[0].frame is f.frame and cached[0].info is f.info:
+            return cached[1]
+        info, frame = f.info, f.frame
+        if isinstance(frame, DepthImage):
+            depth = filter_tof_depth(frame.depth, frame.amplitude, info.K[0, 0], self.settings)
+            image = amplitude_image(frame.amplitude, frame.depth)
+        else:
+            depth = self._stereo.depth(frame.left, frame.right, info.K[0, 0], info.baseline).depth
+            image = frame.left
+        T = info.T_base_cam
+        points = fusion.crop(transform(backproject(depth, info.K), T), *self.settings.workspace)
+        view = CameraView(name=f.sensor, K=info.K, T_base_cam=T, image=image, depth=depth)
+        cloud = SensorCloud(f.sensor, points, view, T[:3, 3].copy())
+        self._cache[f.sensor] = (f, cloud)
+        return cloud
+
+    def run(
+        self, frames: dict[str, SensorFrame], missing: list[str], seq: int = 0
+    ) -> tuple[Scene, Timings]:
+        """Fuse the frames into a Scene (stamp: the newest frame's); `missing` is passed on."""
+        if not frames:
+            raise PerceptionError("no sensor frames to fuse")
+        s = self.settings
+        timings = Timings()
+        clouds = []
+        for name, f in sorted(frames.items()):
+            with timings.stage(name):
+                clouds.append(self.sensor_cloud(f))
+        with timings.stage("voxel"):
+            merged = np.concatenate([c.points for c in clouds])
+            points = fusion.voxel_downsample(merged, s.voxel_size)
+        with timings.stage("outliers"):
+            points = fusion.remove_outliers(
+                points, s.outlier_neighbours, s.outlier_std, s.outlier_radius
+            )
+        with timings.stage("plane"):
+            try:
+                plane, _ = fusion.fit_table_plane(
+                    points, s.plane_threshold, s.plane_trials, s.plane_sample, s.seed
+                )
+            except PerceptionError as exc:
+                log.debug("no table plane in this scene: %s", exc)
+                plane = None
+        with timings.stage("register"):
+            cameras = [self._registered(c, points) for c in clouds]
+        scene = Scene(
+            stamp=max(f.frame.stamp for f in frames.values()),
+            seq=seq,
+            frame_id="base",
+            points=points.astype(np.float32),
+            viewpoints=np.array([c.viewpoint for c in clouds]),
+            table_plane=plane,
+            cameras=cameras,
+            sensors_missing=sorted(missing),
+        )
+        return scene, timings
+
+    @staticmethod
+    def _registered(cloud: SensorCloud, points: np.ndarray) -> CameraView:
+        """The camera's view with its depth holes filled from the fused cloud."""
+        own = cloud.view.depth
+        assert own is not None
+        fill = register_depth(points, cloud.view.K, cloud.view.T_base_cam, own.shape, splat=1)
+        depth = np.where(own > 0, own, fill).astype(np.float32)
+        v = cloud.view
+        return CameraView(name=v.name, K=v.K, T_base_cam=v.T_base_cam, image=v.image, depth=depth)

@@ -1,0 +1,169 @@
+"""The perception service: sensor frames from the bus (or a recorded directory) to the fused
+Scene and PointCloud on the bus, at the sensors' rate, with health naming missing sensors.
+
+    python -m stair_grasp.perception [--replay DIR [--loop] [--speed X]] [--record DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import threading
+import time
+from pathlib import Path
+
+from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.perception.errors import PerceptionError
+from stair_grasp.perception.inputs import FrameStore, SensorFrame, subscribe_sensors
+from stair_grasp.perception.pipeline import Pipeline
+from stair_grasp.perception.recording import Recorder, replay
+from stair_grasp.perception.settings import PerceptionSettings
+from stair_grasp.schemas import PointCloud, Scene, keys
+
+log = logging.getLogger(__name__)
+
+SERVICE = "perception"
+
+
+class PerceptionService:
+    """Fuses whatever sensors it has; `run(stop)` serves until `stop` is set."""
+
+    def __init__(
+        self,
+        settings: PerceptionSettings,
+        bus_config: BusConfig | None = None,
+        record: Path | None = None,
+    ) -> None:
+        self.settings = settings
+        self.bus = Bus(SERVICE, bus_config)
+        self.store = FrameStore(settings, self.bus.health)
+        self.pipeline = Pipeline(settings)
+        self._recorder = Recorder(record) if record is not None else None
+        self._recorded: dict[str, object] = {}
+        self._scene_pub = self.bus.publisher(keys.PERCEPTION_SCENE, Scene, large=True)
+        self._cloud_pub = self.bus.publisher(keys.PERCEPTION_CLOUD, PointCloud, large=True)
+        self._seq = 0
+        self.bus.publish_health()
+
+    def listen(self) -> None:
+        """Take frames from the sensor keys of the bus."""
+        subscribe_sensors(self.bus, self.store)
+
+    def feed(self, f: SensorFrame) -> None:
+        """Take one frame from elsewhere (a replay)."""
+        self.store.put_info(f.sensor, f.info)
+        self.store.put_frame(f.sensor, f.frame)
+
+    def step(self) -> Scene | None:
+        """Fuse and publish the current frames; None if no sensor has a usable frame."""
+        health = self.bus.health
+        frames, missing = self.store.take()
+        for sensor in self.settings.sensor_names:
+            if sensor in missing:
+                health.set_missing(sensor, missing[sensor])
+            else:
+                health.clear_missing(sensor)
+        if not frames:
+            return None
+        self._record(frames)
+        t0 = time.perf_counter()
+        try:
+            scene, timings = self.pipeline.run(frames, list(missing), seq=self._seq + 1)
+        except PerceptionError as exc:
+            health.count("failed_scenes")
+            log.warning("no scene from this frame set: %s", exc)
+            return None
+        self._seq += 1
+        self._scene_pub.put(scene)
+        self._cloud_pub.put(
+            PointCloud(
+                stamp=scene.stamp,
+                seq=scene.seq,
+                sensor="fused",
+                frame_id="base",
+                points=scene.points,
+                viewpoints=scene.viewpoints,
+            )
+        )
+        health.count("scenes")
+        ms = {k: round(v * 1e3, 1) for k, v in timings.items()}
+        total = 1e3 * (time.perf_counter() - t0)
+        health.detail = f"last scene: {len(scene.points)} points in {total:.0f} ms {ms}"
+        return scene
+
+    def _record(self, frames: dict[str, SensorFrame]) -> None:
+        if self._recorder is None:
+            return
+        for sensor, f in frames.items():
+            if self._recorded.get(sensor) is not f.frame:
+                self._recorder.write(f)
+                self._recorded[sensor] = f.frame
+
+    def run(self, stop: threading.Event) -> None:
+        """Publish a scene on every new frame, at most `max_rate` per second."""
+        self.bus.health.state = "ok"
+        period = 1.0 / self.settings.max_rate
+        last = 0.0
+        while not stop.is_set():
+            if not self.store.wait(timeout=0.25):
+                self.step()  # no frames: still report which sensors are missing
+                continue
+            wait = last + period - time.monotonic()
+            if wait > 0 and stop.wait(wait):
+                break
+            last = time.monotonic()
+            self.step()
+
+    def close(self) -> None:
+        self.bus.close()
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m stair_grasp.perception", description=__doc__)
+    p.add_argument("--replay", type=Path, help="a recorded directory of frames instead of the bus")
+    p.add_argument("--loop", action="store_true", help="replay the directory again and again")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor")
+    p.add_argument("--record", type=Path, help="write the frames used into this directory")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        settings = PerceptionSettings.load()
+    except PerceptionError as exc:
+        log.error("bad settings: %s", exc)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    service = PerceptionService(settings, BusConfig.from_env(), record=args.record)
+    try:
+        if args.replay is None:
+            service.listen()
+        else:
+            feeder = threading.Thread(
+                target=_replay_safely,
+                args=(service, args.replay, stop, args.speed, args.loop),
+                name="replay",
+                daemon=True,
+            )
+            feeder.start()
+        log.info("perception running (sensors: %s)", ", ".join(settings.sensor_names))
+        service.run(stop)
+    finally:
+        service.close()
+    return 0
+
+
+def _replay_safely(
+    service: PerceptionService, directory: Path, stop: threading.Event, speed: float, loop: bool
+) -> None:
+    try:
+        replay(directory, service.feed, stop, speed, loop)
+    except PerceptionError as exc:
+        log.error("replay of %s stopped: %s", directory, exc)
+        service.bus.health.set_missing("replay", str(exc))
+    log.info("replay of %s ended", directory)

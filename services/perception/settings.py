@@ -1,0 +1,114 @@
+"""Perception's settings: one typed object from defaults, a TOML file and the environment.
+
+`PerceptionSettings.load()` reads the TOML file named by STAIR_PERCEPTION_CONFIG (keys at the top
+level or under [perception]) and then STAIR_PERCEPTION_<FIELD> variables, which win. Lengths in
+metres, times in seconds.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from stair_grasp.perception.errors import SettingsError
+
+ENV_PREFIX = "STAIR_PERCEPTION_"
+
+
+@dataclass(frozen=True)
+class PerceptionSettings:
+    """Everything perception is told."""
+
+    sensors: str = "tof,stereo"  # the sensors a full scene has (reported when missing)
+    # --- timing
+    sync_tolerance: float = 0.25  # frames fused together lie this close in stamp
+    sensor_timeout: float = 1.0  # a sensor with no frame for this long has stopped
+    info_timeout: float = 10.0  # camera info (the extrinsic) older than this is stale
+    max_rate: float = 15.0  # scenes per second at most
+    # --- stereo (OpenCV SGBM on the rectified pair)
+    min_disparity: int = 16
+    num_disparities: int = 96  # a multiple of 16
+    block_size: int = 5
+    uniqueness_ratio: int = 10
+    speckle_window: int = 100
+    speckle_range: int = 2
+    lr_max_diff: int = 1  # left-right consistency, pixels
+    min_texture: float = 6.0  # confidence: mean |d/dx| of grey levels over a block
+    stereo_max_depth: float = 2.5
+    stereo_veil_angle: float = 10.0  # degrees: see geometry.drop_depth_edges
+    # --- time of flight
+    tof_min_amplitude: float = 0.06
+    tof_veil_angle: float = 10.0  # degrees: flying pixels, see geometry.drop_depth_edges
+    tof_max_depth: float = 4.0
+    # --- fusion
+    voxel_size: float = 0.004
+    outlier_neighbours: int = 6
+    outlier_std: float = 2.0
+    outlier_radius: float = 0.02  # fewer than `outlier_neighbours` points this close: outlier
+    x_min: float = 0.20
+    x_max: float = 1.10
+    y_min: float = -0.65
+    y_max: float = 0.65
+    z_min: float = -0.15
+    z_max: float = 0.50
+    plane_threshold: float = 0.006
+    plane_trials: int = 100
+    plane_sample: int = 1500
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.num_disparities <= 0 or self.num_disparities % 16:
+            raise SettingsError("num_disparities must be a positive multiple of 16")
+        if self.block_size < 1 or self.block_size % 2 == 0:
+            raise SettingsError("block_size must be odd and positive")
+        if not (self.x_min < self.x_max and self.y_min < self.y_max and self.z_min < self.z_max):
+            raise SettingsError("the workspace crop is empty")
+        for name in ("voxel_size", "sync_tolerance", "sensor_timeout", "info_timeout", "max_rate"):
+            if not getattr(self, name) > 0:
+                raise SettingsError(f"{name} must be positive")
+        if not self.sensor_names:
+            raise SettingsError("no sensors named")
+
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        return tuple(s.strip() for s in self.sensors.split(",") if s.strip())
+
+    @property
+    def workspace(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """The crop box in `base`: (lower corner, upper corner)."""
+        return (self.x_min, self.y_min, self.z_min), (self.x_max, self.y_max, self.z_max)
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any], where: str) -> PerceptionSettings:
+        known = {f.name: f for f in fields(cls)}
+        out: dict[str, Any] = {}
+        for name, raw in values.items():
+            if name not in known:
+                raise SettingsError(f"{where}: unknown setting {name!r}")
+            kind = type(getattr(cls, name))
+            try:
+                out[name] = kind(raw)
+            except (TypeError, ValueError) as exc:
+                raise SettingsError(f"{where}: {name}={raw!r}: {exc}") from None
+        return cls(**out)
+
+    @classmethod
+    def load(cls, env: dict[str, str] | None = None) -> PerceptionSettings:
+        """Defaults, then the TOML file of STAIR_PERCEPTION_CONFIG, then STAIR_PERCEPTION_*."""
+        source = os.environ if env is None else env
+        values: dict[str, Any] = {}
+        config = source.get(f"{ENV_PREFIX}CONFIG")
+        if config:
+            try:
+                table = tomllib.loads(Path(config).read_text())
+            except (OSError, tomllib.TOMLDecodeError) as exc:
+                raise SettingsError(f"{config}: {exc}") from None
+            values.update(table.get("perception", table))
+        for f in fields(cls):
+            raw = source.get(f"{ENV_PREFIX}{f.name.upper()}")
+            if raw is not None:
+                values[f.name] = raw
+        return cls.from_mapping(values, config or "environment")
