@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stair_grasp.common.barrett import SOCKETCAND_PORT
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.schemas import keys
 from stair_grasp.schemas.grasp import Pose
@@ -45,8 +46,6 @@ from stair_grasp.simulator.world import World, WorldSettings
 log = logging.getLogger(__name__)
 
 SERVICE = "simulator"
-#: socketcand's customary port.
-DEFAULT_CAN_PORT = 29536
 SCENE_KINDS = ("single", "clutter", "file", "empty")
 
 
@@ -55,7 +54,7 @@ class SimSettings:
     """What the simulator process runs; read once at start-up (environment, then arguments)."""
 
     can_host: str = "127.0.0.1"
-    can_port: int = DEFAULT_CAN_PORT
+    can_port: int = SOCKETCAND_PORT
     scene: str = "single"  # single | clutter | file | empty
     seed: int = 0
     scene_file: str = ""
@@ -69,7 +68,7 @@ class SimSettings:
         """Read STAIR_SIM_{CAN_PORT, SCENE, SEED, SCENE_FILE, RTF, TOF_HZ, STEREO_HZ}."""
         env = os.environ
         return cls(
-            can_port=int(env.get("STAIR_SIM_CAN_PORT", DEFAULT_CAN_PORT)),
+            can_port=int(env.get("STAIR_SIM_CAN_PORT", SOCKETCAND_PORT)),
             scene=env.get("STAIR_SIM_SCENE", cls.scene),
             seed=int(env.get("STAIR_SIM_SEED", 0)),
             scene_file=env.get("STAIR_SIM_SCENE_FILE", ""),
