@@ -179,8 +179,13 @@ class Bus:
         handler: Callable[[M], None],
         *,
         queue_size: int = 8,
+        latest: bool = False,
     ) -> None:
-        """Call `handler(msg)` on a worker thread for each valid message on `topic`."""
+        """Call `handler(msg)` on a worker thread for each valid message on `topic`.
+
+        When the handler falls behind, the oldest queued message is dropped and counted in health;
+        with `latest` (state streams), only the newest message is kept and drops are not counted.
+        """
         key = self.key(topic)
 
         def handle(payload: bytes) -> None:
