@@ -163,20 +163,18 @@ class ControlLoop:
     # --- the loop ------------------------------------------------------------------------------
 
     def _run(self, q: np.ndarray) -> None:
-        period = self.settings.period
+        period, alpha = self.settings.period, self.settings.velocity_filter
         q_prev, qd = q, np.zeros_like(q)
-        last_time = deadline = time.monotonic()
+        last_start = sampled = deadline = time.monotonic()
         while not self._stop.is_set():
             deadline += period
             now = time.monotonic()
-            self.periods.append(now - last_time)
+            self.periods.append(now - last_start)
+            last_start = now
             q_new = self._read_positions()
-            dt = max(now - last_time, 1e-4)
-            last_time = now
-            if q_new is not None:
-                alpha = self.settings.velocity_filter
-                qd = alpha * (q_new - q_prev) / dt + (1 - alpha) * qd
-                q_prev = q_new
+            if q_new is not None:  # differentiate over the time between the two samples
+                qd = alpha * (q_new - q_prev) / max(now - sampled, 1e-4) + (1 - alpha) * qd
+                q_prev, sampled = q_new, now
             tau = self._control(now, q_prev, qd, q_new is not None)
             self._publish_state(now, q_prev, qd, tau, self.cycles)
             self.cycles += 1

@@ -281,7 +281,10 @@ class Hand:
         while time.monotonic() < deadline:
             if cancel is not None and cancel.is_set():
                 return False
-            if self.done():
-                return True
+            try:
+                if self.done():
+                    return True
+            except CanLinkError as exc:  # a lost reply: ask again
+                log.debug("hand done poll: %s", exc)
             time.sleep(0.02)
         return False

@@ -1,8 +1,9 @@
 """Software safety: the watchdog of the control loop and the checks a trajectory must pass.
 
 The watchdog turns trouble into actions: missed control deadlines, CAN position replies that stop,
-a joint faster than allowed, or the commander's heartbeat lost while a trajectory runs -> HOLD
-(abort the motion, hold the current position); trouble that outlasts `hold_before_idle`, or
+a joint faster than allowed (for a few cycles in a row: one late sample is not a runaway), or the
+commander's heartbeat lost while a trajectory runs -> HOLD (abort the motion, hold the current
+position); trouble that outlasts `hold_before_idle`, or
 positions missing for `lost_replies_to_idle` cycles -> IDLE (WAM pucks and safety module to idle).
 """
 
@@ -32,6 +33,7 @@ class Watchdog:
     settings: ArmDriverSettings
     missed_in_row: int = 0
     lost_in_row: int = 0
+    fast_in_row: int = 0
     heartbeat_hold: bool = False
     since: dict[str, float] = field(default_factory=dict)
 
@@ -48,14 +50,15 @@ class Watchdog:
         s = self.settings
         self.missed_in_row = self.missed_in_row + 1 if missed_deadline else 0
         self.lost_in_row = 0 if positions_ok else self.lost_in_row + 1
+        self.fast_in_row = self.fast_in_row + 1 if too_fast else 0
         heartbeat_lost = heartbeat_age > s.heartbeat_timeout
         self.heartbeat_hold = heartbeat_lost and (tracking or self.heartbeat_hold)
         causes = []
         if self.missed_in_row >= s.missed_cycles_to_hold:
             causes.append("missed control deadlines")
-        if self.lost_in_row:
+        if self.lost_in_row >= s.lost_replies_to_hold:
             causes.append("CAN position replies stopped")
-        if too_fast:
+        if self.fast_in_row >= s.fast_cycles_to_hold:
             causes.append("joint velocity over the limit")
         if self.heartbeat_hold:
             causes.append("lost the commander's heartbeat")
@@ -72,7 +75,7 @@ class Watchdog:
         return Action.HOLD, causes
 
     def reset(self) -> None:
-        self.missed_in_row = self.lost_in_row = 0
+        self.missed_in_row = self.lost_in_row = self.fast_in_row = 0
         self.heartbeat_hold = False
         self.since.clear()
 

@@ -36,7 +36,9 @@ class ArmDriverSettings:
     # watchdog
     missed_cycles_to_hold: int = 5  # consecutive missed deadlines
     deadline_slack: float = 1.0  # a cycle ending this many periods past its deadline missed it
-    lost_replies_to_idle: int = 5  # consecutive cycles without all 7 positions
+    lost_replies_to_hold: int = 3  # consecutive cycles without all 7 positions
+    lost_replies_to_idle: int = 25
+    fast_cycles_to_hold: int = 5  # consecutive cycles over the software velocity limit
     heartbeat_timeout: float = 0.5  # executive heartbeat, while a trajectory runs
     hold_before_idle: float = 2.0  # a hold that its cause outlasts this long ends in idle
     start_tolerance: float = 0.05  # rad: a trajectory must start this close to the arm

@@ -85,7 +85,7 @@ class PuckSettings:
     wake_time: float = 0.05  # s a puck stays silent after SET STAT=2 (real pucks: ~1 s)
     zeroed: bool = True  # the safety module's ZERO: the WAM's positions are absolute
     secondary_encoders: bool = False  # WAM pucks answer DLC 6 (motor + joint encoder)
-    heartbeat_timeout: float = 0.1  # s without a torque frame while in torque mode -> fault
+    heartbeat_timeout: float = 0.25  # s without a torque frame in torque mode -> fault
     #: The simulated operator presses Shift-Activate this long after the host's torque frames
     #: start while the safety module is idle and zeroed; None: only `press_activate()` does.
     auto_activate_after: float | None = 0.2
@@ -244,12 +244,13 @@ class VirtualPucks:
             log.debug("ignored frame %03x: %s", frame.arbitration_id, exc)
             return []
         replies: list[bt.Frame] = []
+        snapshot: dict[str, np.ndarray] = {}  # one physics read answers a whole group
         for puck in targets:
             prop = puck.prop_of(request.prop)
             if prop is None:
                 log.debug("puck %d has no property %d", puck.node, request.prop)
             elif isinstance(request, bt.GetRequest):
-                replies.append(self._reply(puck, prop, now))
+                replies.append(self._reply(puck, prop, now, snapshot))
             else:
                 self._set(puck, prop, request.value, now)
         return replies
@@ -285,27 +286,34 @@ class VirtualPucks:
 
     # --- replies -------------------------------------------------------------------------------
 
-    def _reply(self, puck: VirtualPuck, prop: Prop, now: float) -> bt.Frame:
+    def _reply(
+        self, puck: VirtualPuck, prop: Prop, now: float, snapshot: dict[str, np.ndarray]
+    ) -> bt.Frame:
         if prop is Prop.P and isinstance(puck, WamPuck | HandPuck):
-            return self._position_reply(puck)
+            return self._position_reply(puck, snapshot)
         return bt.reply_frame(puck.node, puck.table[prop], puck.read(prop, now))
 
-    def _position_reply(self, puck: WamPuck | HandPuck) -> bt.Frame:
+    def _position_reply(
+        self, puck: WamPuck | HandPuck, snapshot: dict[str, np.ndarray]
+    ) -> bt.Frame:
         if isinstance(puck, HandPuck):
             assert self.hand is not None
-            counts = round(float(self.hand.finger_positions()[puck.index]) * puck.counts_per_rad)
+            if "hand" not in snapshot:
+                snapshot["hand"] = self.hand.finger_positions()
+            counts = round(float(snapshot["hand"][puck.index]) * puck.counts_per_rad)
             return bt.position_frame(puck.node, counts)
-        motor = self._motor_counts()[puck.index] + puck.offset
+        if "q" not in snapshot:
+            snapshot["q"] = self.joints.joint_positions()
+            snapshot["motor"] = self._motor_counts(snapshot["q"])
+        motor = int(snapshot["motor"][puck.index]) + puck.offset
         joint = None
         if puck.secondary:
-            q = self.joints.joint_positions()[puck.index]
-            joint = round(float(q) * params.CTS / (2 * np.pi))
-        return bt.position_frame(
-            puck.node, _wrap22(motor), None if joint is None else _wrap22(joint)
-        )
+            joint = _wrap22(round(float(snapshot["q"][puck.index]) * params.CTS / (2 * np.pi)))
+        return bt.position_frame(puck.node, _wrap22(motor), joint)
 
-    def _motor_counts(self) -> np.ndarray:
-        motor_rad = params.WAM_J2MP @ self.joints.joint_positions()
+    def _motor_counts(self, q: np.ndarray | None = None) -> np.ndarray:
+        """Motor encoder counts (7,) of joint angles q (default: the arm's now), no offsets."""
+        motor_rad = params.WAM_J2MP @ (self.joints.joint_positions() if q is None else q)
         counts: np.ndarray = np.round(motor_rad * params.CTS / (2 * np.pi)).astype(int)
         return counts
 

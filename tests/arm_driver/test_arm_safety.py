@@ -11,7 +11,9 @@ from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common.robot import params
 
-S = ArmDriverSettings(missed_cycles_to_hold=3, lost_replies_to_idle=5, hold_before_idle=1.0)
+S = ArmDriverSettings(
+    missed_cycles_to_hold=3, lost_replies_to_hold=2, lost_replies_to_idle=5, hold_before_idle=1.0
+)
 OK = {
     "missed_deadline": False,
     "positions_ok": True,
@@ -36,11 +38,11 @@ def test_missed_deadlines_hold_then_idle() -> None:
     assert wd.check(1.02, **OK)[0] is Action.NONE
 
 
-def test_lost_replies_hold_at_once_and_idle_after_five_cycles() -> None:
+def test_lost_replies_hold_after_two_cycles_and_idle_after_five() -> None:
     wd = Watchdog(S)
     lost = {**OK, "positions_ok": False}
     actions = [wd.check(i * 0.002, **lost)[0] for i in range(5)]
-    assert actions == [Action.HOLD] * 4 + [Action.IDLE]
+    assert actions == [Action.NONE] + [Action.HOLD] * 3 + [Action.IDLE]
 
 
 def test_lost_heartbeat_holds_only_while_tracking_and_stays_until_it_returns() -> None:
@@ -53,8 +55,11 @@ def test_lost_heartbeat_holds_only_while_tracking_and_stays_until_it_returns() -
     assert wd.check(1.3, **OK)[0] is Action.NONE
 
 
-def test_too_fast_holds() -> None:
-    assert Watchdog(S).check(0.0, **{**OK, "too_fast": True})[0] is Action.HOLD
+def test_too_fast_holds_when_it_lasts() -> None:
+    wd = Watchdog(S)
+    fast = {**OK, "too_fast": True}
+    actions = [wd.check(i * 0.002, **fast)[0] for i in range(S.fast_cycles_to_hold)]
+    assert actions == [Action.NONE] * (S.fast_cycles_to_hold - 1) + [Action.HOLD]
 
 
 def _traj(a: np.ndarray, b: np.ndarray):  # type: ignore[no-untyped-def]

@@ -169,10 +169,10 @@ def test_torque_fault_and_heartbeat_fault() -> None:
     pucks.handle(bt.Frame(0x402, bt.encode_packed_torques([6000, 0, 0])))
     assert pucks.fault == "torque fault"
     activate(pucks, clock)
-    clock.t += 0.05
+    clock.t += 0.2
     pucks.tick()
     assert pucks.fault is None
-    clock.t += 0.2
+    clock.t += 0.1  # 0.3 s since the last torque frame: more than the 0.25 s timeout
     pucks.tick()
     assert pucks.fault == "heartbeat fault"
 
