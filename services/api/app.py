@@ -7,8 +7,8 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.responses import JSONResponse, Response
+from fastapi.routing import APIRoute
 from starlette.exceptions import HTTPException
-from starlette.routing import Match
 
 from stair_grasp.api import routes_grasp, routes_system
 from stair_grasp.api.deps import ApiParts
@@ -16,13 +16,15 @@ from stair_grasp.api.deps import ApiParts
 DESCRIPTION = """Grasp jobs for a Barrett WAM + BarrettHand. `POST /grasp` starts one; its status
 follows the ROS 2 action states. Mutating calls need `Authorization: Bearer <token>`."""
 
+ROUTERS = (routes_grasp.router, routes_system.router)
+
 
 def build_app(parts: ApiParts) -> FastAPI:
     """The HTTP API over the given store, executive, events and presence view."""
     app = FastAPI(title="STAIR Grasp", version="1", description=DESCRIPTION)
     app.state.parts = parts
-    app.include_router(routes_grasp.router)
-    app.include_router(routes_system.router)
+    for router in ROUTERS:
+        app.include_router(router)
 
     @app.exception_handler(HTTPException)
     async def allow_all_methods(request: Request, exc: HTTPException) -> Response:
@@ -31,9 +33,10 @@ def build_app(parts: ApiParts) -> FastAPI:
             return await http_exception_handler(request, exc)
         methods = {
             m
-            for route in app.routes
-            if route.matches(request.scope)[0] != Match.NONE
-            for m in getattr(route, "methods", None) or ()
+            for router in ROUTERS
+            for route in router.routes
+            if isinstance(route, APIRoute) and route.path_regex.match(request.url.path)
+            for m in route.methods
         }
         return JSONResponse(
             {"detail": "Method Not Allowed"}, 405, headers={"Allow": ", ".join(sorted(methods))}

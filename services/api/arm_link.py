@@ -55,11 +55,11 @@ class ArmLink:
 
     # --- state -----------------------------------------------------------------------------
 
-    def current(self, guard: JobGuard) -> ArmState:
-        """A fresh ArmState, or the job aborts saying the driver publishes none."""
+    def current(self, guard: JobGuard, since: float | None = None) -> ArmState:
+        """A fresh ArmState (arrived after monotonic `since`, if given), else the job aborts."""
         age = self._settings.state_max_age
         return guard.wait(
-            lambda: self.state.newer_than(time.monotonic() - age),
+            lambda: self.state.newer_than(max(time.monotonic() - age, since or -1e300)),
             timeout=1.0,
             why=f"no arm state from arm_driver for {age:.1f} s: is it connected to the arm?",
         )

@@ -291,19 +291,18 @@ class Executive:
         # 4. grasp: close until the fingers stall on the object
         with self._stage(guard, job.id, "grasp"):
             self._hand(guard, job.id, "close")
-            hand = self._arm.current(guard).hand
+            hand = self._arm.current(guard, since=time.monotonic()).hand
             if not verify.holds_object(hand, s.empty_hand_margin):
                 raise JobAbortedError(_empty_hand(hand))
 
         # 5. lift
         with self._stage(guard, job.id, "lift"):
-            lifted = time.monotonic()
             for seg in lift:
                 self._arm.move(guard, f"{job.id}-{seg.name}", seg.times, seg.positions, seg.name)
 
         # 6. verify: still held, and gone from where it stood
         with self._stage(guard, job.id, "verify"):
-            self._verify(guard, grasp, scene, lifted)
+            self._verify(guard, grasp, scene)
 
         # 7. place (the default: set it down, open, retreat) or hold
         if request["after"] == "place":
@@ -323,13 +322,15 @@ class Executive:
         command = HandCommand(id=f"{job_id}-hand-{what}", action=action, **kwargs)
         self._arm.hand(guard, command, f"hand {what}")
 
-    def _verify(self, guard: JobGuard, grasp: Grasp, before: Scene, lifted: float) -> None:
+    def _verify(self, guard: JobGuard, grasp: Grasp, before: Scene) -> None:
         s = self._settings
-        hand = self._arm.current(guard).hand
+        hand = self._arm.current(guard, since=time.monotonic()).hand
         if not verify.holds_object(hand, s.empty_hand_margin):
             raise JobAbortedError("the object slipped out during the lift: " + _empty_hand(hand))
+        # the first scene to arrive may have been captured during the lift: take the second
+        seen = self._scenes.count
         after = guard.wait(
-            lambda: self._scenes.newer_than(lifted),
+            lambda: self._scenes.after(seen + 1),
             s.scene_timeout,
             f"perception published no scene within {s.scene_timeout:.0f} s after the lift",
         )

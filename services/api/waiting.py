@@ -49,16 +49,23 @@ class JobGuard:
 
 
 class Latest(Generic[T]):
-    """The last message of a subscription and when it arrived (monotonic seconds)."""
+    """The last message of a subscription, when it arrived (monotonic s) and how many came."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._value: T | None = None
         self._at = float("-inf")
+        self.count = 0
 
     def put(self, value: T) -> None:
         with self._lock:
             self._value, self._at = value, time.monotonic()
+            self.count += 1
+
+    def after(self, n: int) -> T | None:
+        """The last message once more than `n` have arrived in all, else None."""
+        with self._lock:
+            return self._value if self.count > n else None
 
     def newer_than(self, t: float) -> T | None:
         """The last message if it arrived after monotonic time `t`, else None."""

@@ -1,0 +1,234 @@
+"""Test doubles of perception, the grasp planner and the arm driver, on a real Zenoh bus.
+
+They speak the real messages on the real keys, so the executive under test cannot tell them
+from the services; their behaviour is set by plain attributes (see FakeCell).
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.robot import params
+from stair_grasp.schemas import (
+    ArmState,
+    Cancel,
+    CommandStatus,
+    Grasp,
+    GraspList,
+    HandCommand,
+    Heartbeat,
+    JointTrajectory,
+    MotionPlan,
+    MotionRequest,
+    PlanRequest,
+    Pose,
+    Scene,
+    TrajectorySegment,
+    keys,
+)
+
+CLOSED = float(params.PROXIMAL_RANGE[1])
+SEGMENTS = ("pre_grasp", "approach", "lift", "place", "retreat", "return")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_until(predicate, timeout: float) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def the_grasp() -> Grasp:
+    pose = Pose(position=np.array([0.6, 0.0, 0.12]), quaternion=np.array([1.0, 0.0, 0.0, 0.0]))
+    return Grasp(rank=1, score=0.9, palm_pose=pose, spread=0.0, preshape=0.6, joints=np.zeros(7))
+
+
+def object_cloud() -> np.ndarray:
+    """A table (z = 0) and a box under the grasp, whose grasp point is (0.6, 0, 0.07)."""
+    rng = np.random.default_rng(1)
+    table = np.c_[rng.uniform(0.3, 0.9, (500, 2)), np.zeros(500)]
+    box = rng.uniform([0.58, -0.02, 0.0], [0.62, 0.02, 0.08], (300, 3))
+    return np.r_[table, box].astype(np.float32)
+
+
+@dataclass
+class FakeCell:
+    """What the executive talks to. Set attributes to choose each fake's answer."""
+
+    config: BusConfig
+    segment_time: dict[str, float] = field(default_factory=dict)  # default 0.05 s each
+    no_grasps: bool = False
+    unreachable: bool = False
+    abort_segment: str = ""  # the driver aborts this segment (a lost CAN link)
+    closed_fingers: tuple[float, float, float] = (1.2, 1.25, 1.1)  # stalled on an object
+    object_lifts: bool = True  # the object leaves the table when the lift ends
+    publish_scenes: bool = True
+    commands: list[str] = field(default_factory=list)  # ids, in the order received
+    cancels: list[Cancel] = field(default_factory=list)
+    beats: list[float] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.hand = np.array([0.0, 0.0, 0.0, 0.0])
+        self.on_table = True
+        self._stop = threading.Event()
+        self._canceled: set[str] = set()
+        self._lock = threading.Lock()
+        self.perception = Bus("perception", self.config)
+        self.planner = Bus("grasp_planner", self.config)
+        self.driver = Bus("arm_driver", self.config)
+        self._scene_pub = self.perception.publisher(keys.PERCEPTION_SCENE, Scene, large=True)
+        self.planner.serve(keys.PLANNER_PLAN, PlanRequest, self._plan)
+        self.planner.serve(keys.PLANNER_MOTION, MotionRequest, self._motion)
+        self._state_pub = self.driver.publisher(keys.ARM_STATE, ArmState)
+        self._status_pub = self.driver.publisher(keys.ARM_STATUS, CommandStatus)
+        self.driver.serve(keys.ARM_TRAJECTORY, JointTrajectory, self._trajectory)
+        self.driver.serve(keys.ARM_HAND, HandCommand, self._hand)
+        self.driver.subscribe(keys.ARM_CANCEL, Cancel, self._cancel)
+        self.driver.subscribe(
+            keys.EXECUTIVE_HEARTBEAT,
+            Heartbeat,
+            lambda _m: self.beats.append(time.monotonic()),
+            queue_size=256,
+        )
+        self._threads = [
+            threading.Thread(target=self._loop, args=(f, p), daemon=True)
+            for f, p in ((self._publish_scene, 0.05), (self._publish_state, 0.02))
+        ]
+        for t in self._threads:
+            t.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join()
+        for bus in (self.perception, self.planner, self.driver):
+            bus.close()
+
+    def kill(self, service: str) -> None:
+        """Take one fake off the bus (its liveliness token goes)."""
+        bus = {
+            "perception": self.perception,
+            "grasp_planner": self.planner,
+            "arm_driver": self.driver,
+        }[service]
+        if service == "perception":
+            self.publish_scenes = False
+        bus.close()
+
+    # --- perception ------------------------------------------------------------------------
+
+    def _loop(self, fn, period: float) -> None:  # type: ignore[no-untyped-def]
+        while not self._stop.wait(period):
+            fn()
+
+    def _publish_scene(self) -> None:
+        if not self.publish_scenes:
+            return
+        cloud = object_cloud()
+        if not self.on_table:
+            cloud = cloud[:500]
+        self._scene_pub.put(
+            Scene(
+                stamp=time.time(), seq=0, points=cloud, table_plane=np.array([0.0, 0.0, 1.0, 0.0])
+            )
+        )
+
+    # --- planner ---------------------------------------------------------------------------
+
+    def _plan(self, req: PlanRequest) -> GraspList:
+        if self.no_grasps:
+            return GraspList(request_id=req.request_id, stamp=time.time(), reason="no candidates")
+        return GraspList(request_id=req.request_id, stamp=time.time(), grasps=[the_grasp()])
+
+    def _motion(self, req: MotionRequest) -> MotionPlan:
+        rejections = ["grasp 2: collides with the table"]
+        if self.unreachable:
+            return MotionPlan(
+                request_id=req.request_id, rejections=rejections, reason="no IK for any grasp"
+            )
+        segments = [
+            TrajectorySegment(
+                name=name,
+                times=np.array([0.0, self.segment_time.get(name, 0.05)]),
+                positions=np.stack([req.start, req.start]),
+            )
+            for name in SEGMENTS
+        ]
+        return MotionPlan(
+            request_id=req.request_id, grasp=req.grasps[0], segments=segments, rejections=rejections
+        )
+
+    # --- driver ----------------------------------------------------------------------------
+
+    def _publish_state(self) -> None:
+        self._state_pub.put(
+            ArmState(
+                stamp=time.time(),
+                seq=0,
+                positions=np.zeros(7),
+                velocities=np.zeros(7),
+                torques=np.zeros(7),
+                hand=self.hand.copy(),
+                mode="hold",
+            )
+        )
+
+    def _status(self, cid: str, state: str, reason: str = "") -> CommandStatus:
+        return CommandStatus(id=cid, stamp=time.time(), state=state, reason=reason)
+
+    def _run(self, cid: str, duration: float, then: str = "", reason: str = "") -> None:
+        def go() -> None:
+            self._status_pub.put(self._status(cid, "executing"))
+            deadline = time.monotonic() + duration
+            while time.monotonic() < deadline:
+                with self._lock:
+                    if cid in self._canceled or "" in self._canceled:
+                        self._status_pub.put(self._status(cid, "canceled", "canceled"))
+                        return
+                time.sleep(0.005)
+            if then == "lifted" and self.object_lifts:
+                self.on_table = False
+            if then == "closed":
+                self.hand[:3] = self.closed_fingers
+            if then == "opened":
+                self.hand[:3] = 0.0
+            state = "aborted" if reason else "succeeded"
+            self._status_pub.put(self._status(cid, state, reason))
+
+        threading.Thread(target=go, daemon=True).start()
+
+    def _trajectory(self, msg: JointTrajectory) -> CommandStatus:
+        self.commands.append(msg.id)
+        name = msg.id.rsplit("-", 1)[-1]
+        reason = (
+            "lost CAN link: no position replies from pucks 1-7"
+            if name == self.abort_segment
+            else ""
+        )
+        self._run(msg.id, float(msg.times[-1]), "lifted" if name == "lift" else "", reason)
+        return self._status(msg.id, "accepted")
+
+    def _hand(self, msg: HandCommand) -> CommandStatus:
+        self.commands.append(msg.id)
+        then = {"close": "closed", "open": "opened"}.get(msg.action, "")
+        self._run(msg.id, 0.02, then)
+        return self._status(msg.id, "accepted")
+
+    def _cancel(self, msg: Cancel) -> None:
+        with self._lock:
+            self._canceled.add(msg.id)
+        self.cancels.append(msg)

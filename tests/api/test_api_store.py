@@ -1,0 +1,109 @@
+"""The SQLite job store: round trips, idempotency, persistence, recovery, threads."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from stair_grasp.api.errors import IdempotencyConflictError, JobNotFoundError
+from stair_grasp.api.store import JobStore
+
+BODY = {"after": "place", "planner": "prm", "scene": "latest"}
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> JobStore:
+    return JobStore(tmp_path / "jobs.sqlite3")
+
+
+def test_create_get_update_round_trip(store: JobStore) -> None:
+    job, new = store.create(BODY)
+    assert new and job.status == "accepted" and job.stage == ""
+    assert store.get(job.id) == job
+    grasp = {"rank": 1, "score": 0.5}
+    done = store.update(
+        replace(
+            job,
+            status="executing",
+            stage="plan",
+            grasp=grasp,
+            timings={"perceive": 0.1},
+            rejections=["r1"],
+        )
+    )
+    again = store.get(job.id)
+    assert again == done
+    assert (
+        again.grasp == grasp and again.timings == {"perceive": 0.1} and again.rejections == ["r1"]
+    )
+    assert again.updated >= job.updated
+
+
+def test_unknown_job_is_a_typed_error(store: JobStore) -> None:
+    with pytest.raises(JobNotFoundError):
+        store.get("nope")
+    job, _ = store.create(BODY)
+    with pytest.raises(JobNotFoundError):
+        store.update(replace(job, id="other"))
+
+
+def test_idempotency_key_returns_the_first_job(store: JobStore) -> None:
+    first, new1 = store.create(BODY, "key-1")
+    again, new2 = store.create(BODY, "key-1")
+    assert new1 and not new2 and again.id == first.id
+    with pytest.raises(IdempotencyConflictError, match="key-1"):
+        store.create({**BODY, "after": "hold"}, "key-1")
+    other, new3 = store.create(BODY, "key-2")
+    assert new3 and other.id != first.id
+
+
+def test_list_is_newest_first_with_limit_and_status(store: JobStore) -> None:
+    ids = [store.create(BODY)[0].id for _ in range(5)]
+    assert [j.id for j in store.list()] == ids[::-1]
+    assert [j.id for j in store.list(limit=2)] == ids[:-3:-1]
+    store.update(replace(store.get(ids[1]), status="aborted"))
+    assert [j.id for j in store.list(status="aborted")] == [ids[1]]
+
+
+def test_jobs_survive_a_restart_and_unfinished_ones_are_aborted(tmp_path: Path) -> None:
+    path = tmp_path / "jobs.sqlite3"
+    first = JobStore(path)
+    running, _ = first.create(BODY)
+    first.update(replace(running, status="executing", stage="move"))
+    queued, _ = first.create(BODY)
+    done, _ = first.create(BODY)
+    first.update(replace(done, status="succeeded", stage="done"))
+    first.close()
+
+    second = JobStore(path)
+    recovered = {j.id: j for j in second.recover()}
+    assert set(recovered) == {running.id, queued.id}
+    r = second.get(running.id)
+    assert r.status == "aborted" and "executing at stage move" in r.reason
+    assert "not resumed" in r.reason
+    assert second.get(queued.id).status == "aborted"
+    assert second.get(done.id).status == "succeeded"
+    assert second.recover() == []
+
+
+def test_many_threads_create_and_read_safely(store: JobStore) -> None:
+    ids: list[str] = []
+    lock = threading.Lock()
+
+    def work() -> None:
+        for _ in range(10):
+            job, _ = store.create(BODY)
+            assert store.get(job.id).id == job.id
+            with lock:
+                ids.append(job.id)
+
+    threads = [threading.Thread(target=work) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(set(ids)) == 80
+    assert len(store.list(limit=500)) == 80
