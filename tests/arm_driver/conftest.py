@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import sys
 import threading
@@ -152,12 +153,15 @@ def fast_thread_switching() -> Iterator[None]:
     sys.setswitchinterval(before)
 
 
-@pytest.fixture
-def sim_bus() -> Iterator[SimBus]:
-    arm = FakeArm(np.array([0.0, -1.0, 0.0, 2.0, 0.0, 0.5, 0.0]))
+@contextlib.contextmanager
+def running_sim(q0: np.ndarray, zeroed: bool = True) -> Iterator[SimBus]:
+    """A fake arm at q0 behind virtual pucks and a socketcand server, and driver settings for it."""
+    arm = FakeArm(q0)
     # Pucks, server and loop share one process (one GIL) here, so late cycles are common: these
     # tests are about behaviour, not timing (test_arm_mujoco runs two processes, as deployed).
-    puck_settings = PuckSettings(wake_time=0.02, auto_activate_after=0.1, heartbeat_timeout=0.25)
+    puck_settings = PuckSettings(
+        wake_time=0.02, auto_activate_after=0.1, heartbeat_timeout=0.25, zeroed=zeroed
+    )
     pucks = VirtualPucks(arm, arm, puck_settings)
     with SocketcandServer(pucks, port=0) as server:
         host, port = server.address
@@ -169,3 +173,9 @@ def sim_bus() -> Iterator[SimBus]:
             missed_cycles_to_hold=50,
         )
         yield SimBus(arm, pucks, server, settings)
+
+
+@pytest.fixture
+def sim_bus() -> Iterator[SimBus]:
+    with running_sim(np.array([0.0, -1.0, 0.0, 2.0, 0.0, 0.5, 0.0])) as sim:
+        yield sim

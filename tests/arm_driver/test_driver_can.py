@@ -9,13 +9,14 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from conftest import SimBus, fake_gravity
+from conftest import SimBus, fake_gravity, running_sim
 
 from stair_grasp.arm_driver.control import CommandUpdate, ControlLoop
 from stair_grasp.arm_driver.driver import ArmDriver
 from stair_grasp.arm_driver.errors import ArmDriverError, SafetyError, TrajectoryError
 from stair_grasp.arm_driver.hand_control import HandRequest
 from stair_grasp.arm_driver.trajectory import plan
+from stair_grasp.common.barrett_properties import Prop
 from stair_grasp.common.robot import params
 
 
@@ -180,3 +181,15 @@ def test_hand_initialises_closes_until_stalled_and_moves(sim_bus: SimBus) -> Non
         assert sim_bus.arm.fingers[3] == pytest.approx(1.2, abs=0.02)
         with pytest.raises(ArmDriverError):
             driver.hand.submit(HandRequest("bad", "move", spread=4.0))
+
+
+def test_an_arm_that_is_not_zeroed_is_zeroed_at_home() -> None:
+    """Start-up as libbarrett: the pucks count from where they powered up, so the driver tells
+    them the arm rests at WAM_HOME (IFAULT first), then marks the safety module zeroed."""
+    with running_sim(params.WAM_HOME.copy(), zeroed=False) as sim:
+        assert sim.pucks.safety.values[Prop.ZERO] == 0
+        sim.pucks.wam[1].offset = 5000  # the encoders were not at home at power-up
+        with ArmDriver(sim.settings, gravity=fake_gravity) as driver:
+            assert driver.loop is not None
+            assert sim.pucks.safety.values[Prop.ZERO] == 1
+            assert np.allclose(driver.loop.state().positions, params.WAM_HOME, atol=2e-3)
