@@ -37,6 +37,8 @@ from stair_grasp.simulator.shapes import Quat, Vec3
 log = logging.getLogger(__name__)
 
 SAFETY_SITE = "safety_point"
+#: Most physics steps run_realtime takes at once when catching up (10 ms).
+MAX_BURST = 5
 #: The point the safety module watches, on the forearm (link 5), past the elbow.
 SAFETY_POINT_DISTANCE = 0.35
 
@@ -159,8 +161,8 @@ class World:
                 wall0, sim0 = time.monotonic(), self.time
                 continue
             n = int(behind / self.model.opt.timestep)
-            if n > 0:
-                self.step(min(n, 25))
+            if n > 0:  # a few steps at a time: the CAN thread's torques land between them
+                self.step(min(n, MAX_BURST))
             else:
                 time.sleep(self.model.opt.timestep / 2)
 
