@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from stair_grasp.common.robot import params
 from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker, points_above_table
-from stair_grasp.grasp_planner.motion import GraspRejectedError, MotionPlanner
+from stair_grasp.grasp_planner.motion import GraspRejectedError, MotionPlanner, MotionSettings
 from stair_grasp.schemas import Grasp, Pose
 
 TABLE_Z = -0.10
@@ -92,6 +92,8 @@ def main() -> None:
     parser.add_argument("--objects", type=int, default=6)
     parser.add_argument("--timeout", type=float, default=1.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--prm-neighbors", type=int, default=MotionSettings().prm_neighbors)
+    parser.add_argument("--planners", nargs="+", default=["prm", "rrtconnect"])
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     ou.RNG.setSeed(args.seed + 1)
@@ -113,8 +115,8 @@ def main() -> None:
         f"\n{'planner':>10} {'queries':>7} {'solved %':>8} {'query med ms':>12} "
         f"{'p90':>9} {'grasp med ms':>12} {'p90':>9} {'planned':>8} {'checks/query':>12}"
     )
-    for planner in ("prm", "rrtconnect"):
-        motion = MotionPlanner()
+    for planner in args.planners:
+        motion = MotionPlanner(MotionSettings(prm_neighbors=args.prm_neighbors))
         motion.set_scene(cloud, TABLE, key="bench")
         totals, planned, reasons, checks = [], 0, Counter[str](), []
         for _ in range(args.rounds):

@@ -10,10 +10,10 @@ along (the executive shapes the hand before the arm moves):
    the palm, farther back if the arm is not clear there) to the grasp, IK per pose with J3 held
    and each solution the nearest to its neighbour's (a jump larger than `max_joint_step` breaks
    the line). The hand's own corridor is tested with the hand model's rule (`HandCollisionChecker`,
-   ~4 mm of penetration allowed); the arm (and the hand against the rest of the cloud) with the
-   padded arm checker, the corridor's points left out so the object does not block its own grasp;
-3. the lift: straight up (base +z) by `lift_height`, the grasped object's points left out
-   (everything within `lift_clearance_radius` of the grasp centre, horizontally, above it);
+   ~4 mm of penetration allowed); the arm with the padded arm checker against the whole cloud,
+   the hand against the cloud less its corridor and the grasped object (see `_near_checker`), so
+   the object does not block its own grasp;
+3. the lift: straight up (base +z) by `lift_height`, checked the same way;
 4. the transit, start -> stand-off, planned by PRM (its roadmap kept per scene and hand shape
    between queries) or RRTConnect against the whole cloud, then simplified;
 5. segments: "pre_grasp" (the transit), "approach", "lift", then, for placing the object back,
@@ -41,6 +41,7 @@ from stair_grasp.common.robot import model, params
 from stair_grasp.grasp_planner import hand_model, kinematics, timing
 from stair_grasp.grasp_planner.arm_collision import (
     DEFAULT_PADDING,
+    OCTREE_RESOLUTION,
     TABLE_BAND,
     ArmCollisionChecker,
     cloud_octree,
@@ -68,12 +69,11 @@ class MotionSettings:
     """How motions are planned; distances in metres, angles in radians, times in seconds."""
 
     padding: float = DEFAULT_PADDING
-    prm_neighbors: int = 8
+    prm_neighbors: int = 6
     max_standoff: float = 0.15
     line_step: float = 0.01
     max_joint_step: float = 0.2
     lift_clearance_radius: float = 0.12
-    simplify_time: float = 0.02
     roadmaps: int = 4
     dt: float = timing.DEFAULT_DT
     max_velocity: tuple[float, ...] = tuple(params.WAM_MAX_VELOCITY)
@@ -129,7 +129,7 @@ class _FreeSpace:
         return ss
 
     def solve(
-        self, planner: str, start: np.ndarray, goal: np.ndarray, timeout: float, simplify: float
+        self, planner: str, start: np.ndarray, goal: np.ndarray, timeout: float
     ) -> tuple[np.ndarray | None, QueryTime]:
         if planner == "prm":
             ss = self.prm
@@ -151,8 +151,13 @@ class _FreeSpace:
         query = QueryTime(planner, seconds, solved, milestones)
         if not solved:
             return None, query
-        ss.simplifySolution(float(simplify))
-        path = np.array([s[0:7] for s in ss.getSolutionPath().getStates()], dtype=float)
+        # Shortcuts between vertices: as short as SimpleSetup's full simplification here
+        # (which also smooths with B-splines) for a tenth of the checks.
+        solution = ss.getSolutionPath()
+        simplifier = og.PathSimplifier(ss.getSpaceInformation())
+        simplifier.reduceVertices(solution)
+        simplifier.ropeShortcutPath(solution)
+        path = np.array([s[0:7] for s in solution.getStates()], dtype=float)
         path[0], path[-1] = start, goal
         return path, query
 
@@ -304,9 +309,7 @@ class MotionPlanner:
         q_grasp = self._grasp_joints(grasp, T, start)
         free = self._free(scene, spread, preshape)
         if not free.checker.is_valid(start):
-            raise GraspRejectedError(
-                f"the start is in collision: {free.checker.why_invalid(start)}"
-            )
+            raise GraspRejectedError(f"the start {free.checker.why_invalid(start)}")
 
         # The approach line, from the grasp backwards; the stand-off is its first clear pose.
         n_min = int(np.ceil(params.APPROACH_DISTANCE / cfg.line_step))
@@ -319,7 +322,7 @@ class MotionPlanner:
         clear = [k for k in range(n_min, reached) if free.checker.is_valid(back[k])]
         if not clear:
             k = min(n_min, reached - 1)
-            raise GraspRejectedError(f"pre-grasp in collision: {free.checker.why_invalid(back[k])}")
+            raise GraspRejectedError(f"pre-grasp {free.checker.why_invalid(back[k])}")
         n_pre = clear[0]
         standoff = float(offsets[n_pre])
         steps = int(np.ceil(standoff / hand_model.SWEEP_STEP)) + 1
@@ -330,7 +333,7 @@ class MotionPlanner:
                     f"the hand meets the scene {offset * 100:.1f} cm before the grasp"
                 )
         approach = back[: n_pre + 1][::-1]
-        near = self._near_checker(scene, T, spread, preshape, standoff, lift=False)
+        near = self._near_checker(scene, T, spread, preshape, standoff)
         self._check_line(near, approach, "approach")
 
         # The lift, straight up.
@@ -342,11 +345,10 @@ class MotionPlanner:
             raise GraspRejectedError(
                 f"no IK for the lift beyond {lift_offsets[reached - 1] * 100:.0f} cm"
             )
-        carry = self._near_checker(scene, T, spread, preshape, standoff, lift=True)
-        self._check_line(carry, lift, "lift")
+        self._check_line(near, lift, "lift")
 
         # The transit.
-        path, query = free.solve(planner, start, approach[0], timeout, cfg.simplify_time)
+        path, query = free.solve(planner, start, approach[0], timeout)
         self.queries.append(query)
         log.info(
             "%s query %.1f ms, solved %s, %d milestones",
@@ -369,30 +371,26 @@ class MotionPlanner:
         return [timing.timed_segment(name, w, vmax, amax, cfg.dt) for name, w in timed]
 
     def _near_checker(
-        self,
-        scene: _Scene,
-        T: np.ndarray,
-        spread: float,
-        preshape: float,
-        standoff: float,
-        lift: bool,
+        self, scene: _Scene, T: np.ndarray, spread: float, preshape: float, standoff: float
     ) -> ArmCollisionChecker:
-        """The checker near the object: the hand's corridor (its boxes from the stand-off to the
-        grasp and the region the closing fingers sweep) left out of the hand's cloud; for the lift
-        also the grasped object's column."""
+        """The checker for the approach and the lift. The arm's links meet the whole cloud; the
+        hand's boxes meet it less the hand's corridor (the box around the open hand from the
+        stand-off to the grasp, which the hand model's own rule has checked, and the region the
+        closing fingers sweep) and less the grasped object's column (the points within
+        `lift_clearance_radius` of the grasp centre, horizontally, above it less that radius),
+        which rises with the hand."""
         cfg = self.settings
         corners = _box_corners(spread, preshape)
-        margin = cfg.padding + 2 * hand_model.OCTREE_RESOLUTION
+        margin = cfg.padding + 2 * OCTREE_RESOLUTION
         lower = corners.min(axis=0) - margin - np.array([0.0, 0.0, standoff])
         upper = corners.max(axis=0) + margin
         pts = points_outside(scene.points, T, lower, upper)
         local = hand_model.points_in_palm_frame(pts, T)
         pts = pts[~hand_model.points_in_grasp_region(local, spread, preshape)]
-        if lift:
-            centre = T[:3, 3] + T[:3, 2] * hand_model.fingertip_reach(preshape) / 2
-            horizontal = np.linalg.norm(pts[:, :2] - centre[:2], axis=1)
-            above = pts[:, 2] > centre[2] - cfg.lift_clearance_radius
-            pts = pts[~((horizontal < cfg.lift_clearance_radius) & above)]
+        centre = T[:3, 3] + T[:3, 2] * hand_model.fingertip_reach(preshape) / 2
+        horizontal = np.linalg.norm(pts[:, :2] - centre[:2], axis=1)
+        above = pts[:, 2] > centre[2] - cfg.lift_clearance_radius
+        pts = pts[~((horizontal < cfg.lift_clearance_radius) & above)]
         return ArmCollisionChecker(
             scene.octree,
             scene.table_plane,
@@ -406,9 +404,8 @@ class MotionPlanner:
     def _check_line(checker: ArmCollisionChecker, path: np.ndarray, name: str) -> None:
         for a, b in itertools.pairwise(path):
             if not checker.motion_valid(a, b):
-                raise GraspRejectedError(
-                    f"the {name} collides: {checker.why_invalid(b) or 'between waypoints'}"
-                )
+                why = checker.why_invalid(b) or "collides between two waypoints"
+                raise GraspRejectedError(f"the {name} {why}")
 
     # ------------------------------------------------------------------------------- fallback
 

@@ -64,7 +64,7 @@ def palm(q: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("which", ["prm", "rrtconnect"])
 def test_a_top_grasp_gets_every_segment(planner: MotionPlanner, which: str) -> None:
-    grasp = top_grasp()
+    grasp = top_grasp(height=0.03)  # the open fingers reach down past the box's top
     plan = planner.plan(request(grasp, planner=which))
     assert plan.reason == "" and plan.rejections == [] and plan.grasp == grasp
     seg = {s.name: s.positions for s in plan.segments}
@@ -94,6 +94,11 @@ def test_a_top_grasp_gets_every_segment(planner: MotionPlanner, which: str) -> N
     # Every sample of the transit is free of the whole cloud, the table and the robot itself.
     exact = ArmCollisionChecker(tabletop(), TABLE, 0.0, 0.6, padding=0.0)
     assert all(exact.is_valid(q) for q in seg["pre_grasp"])
+    # At the grasp the open fingers come within the padding of the object: only leaving the
+    # object out of the hand's cloud lets the grasp through.
+    padded = ArmCollisionChecker(tabletop(), TABLE, 0.0, 0.6)
+    assert not padded.is_valid(seg["approach"][-1])
+    assert any(c.second == "scene_hand_cloud" for c in padded.contacts(seg["approach"][-1]))
 
     for s in plan.segments:
         v = np.diff(s.positions, axis=0) / np.diff(s.times)[:, None]
@@ -115,7 +120,7 @@ def test_fallback_drops_grasps_and_records_why(planner: MotionPlanner) -> None:
     assert len(plan.rejections) == 2
     assert plan.rejections[0] == "grasp 1: no IK for the grasp pose"
     assert plan.rejections[1].startswith("grasp 2: ")
-    assert "meets the scene" in plan.rejections[1] or "collision" in plan.rejections[1]
+    assert "meets the scene" in plan.rejections[1] or "collides" in plan.rejections[1]
 
 
 def test_no_grasp_planned_gives_a_reason(planner: MotionPlanner) -> None:
@@ -166,7 +171,7 @@ def test_a_start_in_collision_is_a_rejection(planner: MotionPlanner) -> None:
     q, _ = kinematics.choose_solution(*kinematics.ik_palm(T), reference=params.WAM_READY)
     plan = planner.plan(request(top_grasp(), start=q[0]))
     assert plan.grasp is None
-    assert plan.rejections[0].startswith("grasp 1: the start is in collision")
+    assert plan.rejections[0].startswith("grasp 1: the start collides: ")
 
 
 def test_planning_needs_a_scene_and_a_known_planner() -> None:
