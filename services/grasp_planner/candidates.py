@@ -10,7 +10,8 @@ A candidate's finger configuration (`FingerSelector`): the (spread, preshape) op
 in order and the first is kept with which (a) the open hand presses no more than the tolerance
 into the cloud's octree or the table, (b) its approach from APPROACH_DISTANCE back is clear, and
 (c) unless hand-only, the arm is free of self-collision and no arm link (the hand's base
-included) comes within `arm_clearance` of the cloud. Every returned candidate passed all three: none is kept unchecked.
+included) comes within `arm_clearance` of the cloud. Every returned candidate passed all three:
+none is kept unchecked.
 """
 
 from __future__ import annotations

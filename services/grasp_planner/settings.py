@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from stair_grasp.common.robot import params
+from stair_grasp.grasp_planner.arm_collision import DEFAULT_PADDING
 from stair_grasp.grasp_planner.errors import SettingsError
 
 ORIENTATION_MODES = ("uniform", "informed", "mixed")
@@ -79,7 +80,7 @@ class FingerParams:
     spreads: tuple[float, ...] = (0.0, math.pi / 3)
     preshapes: tuple[float, ...] = (0.7, 1.1, 0.35)
     tolerance: float = params.COLLISION_TOLERANCE
-    arm_clearance: float = 0.01  # arm links (not the hand) keep this far from the scene
+    arm_clearance: float = DEFAULT_PADDING  # arm links (not the hand) keep this far from the cloud
 
     def __post_init__(self) -> None:
         lo, hi = params.SPREAD_RANGE

@@ -1,0 +1,168 @@
+"""The Table 1 pipeline end to end on synthetic clouds: every grasp it returns is re-checked."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from sklearn.linear_model import LogisticRegression
+
+from stair_grasp.common.robot import model
+from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker
+from stair_grasp.grasp_planner.errors import SceneInputError
+from stair_grasp.grasp_planner.features import FEATURE_NAMES
+from stair_grasp.grasp_planner.hand_model import HandCollisionChecker
+from stair_grasp.grasp_planner.pipeline import STAGES, Planner
+from stair_grasp.grasp_planner.scene_input import SceneInput
+from stair_grasp.grasp_planner.settings import PlannerSettings
+
+TABLE_Z = -0.10
+VIEW = np.array([[-0.15, 0.0, 0.62]])
+
+
+def table(x=(0.3, 1.0), step=0.006) -> np.ndarray:
+    gx, gy = np.meshgrid(np.arange(*x, step), np.arange(-0.4, 0.4, step))
+    return np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, TABLE_Z)]
+
+
+def box(centre, half, step=0.005) -> np.ndarray:
+    """The surface of an axis-aligned box, without its bottom face."""
+    faces = []
+    for axis in range(3):
+        u, v = (a for a in range(3) if a != axis)
+        gu, gv = np.meshgrid(*(np.arange(-half[a], half[a] + 1e-9, step) for a in (u, v)))
+        for sign in (-1, 1) if axis != 2 else (1,):
+            f = np.zeros((gu.size, 3))
+            f[:, u], f[:, v], f[:, axis] = gu.ravel(), gv.ravel(), sign * half[axis]
+            faces.append(f)
+    return np.concatenate(faces) + np.asarray(centre)
+
+
+def box_scene(x: float = 0.6) -> SceneInput:
+    half = np.array([0.03, 0.03, 0.05])
+    pts = np.r_[table(), box([x, 0.0, TABLE_Z + half[2]], half)]
+    return SceneInput(points=pts, viewpoints=VIEW)
+
+
+class FittedScorer:
+    """A small logistic model of the 19 features, fitted here: more points between the fingers
+    scores higher (a stand-in for the packaged grasp classifier)."""
+
+    def __init__(self) -> None:
+        rng = np.random.default_rng(0)
+        X = rng.normal(size=(400, len(FEATURE_NAMES))) * 20 + 20
+        y = X[:, 1] > 25
+        self.model = LogisticRegression(max_iter=1000).fit(X, y)
+
+    def predict_proba(self, features: np.ndarray) -> np.ndarray:
+        return self.model.predict_proba(features)[:, 1]
+
+
+def small(mode: str = "mixed") -> PlannerSettings:
+    """Fewer points and orientations than the defaults: the tests stay fast."""
+    s = PlannerSettings()
+    return replace(
+        s,
+        points=replace(s.points, count=15),
+        orientations=replace(s.orientations, per_point=12, mode=mode),
+    )
+
+
+@pytest.fixture(scope="module")
+def planner() -> Planner:
+    return Planner(small(), scorer=FittedScorer(), point_classifier=None)
+
+
+def test_box_on_table_gives_checked_ranked_grasps(planner: Planner) -> None:
+    scene = box_scene()
+    result = planner.plan(scene, "r1", top_k=5)
+    assert result.reason == "" and 1 <= len(result.grasps) <= 5
+    assert [g.rank for g in result.grasps] == list(range(1, len(result.grasps) + 1))
+    scores = [g.score for g in result.grasps]
+    assert scores == sorted(scores, reverse=True) and all(0 <= s <= 1 for s in scores)
+    assert set(STAGES) <= set(result.timings) and result.timings["total"] > 0
+    c = result.counts
+    assert c["candidates"] >= c["ik"] >= c["collision_free"] >= c["grasps"] == len(result.grasps)
+    assert c["points_from_images"] == 0 and c["points"] > 0
+    hand = HandCollisionChecker(scene.points)
+    arm = model.arm_model()
+    for g in result.grasps:
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_quat(g.palm_pose.quaternion).as_matrix()
+        T[:3, 3] = g.palm_pose.position
+        assert not hand.collides(T, g.spread, g.preshape)
+        assert hand.approach_clear(T, g.spread, g.preshape)
+        assert g.joints is not None
+        assert np.allclose(model.fk_palm(arm, g.joints).homogeneous, T, atol=1e-6)
+        free = ArmCollisionChecker(
+            scene.points,
+            None,
+            g.spread,
+            g.preshape,
+            hand_points=np.zeros((0, 3)),
+            padding=planner.settings.fingers.arm_clearance,
+        )
+        assert free.is_valid(g.joints)
+        assert set(g.features) == set(FEATURE_NAMES)
+        # the grasp is at the box, not somewhere on the table
+        assert np.linalg.norm(T[:2, 3] - [0.6, 0.0]) < 0.2
+    json = result.to_json()
+    assert json["frame_id"] == "base" and len(json["grasps"]) == len(result.grasps)
+
+
+def test_hand_only_has_no_joints(planner: Planner) -> None:
+    result = planner.plan(box_scene(), "r2", hand_only=True, top_k=3)
+    assert result.grasps and all(g.joints is None for g in result.grasps)
+    assert result.to_json()["grasps"][0]["joints"] is None
+
+
+def test_same_seed_same_plan(planner: Planner) -> None:
+    a, b = planner.plan(box_scene(), top_k=3), planner.plan(box_scene(), top_k=3)
+    assert [g.to_json() for g in a.grasps] == [g.to_json() for g in b.grasps]
+
+
+def test_informed_orientations_beat_uniform_sampling() -> None:
+    found = {}
+    for mode in ("uniform", "informed"):
+        result = Planner(small(mode), scorer=FittedScorer(), point_classifier=None).plan(
+            box_scene()
+        )
+        found[mode] = result.counts["collision_free"]
+    assert found["informed"] > 3 * max(found["uniform"], 1)
+
+
+def test_out_of_reach_object_is_an_empty_result_with_the_reason(planner: Planner) -> None:
+    far = box_scene(x=1.5)
+    far = replace(far, points=far.points[far.points[:, 0] > 1.2])  # the box and its table
+    result = planner.plan(far)
+    assert not result.grasps and "reach" in result.reason
+
+
+def test_table_alone_has_nothing_to_grasp(planner: Planner) -> None:
+    result = planner.plan(SceneInput(points=table()))
+    assert not result.grasps and "nothing above the table" in result.reason
+
+
+def test_nan_points_are_dropped_and_counted(planner: Planner) -> None:
+    scene = box_scene()
+    pts = scene.points.copy()
+    pts[::50] = np.nan
+    result = planner.plan(replace(scene, points=pts), top_k=2)
+    assert result.counts["dropped_nonfinite"] == len(pts[::50]) and result.grasps
+
+
+@pytest.mark.parametrize(
+    ("points", "match"),
+    [
+        (np.zeros((0, 3)), "empty"),
+        (np.full((100, 3), np.nan), "finite"),
+        (box_scene().points * 1000.0, "millimetres"),
+        (box_scene().points[:, [1, 2, 0]] + np.array([0.0, 0.0, 1.0]), "camera"),  # z = depth
+        (box_scene().points + np.array([4.0, 0.0, 0.0]), "not the robot's scene"),
+    ],
+)
+def test_bad_clouds_are_refused_clearly(planner: Planner, points: np.ndarray, match: str) -> None:
+    with pytest.raises(SceneInputError, match=match):
+        planner.plan(SceneInput(points=points))
