@@ -84,6 +84,7 @@ class ToFSettings:
 
     intrinsics: Pinhole = field(default_factory=lambda: Pinhole(176, 144, 222.0))
     rate_hz: float = 10.0
+    min_range: float = 0.1  # m: nearer surfaces saturate the pixel
     max_range: float = 5.0  # m: the modulation's unambiguous range
     amplitude_scale: float = 1.0  # amplitude of a white surface facing the camera at 1 m
     amplitude_noise: float = 0.01
@@ -199,6 +200,18 @@ def _camera_info(
     )
 
 
+def _tangent(points: np.ndarray, axis: int) -> np.ndarray:
+    """The one-sided difference of (H, W, 3) points along an image axis that changes depth
+    least: on the surface's own side of a depth edge, so edges keep their surface's normal."""
+    d = np.diff(points, axis=axis)
+    pad = [(0, 0)] * 3
+    pad[axis] = (1, 0)
+    back = np.pad(d, pad, mode="edge")
+    pad[axis] = (0, 1)
+    fwd = np.pad(d, pad, mode="edge")
+    return np.where(np.abs(back[..., 2:]) <= np.abs(fwd[..., 2:]), back, fwd)
+
+
 def _rays(K: np.ndarray, width: int, height: int) -> np.ndarray:
     """(H, W, 3) camera-frame rays [x/z, y/z, 1] of every pixel."""
     u, v = np.meshgrid(np.arange(width), np.arange(height))
@@ -246,7 +259,7 @@ class ToFCamera:
         points = self._rays * z[..., None]
         rng = self._rng
         # amplitude: albedo * cos(incidence) / d^2, from the depth image's own surface normals
-        normal = np.cross(np.gradient(points, axis=1), np.gradient(points, axis=0))
+        normal = np.cross(_tangent(points, axis=1), _tangent(points, axis=0))
         normal /= np.linalg.norm(normal, axis=-1, keepdims=True) + 1e-12
         cos = np.abs(np.sum(normal * self._unit, axis=-1))
         rng_dist = np.linalg.norm(points, axis=-1)
@@ -261,7 +274,12 @@ class ToFCamera:
         near, far = minimum_filter(z, 3), maximum_filter(z, 3)
         edge = (far - near > s.edge_jump) & (rng.random(z.shape) < s.flying_fraction)
         z = np.where(edge, near + rng.random(z.shape) * (far - near), z)
-        valid = hit & (amplitude >= s.min_amplitude) & (rng_dist < s.max_range)
+        valid = (
+            hit
+            & (amplitude >= s.min_amplitude)
+            & (s.min_range < rng_dist)
+            & (rng_dist < s.max_range)
+        )
         depth = np.where(valid, z, 0.0).astype(np.float32)
         self._seq += 1
         return DepthImage(
