@@ -54,6 +54,9 @@ log = logging.getLogger(__name__)
 ou.setLogLevel(ou.LOG_WARN)
 
 PLANNERS = ("prm", "rrtconnect")
+#: The transit's hand shapes are rounded to this grid (rad): the fingertips, 12 cm out, move
+#: at most 3 mm for half a step, well inside the padding.
+HAND_SHAPE_STEP = 0.05
 
 
 class MotionError(Exception):
@@ -232,12 +235,18 @@ class MotionPlanner:
             log.info("motion scene %s: %d points above the table, roadmaps cleared", key, len(pts))
 
     def _free(self, scene: _Scene, spread: float, preshape: float) -> _FreeSpace:
-        key = (round(spread, 4), round(preshape, 4))
+        """The transit problem for the hand shape nearest (spread, preshape) on a grid of
+        HAND_SHAPE_STEP: grasps of nearly the same shape share one roadmap."""
+        step = HAND_SHAPE_STEP
+        key = (
+            float(np.clip(round(spread / step) * step, *params.SPREAD_RANGE)),
+            float(np.clip(round(preshape / step) * step, *params.PRESHAPE_RANGE)),
+        )
         if key in scene.free:
             scene.free.move_to_end(key)
             return scene.free[key]
         checker = ArmCollisionChecker(
-            scene.octree, scene.table_plane, spread, preshape, padding=self.settings.padding
+            scene.octree, scene.table_plane, *key, padding=self.settings.padding
         )
         scene.free[key] = free = _FreeSpace(checker, self.settings.prm_neighbors)
         while len(scene.free) > self.settings.roadmaps:

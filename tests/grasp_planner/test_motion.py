@@ -33,14 +33,16 @@ def tabletop() -> np.ndarray:
     return np.concatenate([table, obj])
 
 
-def top_grasp(rank: int = 1, height: float = 0.06, joints: np.ndarray | None = None) -> Grasp:
+def top_grasp(
+    rank: int = 1, height: float = 0.06, joints: np.ndarray | None = None, preshape: float = 0.6
+) -> Grasp:
     position = np.array([OBJECT_CENTRE[0], OBJECT_CENTRE[1], height])
     return Grasp(
         rank=rank,
         score=0.9,
         palm_pose=Pose(position=position, quaternion=DOWN),
         spread=0.0,
-        preshape=0.6,
+        preshape=preshape,
         joints=joints,
     )
 
@@ -151,7 +153,8 @@ def test_prm_keeps_its_roadmap_until_the_scene_changes() -> None:
     p.set_scene(cloud, TABLE, key=1)
     assert p.plan(request(top_grasp())).grasp is not None
     p.set_scene(cloud, TABLE, key=1)
-    assert p.plan(request(top_grasp())).grasp is not None
+    # A hand shape within the grid step of the first shares its roadmap.
+    assert p.plan(request(top_grasp(preshape=0.61))).grasp is not None
     first, second = p.queries
     assert second.milestones >= first.milestones + 2  # the new start and goal join the old ones
     p.set_scene(cloud, TABLE, key=2)
