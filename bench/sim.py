@@ -84,12 +84,15 @@ def lift_full(quick: bool) -> Row:
     scene, T = _block_scene()
     tester = lift.LiftTester(scene)
     n = 10 if quick else 40
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     results = [tester.trial(T, 0.0, 0.6) for _ in range(n)]
-    rate = n / (time.perf_counter() - t0)
+    rate, cpu_rate = n / (time.perf_counter() - t0), n / (time.process_time() - c0)
     ok = sum(r.success for r in results)
     same = len({(r.rise, r.finger_positions) for r in results}) == 1
-    note = f"{ok}/{n} lifted, {results[0].sim_time:.1f} s simulated each, identical: {same}"
+    note = (
+        f"{cpu_rate:.1f} per CPU-second; {ok}/{n} lifted, "
+        f"{results[0].sim_time:.1f} s simulated each, identical: {same}"
+    )
     return Row("lift trial, full (approach, close, lift, hold)", rate, "trials/s", note)
 
 
