@@ -16,6 +16,7 @@ and ignored.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -218,12 +219,17 @@ class VirtualPucks:
         self.fault: str | None = None
         self.fault_at: float | None = None
         self.warnings = 0
+        self._lock = threading.RLock()  # the server thread and the pendant's callers
         joints.set_idle(braked=True)
 
     # --- the bus -------------------------------------------------------------------------------
 
     def handle(self, frame: bt.Frame) -> list[bt.Frame]:
         """The frames the pucks answer to one frame; anything malformed is logged and ignored."""
+        with self._lock:
+            return self._handle(frame)
+
+    def _handle(self, frame: bt.Frame) -> list[bt.Frame]:
         now = self.clock()
         if bt.source_of(frame.arbitration_id) != params.HOST_ID:
             return []  # another node's reply: pucks do not answer each other
@@ -257,15 +263,20 @@ class VirtualPucks:
 
     def tick(self) -> None:
         """What pucks do between frames: finish wake-ups, move fingers, watch safety limits."""
-        now = self.clock()
-        for p in self.pucks:
-            p.silent(now, self.settings.wake_time)
-        self._watch_safety(now)
-        if self.hand is not None and any(h.target is not None for h in self.hand_pucks):
-            self._advance_hand(now)
+        with self._lock:
+            now = self.clock()
+            for p in self.pucks:
+                p.silent(now, self.settings.wake_time)
+            self._watch_safety(now)
+            if self.hand is not None and any(h.target is not None for h in self.hand_pucks):
+                self._advance_hand(now)
 
     def press_activate(self) -> bool:
         """The pendant's Shift-Activate: safety module ACTIVE and every WAM puck in torque mode."""
+        with self._lock:
+            return self._activate()
+
+    def _activate(self) -> bool:
         if (
             self.safety.values[Prop.MODE] == bt.SafetyMode.ESTOP
             or not self.safety.values[Prop.ZERO]
@@ -279,10 +290,18 @@ class VirtualPucks:
         log.info("safety module active: WAM pucks in torque mode")
         return True
 
+    def idle_arm(self, reason: str) -> None:
+        """Drop the WAM to idle as a safety fault does; call it before the world moves the arm
+        under the pucks (a reset). The simulated operator re-activates `auto_activate_after` later,
+        once the driver has seen the drop and follows the arm's new position."""
+        with self._lock:
+            self._fault(reason, self.clock())
+
     def reset_estop(self) -> None:
         """The pendant's e-stop release: the safety module goes back to idle."""
-        if self.safety.values[Prop.MODE] == bt.SafetyMode.ESTOP:
-            self.safety.values[Prop.MODE] = int(bt.SafetyMode.IDLE)
+        with self._lock:
+            if self.safety.values[Prop.MODE] == bt.SafetyMode.ESTOP:
+                self.safety.values[Prop.MODE] = int(bt.SafetyMode.IDLE)
 
     # --- replies -------------------------------------------------------------------------------
 
@@ -417,13 +436,12 @@ class VirtualPucks:
         if delay is not None and fresh and self.heartbeat_since is not None:
             waited_fault = self.fault_at is None or now - self.fault_at >= delay
             if now - self.heartbeat_since >= delay and waited_fault:
-                self.press_activate()
+                self._activate()
 
     def _fault(self, reason: str, now: float) -> None:
         log.warning("safety module: %s, WAM pucks to idle", reason)
         self._drop_wam(bt.SafetyMode.IDLE, reason)
         self.fault, self.fault_at = reason, now
-        self.heartbeat_since = None
 
     def _drop_wam(self, mode: bt.SafetyMode, reason: str) -> None:
         self.safety.values[Prop.MODE] = int(mode)

@@ -250,3 +250,21 @@ def test_hand_move_via_m_and_via_dp_and_cmd_move() -> None:
 def test_malformed_or_foreign_frames_are_ignored(frame: bt.Frame) -> None:
     pucks, _, _ = make()
     assert pucks.handle(frame) == []
+
+
+def test_idle_arm_drops_the_wam_and_reactivation_waits() -> None:
+    arm, clock = RecordingArm(), Clock()
+    pucks = VirtualPucks(arm, arm, PuckSettings(start_awake=True), clock=clock)
+    activate(pucks, clock)
+    pucks.idle_arm("world reset")
+    assert pucks.fault == "world reset" and arm.idle[-1] is True
+    for _ in range(50):  # 0.1 s of host torque frames: not yet
+        clock.t += 0.002
+        pucks.handle(bt.Frame(0x401, bt.encode_packed_torques([0, 0, 0, 0])))
+        pucks.tick()
+    assert pucks.safety.values[pucks.safety.prop_of(MODE_ID)] == 1  # type: ignore[index]
+    for _ in range(100):
+        clock.t += 0.002
+        pucks.handle(bt.Frame(0x401, bt.encode_packed_torques([0, 0, 0, 0])))
+        pucks.tick()
+    assert pucks.safety.values[pucks.safety.prop_of(MODE_ID)] == 2  # type: ignore[index]
