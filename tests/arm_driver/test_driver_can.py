@@ -193,3 +193,20 @@ def test_an_arm_that_is_not_zeroed_is_zeroed_at_home() -> None:
             assert driver.loop is not None
             assert sim.pucks.safety.values[Prop.ZERO] == 1
             assert np.allclose(driver.loop.state().positions, params.WAM_HOME, atol=2e-3)
+
+
+def test_a_world_reset_under_the_pucks_is_followed_without_a_jerk(sim_bus: SimBus) -> None:
+    """The simulator idles the arm (idle_arm), moves it, and the simulated operator re-activates:
+    the driver must hold the new position, not pull the arm back to the old one."""
+    with ArmDriver(sim_bus.settings, gravity=fake_gravity) as driver:
+        assert driver.wait_active(2.0) and driver.loop is not None
+        sim_bus.pucks.idle_arm("world reset")
+        with sim_bus.arm._lock:
+            sim_bus.arm.q = sim_bus.arm.q + np.array([0.3, 0.2, 0.0, -0.2, 0.0, 0.0, 0.0])
+            sim_bus.arm.qd[:] = 0.0
+        moved = sim_bus.arm.q.copy()
+        time.sleep(0.1)
+        assert driver.loop.state().mode == "fault"
+        assert driver.wait_active(2.0)
+        time.sleep(0.3)
+        assert np.abs(sim_bus.arm.joint_positions() - moved).max() < 0.02
