@@ -10,6 +10,9 @@ least two joints apart). The scene is added to it as Pinocchio geometry objects,
   object being grasped (see `points_outside`);
 - the table as a coal half-space (the solid below the plane), tested against links from the
   shoulder (J2) outward: the base and the J1 housing sit at or below the table top by design.
+  A plane has no edges, so no link goes below the table top even beside the table: safe where
+  the cloud has not seen the whole table. The cloud's own table points (`points_above_table`)
+  are better left to the half-space: it is exact and far cheaper than their voxels.
 
 Scene pairs are padded by `padding` (coal's security margin): motions are checked only at a
 resolution (`motion_resolution`), so the padding must cover how far a link moves between two
