@@ -1,119 +1,27 @@
-"""A fake arm (pure numpy physics) behind the real virtual pucks and socketcand server."""
+"""Fixtures of the arm driver tests (helpers in arm_fakes.py)."""
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing as mp
 import sys
-import threading
-import time
 from collections.abc import Iterator
-from dataclasses import dataclass
-from multiprocessing.connection import Connection
-from multiprocessing.synchronize import Event as EventType
 
 import numpy as np
 import pytest
+from arm_fakes import SimBus, running_sim, serve_world
 
 from stair_grasp.arm_driver.__main__ import SWITCH_INTERVAL
-from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.common.robot import params
-from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
-from stair_grasp.simulator.socketcand_server import SocketcandServer
-
-GRAVITY = np.array([0.0, 8.0, 1.0, 4.0, 0.3, 0.3, 0.05])  # N m, of the fake pendulum joints
 
 
-def fake_gravity(q: np.ndarray) -> np.ndarray:
-    """The torque that holds the fake arm still: its 'gravity' pulls each joint toward 0."""
-    return GRAVITY * np.sin(q)
-
-
-class FakeArm:
-    """Seven independent joints (I q'' = tau - G sin q - b q') and a hand whose fingers can be
-    blocked; integrated on the wall clock whenever it is read. JointIO + HandIO, thread-safe."""
-
-    inertia = np.array([1.5, 1.5, 0.5, 0.5, 0.05, 0.05, 0.01])
-
-    def __init__(self, q0: np.ndarray) -> None:
-        self.q = np.array(q0, dtype=float)
-        self.qd = np.zeros(7)
-        self.tau = np.zeros(7)
-        self.idle = True
-        self.speed_boost = 0.0  # added to monitored_speed, to provoke a velocity fault
-        self.fingers = np.zeros(4)
-        self.finger_target = np.zeros(4)
-        self.finger_speed = np.zeros(4)
-        self.finger_block = np.full(4, np.inf)
-        self._lock = threading.Lock()
-        self._t = time.monotonic()
-
-    def _advance(self) -> None:
-        now = time.monotonic()
-        while self._t < now:
-            dt = min(5e-4, now - self._t)
-            applied = -40.0 * self.qd if self.idle else self.tau  # idle: windings brake
-            qdd = (applied - fake_gravity(self.q) - 0.05 * self.qd) / self.inertia
-            self.qd += qdd * dt
-            self.q += self.qd * dt
-            step = np.clip(
-                self.finger_target - self.fingers, -self.finger_speed * dt, self.finger_speed * dt
-            )
-            self.fingers = np.minimum(self.fingers + step, self.finger_block)
-            self._t += dt
-
-    def joint_positions(self) -> np.ndarray:
-        with self._lock:
-            self._advance()
-            return self.q.copy()
-
-    def joint_velocities(self) -> np.ndarray:
-        with self._lock:
-            self._advance()
-            return self.qd.copy()
-
-    def monitored_speed(self) -> float:
-        with self._lock:
-            self._advance()
-            return float(0.5 * np.abs(self.qd).sum()) + self.speed_boost
-
-    def set_joint_torques(self, tau: np.ndarray) -> None:
-        with self._lock:
-            self._advance()
-            self.tau, self.idle = np.array(tau, dtype=float), False
-
-    def set_idle(self, braked: bool) -> None:
-        with self._lock:
-            self._advance()
-            self.idle = True
-
-    def finger_positions(self) -> np.ndarray:
-        with self._lock:
-            self._advance()
-            return self.fingers.copy()
-
-    def command_fingers(self, targets: np.ndarray, velocities: np.ndarray) -> None:
-        with self._lock:
-            self._advance()
-            self.finger_target, self.finger_speed = np.array(targets), np.array(velocities)
-
-    def stop_fingers(self) -> None:
-        with self._lock:
-            self._advance()
-            self.finger_target, self.finger_speed = self.fingers.copy(), np.zeros(4)
-
-
-def serve_world(q0: np.ndarray, address: Connection, stop: EventType) -> None:
-    """The simulator's side in its own process: MuJoCo world, virtual pucks, socketcand server."""
+@pytest.fixture(autouse=True)
+def fast_thread_switching() -> Iterator[None]:
+    """The driver's process runs with a 0.5 ms GIL switch interval (main() sets it); so do tests
+    that put the pucks, the server, the physics and the loop in one process."""
+    before = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL)
-    from stair_grasp.simulator.world import World
-
-    world = World()
-    world.reset_state(q0)
-    pucks = VirtualPucks(world, world, PuckSettings(wake_time=0.02, auto_activate_after=0.1))
-    with SocketcandServer(pucks, port=0) as server:
-        address.send(server.address)
-        world.run_realtime(stop)
+    yield
+    sys.setswitchinterval(before)
 
 
 @pytest.fixture
@@ -133,46 +41,6 @@ def world_process() -> Iterator[tuple[str, int]]:
         proc.join(timeout=5.0)
         if proc.is_alive():
             proc.kill()
-
-
-@dataclass
-class SimBus:
-    arm: FakeArm
-    pucks: VirtualPucks
-    server: SocketcandServer
-    settings: ArmDriverSettings
-
-
-@pytest.fixture(autouse=True)
-def fast_thread_switching() -> Iterator[None]:
-    """The driver's process runs with a 0.5 ms GIL switch interval (main() sets it); so do tests
-    that put the pucks, the server, the physics and the loop in one process."""
-    before = sys.getswitchinterval()
-    sys.setswitchinterval(SWITCH_INTERVAL)
-    yield
-    sys.setswitchinterval(before)
-
-
-@contextlib.contextmanager
-def running_sim(q0: np.ndarray, zeroed: bool = True) -> Iterator[SimBus]:
-    """A fake arm at q0 behind virtual pucks and a socketcand server, and driver settings for it."""
-    arm = FakeArm(q0)
-    # Pucks, server and loop share one process (one GIL) here, so late cycles are common: these
-    # tests are about behaviour, not timing (test_arm_mujoco runs two processes, as deployed).
-    puck_settings = PuckSettings(
-        wake_time=0.02, auto_activate_after=0.1, heartbeat_timeout=0.25, zeroed=zeroed
-    )
-    pucks = VirtualPucks(arm, arm, puck_settings)
-    with SocketcandServer(pucks, port=0) as server:
-        host, port = server.address
-        settings = ArmDriverSettings(
-            can_host=host,
-            can_port=port,
-            wake_time=0.05,
-            heartbeat_timeout=0.3,
-            missed_cycles_to_hold=50,
-        )
-        yield SimBus(arm, pucks, server, settings)
 
 
 @pytest.fixture

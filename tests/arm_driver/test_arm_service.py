@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
-from conftest import SimBus, fake_gravity
+from arm_fakes import SimBus, fake_gravity
 
 from stair_grasp.arm_driver.service import ArmService
 from stair_grasp.common.bus import Bus, BusConfig

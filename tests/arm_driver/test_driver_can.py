@@ -9,7 +9,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from conftest import SimBus, fake_gravity, running_sim
+from arm_fakes import SimBus, fake_gravity, running_sim
 
 from stair_grasp.arm_driver.control import CommandUpdate, ControlLoop
 from stair_grasp.arm_driver.driver import ArmDriver
