@@ -10,7 +10,6 @@ where a pixel saw nothing) and counted.
 from __future__ import annotations
 
 import logging
-import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -62,8 +61,8 @@ def load_scene_file(path: str | Path) -> SceneInput:
         return readers[suffix](p)
     except SceneInputError:
         raise
-    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
-        raise SceneInputError(f"{p}: cannot read it: {exc}") from None
+    except Exception as exc:  # numpy, plyfile and pypcd4 each raise their own kinds on bad files
+        raise SceneInputError(f"{p}: cannot read it: {type(exc).__name__}: {exc}") from None
 
 
 def _read_npz(path: Path) -> SceneInput:

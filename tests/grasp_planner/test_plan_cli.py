@@ -1,0 +1,183 @@
+"""`stair-grasp plan` on scene files: bundles (.npz), .ply and .pcd; JSON and table; bad input."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from plyfile import PlyData, PlyElement
+from pypcd4 import PointCloud as PcdCloud
+from sklearn.linear_model import LogisticRegression
+
+from stair_grasp.grasp_planner import cli, pipeline
+from stair_grasp.grasp_planner.errors import SceneInputError, SettingsError
+from stair_grasp.grasp_planner.features import FEATURE_NAMES
+from stair_grasp.grasp_planner.scene_input import load_scene_file
+from stair_grasp.grasp_planner.settings import PlannerSettings
+
+TABLE_Z = -0.10
+SMALL = """
+[points]
+count = 12
+[orientations]
+per_point = 10
+"""
+
+
+def box_scene_points() -> np.ndarray:
+    gx, gy = np.meshgrid(np.arange(0.3, 1.0, 0.006), np.arange(-0.4, 0.4, 0.006))
+    table = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, TABLE_Z)]
+    g = np.arange(-0.03, 0.0301, 0.005)
+    h = np.arange(TABLE_Z, TABLE_Z + 0.1001, 0.005)
+    top = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    side = np.stack(np.meshgrid(g, h), -1).reshape(-1, 2)
+    faces = [np.c_[top + np.array([0.6, 0.0]), np.full(len(top), TABLE_Z + 0.1)]]
+    for s in (-0.03, 0.03):
+        faces.append(np.c_[np.full(len(side), 0.6 + s), side])
+        faces.append(np.c_[side[:, :1] + 0.6, np.full(len(side), s), side[:, 1:]])
+    return np.concatenate([table, *faces]).astype(np.float32)
+
+
+class FittedScorer:
+    """A small logistic model of the 19 features fitted here (the packaged one's stand-in)."""
+
+    def __init__(self) -> None:
+        X = np.random.default_rng(0).normal(size=(300, len(FEATURE_NAMES))) * 20 + 20
+        self.model = LogisticRegression(max_iter=1000).fit(X, X[:, 1] > 25)
+
+    def predict_proba(self, features: np.ndarray) -> np.ndarray:
+        return self.model.predict_proba(features)[:, 1]
+
+
+@pytest.fixture(autouse=True)
+def fitted_scorer(monkeypatch: pytest.MonkeyPatch) -> None:
+    planner = functools.partial(pipeline.Planner, scorer=FittedScorer(), point_classifier=None)
+    monkeypatch.setattr(pipeline, "Planner", planner)
+
+
+def run(capsys: pytest.CaptureFixture[str], tmp_path: Path, *argv: str) -> tuple[int, str, str]:
+    settings = tmp_path / "small.toml"
+    settings.write_text(SMALL)
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["plan", *argv, "--settings", str(settings)])
+    code = args.func(args)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_bundle_json_is_the_conventions(capsys, tmp_path: Path) -> None:
+    path = tmp_path / "scene.npz"
+    np.savez(path, points=box_scene_points(), viewpoints=np.array([[-0.15, 0.0, 0.62]]))
+    code, out, _ = run(capsys, tmp_path, str(path), "--json", "--top", "3")
+    assert code == cli.EXIT_OK
+    doc = json.loads(out)
+    assert doc["frame_id"] == "base" and 1 <= len(doc["grasps"]) <= 3
+    for rank, g in enumerate(doc["grasps"], start=1):
+        assert g["rank"] == rank and 0.0 <= g["score"] <= 1.0
+        assert len(g["palm_pose"]["position"]) == 3 and len(g["palm_pose"]["quaternion"]) == 4
+        assert abs(np.linalg.norm(g["palm_pose"]["quaternion"]) - 1) < 1e-6
+        assert 0.0 <= g["spread"] <= np.pi and 0.0 <= g["preshape"] <= 2.44
+        assert len(g["joints"]) == 7 and set(g["features"]) == set(FEATURE_NAMES)
+
+
+def test_hand_only_prints_null_joints(capsys, tmp_path: Path) -> None:
+    path = tmp_path / "scene.npz"
+    np.savez(path, points=box_scene_points())
+    code, out, _ = run(capsys, tmp_path, str(path), "--json", "--hand-only", "--top", "2")
+    assert code == cli.EXIT_OK
+    assert all(g["joints"] is None for g in json.loads(out)["grasps"])
+
+
+def write_ply(path: Path, points: np.ndarray) -> None:
+    vertex = np.array([tuple(p) for p in points], dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
+    PlyData([PlyElement.describe(vertex, "vertex")]).write(str(path))
+
+
+def test_ply_and_pcd_give_a_table(capsys, tmp_path: Path) -> None:
+    pts = box_scene_points()
+    ply, pcd = tmp_path / "scene.ply", tmp_path / "scene.pcd"
+    write_ply(ply, pts)
+    PcdCloud.from_xyz_points(pts).save(pcd)
+    assert np.allclose(load_scene_file(ply).points, pts)
+    assert np.allclose(load_scene_file(pcd).points, pts)
+    code, out, _ = run(capsys, tmp_path, str(pcd), "--top", "2", "--hand-only")
+    assert code == cli.EXIT_OK
+    lines = out.splitlines()
+    assert lines[0].split()[:2] == ["rank", "score"] and lines[1].split()[0] == "1"
+    assert "stages: points" in out and "counts: cloud" in out
+
+
+def test_bundle_cameras_are_read(tmp_path: Path) -> None:
+    path = tmp_path / "views.npz"
+    K, T = np.diag([300.0, 300.0, 1.0]), np.eye(4)
+    np.savez(
+        path,
+        points=box_scene_points(),
+        cameras=np.array(["tof"]),
+        tof_K=K,
+        tof_T_base_cam=T,
+        tof_image=np.zeros((12, 16), np.uint8),
+        tof_depth=np.ones((12, 16), np.float32),
+    )
+    scene = load_scene_file(path)
+    assert len(scene.views) == 1 and scene.views[0].name == "tof"
+    assert scene.views[0].image.shape == (12, 16) and np.allclose(scene.views[0].K, K)
+    np.savez(path, points=box_scene_points(), cameras=np.array(["tof"]), tof_K=K)
+    with pytest.raises(SceneInputError, match="lacks"):
+        load_scene_file(path)
+
+
+@pytest.mark.parametrize(
+    ("content", "match"),
+    [
+        ({"points": box_scene_points() * 1000}, "millimetres"),
+        ({"points": np.zeros((0, 3), np.float32)}, "empty"),
+        ({"cloud": box_scene_points()}, "'points'"),
+        ({"points": np.zeros((5, 2), np.float32)}, r"\(N, 3\)"),
+    ],
+)
+def test_bad_bundles_exit_2_with_the_reason(capsys, tmp_path: Path, content, match) -> None:
+    path = tmp_path / "bad.npz"
+    np.savez(path, **content)
+    code, out, err = run(capsys, tmp_path, str(path), "--json")
+    assert code == cli.EXIT_BAD_INPUT and out == ""
+    assert re.search(match, err)
+
+
+def test_unreadable_files_exit_2(capsys, tmp_path: Path) -> None:
+    assert run(capsys, tmp_path, str(tmp_path / "none.npz"))[0] == cli.EXIT_BAD_INPUT
+    junk = tmp_path / "junk.ply"
+    junk.write_bytes(b"not a ply")
+    code, _, err = run(capsys, tmp_path, str(junk))
+    assert code == cli.EXIT_BAD_INPUT and "cannot read" in err
+    other = tmp_path / "scene.xyz"
+    other.write_text("0 0 0\n")
+    assert "expected a .npz" in run(capsys, tmp_path, str(other))[2]
+
+
+def test_no_grasp_exits_1_with_the_reason(capsys, tmp_path: Path) -> None:
+    path = tmp_path / "table.npz"
+    np.savez(path, points=box_scene_points()[box_scene_points()[:, 2] < TABLE_Z + 0.001])
+    code, out, err = run(capsys, tmp_path, str(path), "--json")
+    assert code == cli.EXIT_NO_GRASP
+    assert json.loads(out)["grasps"] == [] and "nothing above the table" in err
+
+
+def test_settings_toml_and_env(tmp_path: Path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text('top_k = 3\n[orientations]\nmode = "uniform"\nstandoff = [0.0, 0.02]\n')
+    s = PlannerSettings.load({"STAIR_PLANNER_CONFIG": str(path), "STAIR_PLANNER_SEED": "7"})
+    assert (s.top_k, s.seed, s.orientations.mode) == (3, 7, "uniform")
+    assert s.orientations.standoff == (0.0, 0.02)
+    path.write_text("[orientations]\nmode = 'sideways'\n")
+    with pytest.raises(SettingsError, match="mode"):
+        PlannerSettings().with_toml(path)
+    path.write_text("nonsense = 1\n")
+    with pytest.raises(SettingsError, match="unknown"):
+        PlannerSettings().with_toml(path)
