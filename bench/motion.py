@@ -49,8 +49,8 @@ def tabletop(rng: np.random.Generator, n_objects: int) -> tuple[np.ndarray, list
     objects: list[np.ndarray] = []
     while len(objects) < n_objects:
         size = rng.uniform([0.04, 0.04, 0.06], [0.12, 0.12, 0.22])
-        centre = np.array([rng.uniform(0.45, 0.85), rng.uniform(-0.4, 0.4), TABLE_Z + size[2] / 2])
-        if any(np.linalg.norm(centre[:2] - o[0][:2]) < 0.18 for o in objects):
+        centre = np.array([rng.uniform(0.4, 0.72), rng.uniform(-0.4, 0.4), TABLE_Z + size[2] / 2])
+        if any(np.linalg.norm(centre[:2] - o[0][:2]) < 0.16 for o in objects):
             continue
         kind = "box" if len(objects) % 2 == 0 else "cylinder"
         clouds.append(centre + surface(rng, kind, size, 3000))
@@ -62,7 +62,7 @@ def grasps(objects: list[np.ndarray]) -> list[Grasp]:
     out = []
     for centre, size in objects:
         top = centre[2] + size[2] / 2
-        for yaw in (0.0, np.pi / 4, np.pi / 2):
+        for yaw in (0.0, np.pi / 4, np.pi / 2, 3 * np.pi / 4):
             rot = Rotation.from_euler("xz", [np.pi, yaw])  # palm +z down
             out.append(((centre[0], centre[1], top + 0.06), rot))
         side = Rotation.from_euler("yz", [np.pi / 2, 0.0])  # palm +z along base +x
@@ -119,11 +119,10 @@ def main() -> None:
         motion = MotionPlanner(MotionSettings(prm_neighbors=args.prm_neighbors))
         motion.set_scene(cloud, TABLE, key="bench")
         totals, planned, reasons, checks = [], 0, Counter[str](), []
+        first_pass = 0
         for _ in range(args.rounds):
             for g in candidates:
-                before = len(motion.queries)
-                free_space = motion._free(motion._scene, g.spread, g.preshape)  # type: ignore[arg-type]
-                c0 = free_space.checker.checks
+                before, c0 = len(motion.queries), motion.transit_checks
                 t0 = time.perf_counter()
                 try:
                     motion.plan_grasp(params.WAM_READY, g, planner, args.timeout)
@@ -132,7 +131,8 @@ def main() -> None:
                     reasons[str(exc).split(":")[0].split(" (")[0]] += 1
                 if len(motion.queries) > before:
                     totals.append(time.perf_counter() - t0)
-                    checks.append(free_space.checker.checks - c0)
+                    checks.append(motion.transit_checks - c0)
+            first_pass = first_pass or len(motion.queries)
         queries = motion.queries
         solved = [q.seconds for q in queries if q.solved]
         print(
@@ -140,6 +140,11 @@ def main() -> None:
             f"{stats([q.seconds for q in queries]):>22} {stats(totals):>22} "
             f"{planned:>8} {np.median(checks) if checks else 0:>12.0f}"
         )
+        if args.rounds > 1:
+            print(
+                f"{'':>10} first pass {stats([q.seconds for q in queries[:first_pass]])}, "
+                f"later passes {stats([q.seconds for q in queries[first_pass:]])} (median, p90 ms)"
+            )
         if planner == "prm" and queries:
             size = queries[-1].milestones
             print(f"{'':>10} roadmap after {len(queries)} queries: {size} milestones")

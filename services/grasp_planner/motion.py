@@ -234,6 +234,13 @@ class MotionPlanner:
             )
             log.info("motion scene %s: %d points above the table, roadmaps cleared", key, len(pts))
 
+    @property
+    def transit_checks(self) -> int:
+        """State validity checks run for transits in the current scene (its kept roadmaps)."""
+        with self._lock:
+            scene = self._scene
+            return 0 if scene is None else sum(f.checker.checks for f in scene.free.values())
+
     def _free(self, scene: _Scene, spread: float, preshape: float) -> _FreeSpace:
         """The transit problem for the hand shape nearest (spread, preshape) on a grid of
         HAND_SHAPE_STEP: grasps of nearly the same shape share one roadmap."""
