@@ -70,12 +70,19 @@ class ArmService:
             return self._status(msg.id, "refused", "the arm driver is not connected to the arm")
         try:
             vmax, amax = params.WAM_MAX_VELOCITY, params.WAM_MAX_ACCELERATION
-            loop.run_trajectory(msg.id, plan(msg.times, msg.positions, vmax, amax))
+            trajectory = plan(msg.times, msg.positions, vmax, amax)
+            loop.run_trajectory(msg.id, trajectory)
         except ArmDriverError as exc:
             self.bus.health.count("trajectories_refused")
             return self._status(msg.id, "refused", str(exc))
         self.bus.health.count("trajectories_accepted")
-        return self._status(msg.id, "accepted")
+        note = ""
+        if trajectory.scale > 1.0 + 1e-6:
+            note = (
+                f"runs {trajectory.duration:.2f} s, {trajectory.scale:.2f}x slower than asked, "
+                "to stay within the velocity and acceleration limits"
+            )
+        return self._status(msg.id, "accepted", note)
 
     def _on_hand(self, msg: HandCommand) -> CommandStatus:
         hand = self.driver.hand
