@@ -155,6 +155,7 @@ class SimulatorService:
         """Lay out a new scene and put the robot home (braked, hand open)."""
         try:
             scene = make_scene(req.kind, req.seed, req.scene_file, req.classes)
+            self.pucks.idle_arm("the simulator was reset")
             self.world.reset(scene)
         except SimulatorError as exc:
             log.warning("reset refused: %s", exc)

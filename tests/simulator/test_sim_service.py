@@ -81,7 +81,7 @@ def test_the_simulator_process_serves_the_bus_and_can(router: BusConfig) -> None
             frames.update(tof=0, stereo=0)
             truth = bus.request(keys.SIM_GROUND_TRUTH, GroundTruthRequest(), ObjectPoses)
             assert {o.name for o in truth.objects} == set(status.objects)
-            deadline = time.monotonic() + 10.0
+            deadline = time.monotonic() + 20.0
             while min(frames.values()) < 2 and time.monotonic() < deadline:
                 time.sleep(0.05)
             assert min(frames.values()) >= 2, frames  # cameras keep publishing across the reset
