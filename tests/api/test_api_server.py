@@ -1,0 +1,132 @@
+"""The API service as a process on a free port: restart recovery, and schemathesis against it."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+from api_fakes import free_port, wait_until
+
+from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.deploy.router import run_router
+
+pytestmark = pytest.mark.integration
+
+SERVICES = ("perception", "grasp_planner", "arm_driver")
+
+
+@pytest.fixture(scope="module")
+def bus_config() -> Iterator[BusConfig]:
+    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
+    stop = threading.Event()
+    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
+    router.start()
+    time.sleep(0.2)
+    present = [Bus(name, config) for name in SERVICES]  # liveliness only: they never answer
+    yield config
+    for bus in present:
+        bus.close()
+    stop.set()
+    router.join(timeout=2.0)
+
+
+class Server:
+    def __init__(self, config: BusConfig, data_dir: Path, **env: str) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.data_dir = data_dir
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "stair_grasp.api",
+                "--port",
+                str(self.port),
+                "--data-dir",
+                str(data_dir),
+            ],
+            env={**os.environ, **config.env(), **env},
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        assert wait_until(self._up, 15), "the API did not start"
+
+    def _up(self) -> bool:
+        try:
+            return httpx.get(f"{self.url}/livez", timeout=0.5).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    @property
+    def auth(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {(self.data_dir / 'token').read_text().strip()}"}
+
+    def stop(self, sig: int = signal.SIGTERM) -> int:
+        self.proc.send_signal(sig)
+        return self.proc.wait(timeout=10)
+
+
+def test_a_job_running_when_the_process_died_is_aborted_at_restart(
+    bus_config: BusConfig, tmp_path: Path
+) -> None:
+    server = Server(bus_config, tmp_path, STAIR_EXEC_SCENE_TIMEOUT="60")
+    try:
+        r = httpx.post(f"{server.url}/grasp", headers=server.auth)
+        job_url = server.url + r.headers["location"]
+        assert wait_until(lambda: httpx.get(job_url).json()["stage"] == "perceive", 5)
+    finally:
+        server.stop(signal.SIGKILL)
+    again = Server(bus_config, tmp_path)
+    try:
+        job = httpx.get(again.url + r.headers["location"]).json()
+        assert job["status"] == "aborted"
+        assert "stopped while this job was executing at stage perceive" in job["reason"]
+        assert "not resumed" in job["reason"]
+    finally:
+        assert again.stop() == 0  # a clean stop on SIGTERM
+
+
+@pytest.mark.skipif(shutil.which("schemathesis") is None, reason="schemathesis CLI not installed")
+def test_schemathesis_finds_no_server_error_nor_schema_violation(
+    bus_config: BusConfig, tmp_path: Path
+) -> None:
+    server = Server(bus_config, tmp_path, STAIR_EXEC_SCENE_TIMEOUT="0.05")
+    try:
+        assert httpx.get(f"{server.url}/readyz").status_code == 200
+        header = f"Authorization: {server.auth['Authorization']}"
+        result = subprocess.run(
+            [
+                "schemathesis",
+                "run",
+                f"{server.url}/openapi.json",
+                "--header",
+                header,
+                "--checks",
+                "all",
+                "--max-examples",
+                "8",
+                "--seed",
+                "1",
+                "--no-shrink",
+                "--phases",
+                "coverage,fuzzing,stateful",
+                "--request-timeout",
+                "10",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert result.returncode == 0, result.stdout[-4000:]
+        assert "No issues found" in result.stdout
+    finally:
+        server.stop()
