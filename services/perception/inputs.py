@@ -147,7 +147,6 @@ class FrameStore:
                 )
             elif slot.frame is None:
                 missing[sensor] = f"bad frame: {slot.error}"
-                missing[sensor] = f"stopped: no frame for {now - slot.frame_time:.1f} s"
             elif slot.info is None:
                 missing[sensor] = "no camera info received"
             elif now - slot.info_time > s.info_timeout:

@@ -76,11 +76,12 @@ def make_scene() -> Scene:
 
 
 def _truth(model: mujoco.MjModel, data: mujoco.MjData, poses: list[np.ndarray]) -> cKDTree:
-    """Dense samples of the surfaces seen from `poses` (a virtual 1280x960 camera at each)."""
-    K = np.array([[900.0, 0.0, 639.5], [0.0, 900.0, 479.5], [0.0, 0.0, 1.0]])
+    """Dense samples (~2 mm apart) of the surfaces seen from `poses` (a virtual 800x600 camera
+    at each)."""
+    K = np.array([[560.0, 0.0, 399.5], [0.0, 560.0, 299.5], [0.0, 0.0, 1.0]])
     samples = []
     for T in poses:
-        depth, _ = ray_cast_image(model, data, K, T, 960, 1280)
+        depth, _ = ray_cast_image(model, data, K, T, 600, 800)
         v, u = np.nonzero(depth > 0)
         z = depth[v, u]
         cam = np.column_stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])

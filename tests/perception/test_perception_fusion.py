@@ -1,0 +1,106 @@
+"""Fusion steps and depth filters on synthetic data with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stair_grasp.perception import fusion
+from stair_grasp.perception.errors import PerceptionError
+from stair_grasp.perception.geometry import backproject, drop_depth_edges, register_depth, transform
+from stair_grasp.perception.settings import PerceptionSettings
+from stair_grasp.perception.tof import filter_tof_depth
+
+K = np.array([[200.0, 0.0, 49.5], [0.0, 200.0, 39.5], [0.0, 0.0, 1.0]])
+
+
+def test_crop_keeps_the_box() -> None:
+    pts = np.array([[0.5, 0.0, 0.0], [2.0, 0.0, 0.0], [0.5, 0.0, -1.0]])
+    np.testing.assert_array_equal(fusion.crop(pts, (0, -1, -0.5), (1, 1, 0.5)), pts[:1])
+
+
+def test_voxel_downsample_leaves_one_mean_per_voxel() -> None:
+    pts = np.array(
+        [[0.001, 0.001, 0.001], [0.003, 0.003, 0.003], [0.021, 0.0, 0.0], [-0.001, 0, 0]]
+    )
+    out = fusion.voxel_downsample(pts, 0.01)
+    assert len(out) == 3
+    assert any(np.allclose(p, [0.002, 0.002, 0.002]) for p in out)
+    assert fusion.voxel_downsample(np.zeros((0, 3)), 0.01).shape == (0, 3)
+
+
+def test_outlier_removal_drops_isolated_points() -> None:
+    rng = np.random.default_rng(0)
+    surface = np.column_stack(
+        [rng.uniform(0, 0.2, 2000), rng.uniform(0, 0.2, 2000), np.zeros(2000)]
+    )
+    stray = np.array([[0.1, 0.1, 0.3], [0.5, 0.5, 0.5]])
+    kept = fusion.remove_outliers(np.vstack([surface, stray]), 6, 2.0, radius=0.02)
+    assert len(kept) >= 0.95 * len(surface)
+    assert not np.any(kept[:, 2] > 0.1)
+
+
+def test_table_plane_is_found_among_objects_and_outliers() -> None:
+    rng = np.random.default_rng(1)
+    n = 4000
+    xy = rng.uniform([0.3, -0.5], [1.0, 0.5], (n, 2))
+    tilt = np.radians(3.0)
+    z = -0.1 + np.tan(tilt) * (xy[:, 0] - 0.6) + rng.normal(0, 0.002, n)
+    objects = rng.uniform([0.4, -0.3, -0.1], [0.75, 0.3, 0.1], (2500, 3))
+    pts = np.vstack([np.column_stack([xy, z]), objects])
+    plane, inliers = fusion.fit_table_plane(pts, 0.006, 100, 1500)
+    assert np.linalg.norm(plane[:3]) == pytest.approx(1.0)
+    assert plane[2] > 0
+    assert np.degrees(np.arccos(plane[2])) == pytest.approx(3.0, abs=0.2)
+    assert -(plane[3] + plane[0] * 0.6) / plane[2] == pytest.approx(-0.1, abs=0.002)
+    assert inliers[:n].mean() > 0.9 and inliers[n:].mean() < 0.1
+    with pytest.raises(PerceptionError):
+        fusion.fit_table_plane(pts[:2], 0.006, 10, 10)
+
+
+def test_backproject_transform_and_register_round_trip() -> None:
+    depth = np.zeros((80, 100), np.float32)
+    depth[20:60, 30:70] = 1.25
+    T = np.eye(4)
+    T[:3, 3] = (0.1, -0.2, 0.3)
+    pts = transform(backproject(depth, K), T)
+    assert len(pts) == 40 * 40
+    back = register_depth(pts, K, T, depth.shape, splat=0)
+    np.testing.assert_allclose(back, depth, atol=1e-6)
+    # a nearer point wins its pixel
+    near = transform(np.array([[0.5 / 200 * 0.5, 0.5 / 200 * 0.5, 0.5]]), T)  # pixel (50, 40)
+    both = register_depth(np.vstack([pts, near]), K, T, depth.shape, splat=0)
+    assert both[40, 50] == pytest.approx(0.5)
+
+
+def _step_depth() -> np.ndarray:
+    """A plane at 1.0 m with a box face at 0.8 m, a flying pixel between them at the edge."""
+    depth = np.full((80, 100), 1.0, np.float32)
+    depth[:, 50:] = 0.8
+    depth[40, 49] = 0.9  # a pixel that saw both surfaces
+    return depth
+
+
+def test_flying_pixels_and_both_edge_sides_are_dropped_but_slopes_kept() -> None:
+    depth = _step_depth()
+    out = drop_depth_edges(depth, 200.0, np.radians(10.0))
+    assert out[40, 49] == 0 and out[40, 50] == 0  # veil pixels and the edge
+    assert np.all(out[:, :48] == 1.0) and np.all(out[:, 51:] == 0.8)
+    # a plane at 60 degrees to the rays steps ~8.7 mm per pixel at 1 m: kept
+    slope = 1.0 + np.arange(100, dtype=np.float32)[None, :].repeat(80, 0) * (
+        np.tan(np.radians(60)) / 200
+    )
+    assert np.all(drop_depth_edges(slope, 200.0, np.radians(10.0))[:, 1:-1] > 0)
+
+
+def test_tof_filter_drops_weak_returns_and_non_finite_depth() -> None:
+    s = PerceptionSettings()
+    depth = np.full((80, 100), 1.0, np.float32)
+    amp = np.full(depth.shape, 0.5, np.float32)
+    amp[10:20, 10:20] = 0.01  # a dark patch
+    depth[30, 30] = np.nan
+    depth[50, 50] = s.tof_max_depth + 1
+    out = filter_tof_depth(depth, amp, 200.0, s)
+    assert np.all(out[10:20, 10:20] == 0) and out[30, 30] == 0 and out[50, 50] == 0
+    assert (out > 0).mean() > 0.95
+    assert np.all(np.isfinite(out))
