@@ -1,0 +1,125 @@
+"""Stage 6 of Table 1: the grasp classifier, P(success | the 19 features), and its model file.
+
+A model file is skops' safe format (no pickle): a dict holding the file format and version, the
+feature schema hash it was trained on, the feature names, the fitted scikit-learn estimator and
+the training report. Loading lists the file's types first and refuses any outside skops'
+defaults and TRUSTED_TYPES, so a file cannot run code; a file whose feature schema differs from
+this code's FEATURE_SCHEMA_HASH is refused too (retrain with `stair-grasp train`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import skops.io as sio
+from numpy.typing import ArrayLike
+
+from stair_grasp.grasp_planner import features
+from stair_grasp.grasp_planner.errors import ModelError
+
+MODEL_FORMAT = "stair.grasp_model"
+MODEL_VERSION = 1
+#: The model that ships in the package, written by `stair-grasp train`.
+PACKAGED_MODEL = Path(__file__).with_name("grasp_model.skops")
+#: Types a model file may hold beyond those skops trusts by default (scikit-learn's estimators,
+#: builtins, numpy arrays): the tree structures of the tree ensembles.
+TRUSTED_TYPES: tuple[str, ...] = (
+    "sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",
+    "sklearn.tree._tree.Tree",
+)
+
+
+def _schema_hash() -> str:
+    """Hash of what the features mean: names, version and the constants that shape them."""
+    schema = {
+        "names": list(features.FEATURE_NAMES),
+        "version": features.FEATURES_VERSION,
+        "local_radius": features.LOCAL_RADIUS,
+        "hand_centre_depth": features.HAND_CENTRE_DEPTH,
+        "voxel": features.FEATURE_VOXEL,
+        "min_svd_points": features.MIN_SVD_POINTS,
+    }
+    blob = json.dumps(schema, sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+FEATURE_SCHEMA_HASH = _schema_hash()
+
+
+class GraspClassifier:
+    """A fitted scikit-learn classifier of the 19 features (class 1 = the grasp held).
+
+    estimator: anything with predict_proba of shape (n, 2), e.g. a Pipeline; report: what
+    training measured (JSON-ready), saved with the model.
+    """
+
+    def __init__(self, estimator: Any, report: dict[str, Any] | None = None) -> None:
+        self.estimator = estimator
+        self.report = dict(report or {})
+        self.schema_hash = FEATURE_SCHEMA_HASH
+
+    def predict_proba(self, X: ArrayLike) -> np.ndarray:
+        """P(success) (M,) of features X of shape (M, 19)."""
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != len(features.FEATURE_NAMES):
+            raise ModelError(f"features must have shape (M, 19), got {X.shape}")
+        if len(X) == 0:
+            return np.zeros(0)
+        if not np.all(np.isfinite(X)):
+            raise ModelError("features must be finite")
+        proba = np.asarray(self.estimator.predict_proba(X))
+        return np.asarray(proba[:, 1], dtype=float)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the model file (skops); returns its path."""
+        path = Path(path)
+        doc = {
+            "format": MODEL_FORMAT,
+            "version": MODEL_VERSION,
+            "feature_schema_hash": self.schema_hash,
+            "feature_names": list(features.FEATURE_NAMES),
+            "estimator": self.estimator,
+            "report": json.dumps(self.report),
+        }
+        path.parent.mkdir(parents=True, exist_ok=True)
+        sio.dump(doc, path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> GraspClassifier:
+        """Read a model file (None: the packaged model); ModelError if missing, unsafe, or
+        trained on another feature schema."""
+        path = PACKAGED_MODEL if path is None else Path(path)
+        try:
+            untrusted = set(sio.get_untrusted_types(file=path))
+        except (OSError, zipfile.BadZipFile, ValueError, KeyError) as exc:
+            raise ModelError(f"{path}: not a readable grasp model file: {exc}") from None
+        unsafe = sorted(untrusted - set(TRUSTED_TYPES))
+        if unsafe:
+            raise ModelError(f"{path}: refusing to load types it may not hold: {unsafe}")
+        try:
+            doc = sio.load(path, trusted=sorted(untrusted))
+        except Exception as exc:  # skops raises many kinds on a damaged file
+            raise ModelError(f"{path}: cannot load the grasp model: {exc}") from None
+        if not isinstance(doc, dict) or doc.get("format") != MODEL_FORMAT:
+            raise ModelError(f"{path}: not a grasp model (format {MODEL_FORMAT!r} expected)")
+        if doc.get("version") != MODEL_VERSION:
+            raise ModelError(f"{path}: model version {doc.get('version')!r}, not {MODEL_VERSION}")
+        if doc.get("feature_schema_hash") != FEATURE_SCHEMA_HASH:
+            raise ModelError(
+                f"{path}: trained on feature schema {doc.get('feature_schema_hash')!r}, but these "
+                f"features are {FEATURE_SCHEMA_HASH!r}; retrain it with `stair-grasp train`"
+            )
+        estimator = doc.get("estimator")
+        if not hasattr(estimator, "predict_proba"):
+            raise ModelError(f"{path}: the model holds no classifier")
+        try:
+            report = json.loads(doc.get("report", "{}"))
+        except (TypeError, json.JSONDecodeError):
+            report = {}
+        return cls(estimator, report)

@@ -1,0 +1,202 @@
+"""`stair-grasp eval`: the floating-hand lift test on scenes of classes not used in training.
+
+Single novel objects and clutter (more than five objects close together), drawn by the
+simulator from seeds outside the training range. Per scene, several trials: each trial is a new
+capture (its own sensor noise) that perception fuses, and a planner run with its own seed; the
+planner's best grasp (the packaged classifier's, or --model's) is tried with the lift tester. The
+random-grasp baseline tries a uniformly random candidate of the same run: same candidates, no
+learning. Success rates carry Wilson 95 % intervals and sit beside the paper's numbers.
+
+Offline tool: like training it drives the simulator and perception in-process, imported inside
+the functions (training.py's chain).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stair_grasp.grasp_planner import training
+from stair_grasp.grasp_planner.settings import PlannerSettings
+
+log = logging.getLogger(__name__)
+
+#: Scene seeds of evaluation start here (training's are at training.TRAIN_SEED_BASE).
+EVAL_SEED_BASE = 50_000
+#: What the paper (and the systems named in algorithm.md) report, as success rates.
+PAPER = {
+    "single": {"STAIR (paper)": 0.76, "earlier STAIR": 0.70},
+    "clutter": {"STAIR (paper)": 0.75, "GPD (dense clutter)": 0.93},
+}
+Z95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    """Scenes, trials per scene, the model (None: the packaged one); classes () = the
+    simulator's novel classes (none of them a training class)."""
+
+    single_scenes: int = 26
+    clutter_scenes: int = 10
+    trials: int = 4
+    classes: tuple[str, ...] = ()
+    seed: int = 0
+    workers: int = 2
+    model: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.single_scenes < 0 or self.clutter_scenes < 0 or self.trials < 1:
+            raise ValueError("scene counts must be >= 0 and trials >= 1")
+        if self.single_scenes + self.clutter_scenes == 0:
+            raise ValueError("nothing to evaluate: no scenes")
+        if self.workers < 1:
+            raise ValueError("workers must be >= 1")
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One trial: the planner's grasp and the random baseline's on the same capture."""
+
+    scene_seed: int
+    kind: str
+    objects: tuple[str, ...]
+    candidates: int
+    planner_success: bool
+    planner_reason: str
+    planner_score: float
+    random_success: bool
+    random_reason: str
+
+
+def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (0, 1 with no trials)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int,
+                   model: str | None) -> list[Trial]:  # fmt: skip
+    """All trials of one scene."""
+    from stair_grasp.grasp_planner.classifier import GraspClassifier
+    from stair_grasp.grasp_planner.pipeline import Planner
+    from stair_grasp.simulator.lift import LiftTester
+
+    scene = training.make_scene(seed, clutter, classes)
+    names = tuple(p.obj.name for p in scene.objects)
+    kind = "clutter" if clutter else "single"
+    scorer = GraspClassifier.load(model)
+    tester = LiftTester(scene)
+    rng = np.random.default_rng(seed)
+    out = []
+    for t, cloud in enumerate(training.perceive(scene, seed, captures=trials)):
+        settings = PlannerSettings(seed=seed * 100 + t)
+        grasps = (
+            Planner(settings, scorer=scorer)
+            .plan(cloud, hand_only=True, top_k=settings.max_candidates)
+            .grasps
+        )
+        if not grasps:
+            out.append(Trial(seed, kind, names, 0, False, "no_grasp", 0.0, False, "no_grasp"))
+            continue
+        best, other = grasps[0], grasps[int(rng.integers(len(grasps)))]
+        mine = tester.trial(training.palm_matrix(best), best.spread, best.preshape)
+        rand = tester.trial(training.palm_matrix(other), other.spread, other.preshape)
+        out.append(
+            Trial(
+                seed,
+                kind,
+                names,
+                len(grasps),
+                mine.success,
+                mine.reason,
+                best.score,
+                rand.success,
+                rand.reason,
+            )
+        )
+    return out
+
+
+def _scene_job(job: tuple[int, bool, tuple[str, ...], int, str | None]) -> list[Trial]:
+    logging.basicConfig(level=logging.WARNING)
+    return evaluate_scene(*job)
+
+
+def _rate(successes: int, n: int) -> dict[str, Any]:
+    lo, hi = wilson(successes, n)
+    return {"successes": successes, "trials": n, "rate": successes / n if n else 0.0,
+            "ci95": [lo, hi]}  # fmt: skip
+
+
+def summarise(trials: Sequence[Trial]) -> dict[str, Any]:
+    """Per kind (single, clutter): planner and random-baseline success with Wilson intervals."""
+    out: dict[str, Any] = {}
+    for kind in ("single", "clutter"):
+        rows = [t for t in trials if t.kind == kind]
+        if not rows:
+            continue
+        reasons: dict[str, int] = {}
+        for t in rows:
+            reasons[t.planner_reason] = reasons.get(t.planner_reason, 0) + 1
+        out[kind] = {
+            "scenes": len({t.scene_seed for t in rows}),
+            "planner": _rate(sum(t.planner_success for t in rows), len(rows)),
+            "random": _rate(sum(t.random_success for t in rows), len(rows)),
+            "planner_outcomes": reasons,
+            "paper": PAPER[kind],
+        }
+    return out
+
+
+def evaluate(settings: EvalSettings) -> dict[str, Any]:
+    """Run every scene's trials; the summary, the settings and every trial (JSON-ready)."""
+    from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
+
+    classes = settings.classes or NOVEL_CLASSES
+    if set(classes) & set(TRAIN_CLASSES):
+        raise ValueError(f"evaluation classes must not be training classes {TRAIN_CLASSES}")
+    from stair_grasp.grasp_planner.classifier import GraspClassifier
+
+    model = None if settings.model is None else str(Path(settings.model))
+    GraspClassifier.load(model)  # a missing or refused model fails here, not in every worker
+    jobs = [
+        (EVAL_SEED_BASE + settings.seed * 1000 + k, k >= settings.single_scenes,
+         tuple(classes), settings.trials, model)
+        for k in range(settings.single_scenes + settings.clutter_scenes)
+    ]  # fmt: skip
+    trials = [t for scene in training.run_scenes(jobs, _scene_job, settings.workers) for t in scene]
+    return {
+        "summary": summarise(trials),
+        "settings": asdict(settings),
+        "trials": [asdict(t) for t in trials],
+    }
+
+
+def format_report(result: dict[str, Any]) -> str:
+    """The summary as a table a person reads."""
+    lines = [
+        f"{'scenes':<8} {'trials':>6}  {'planner (95% CI)':<24} {'random grasp (95% CI)':<24} paper"
+    ]
+    for kind, row in result["summary"].items():
+        p, r = row["planner"], row["random"]
+        paper = ", ".join(f"{k} {v:.0%}" for k, v in row["paper"].items())
+        lines.append(f"{kind:<8} {p['trials']:>6}  {_cell(p):<24} {_cell(r):<24} {paper}")
+    for kind, row in result["summary"].items():
+        outcomes = ", ".join(f"{k} {v}" for k, v in sorted(row["planner_outcomes"].items()))
+        lines.append(f"{kind} planner outcomes: {outcomes}")
+    return "\n".join(lines)
+
+
+def _cell(rate: dict[str, Any]) -> str:
+    lo, hi = rate["ci95"]
+    return f"{rate['rate']:.1%} [{lo:.1%}, {hi:.1%}]"

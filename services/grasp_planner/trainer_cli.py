@@ -1,0 +1,148 @@
+"""`stair-grasp train` and `stair-grasp eval`: the offline learning and evaluation tools.
+
+Only argparse at the top: training, the simulator and perception load when a command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+EXIT_OK, EXIT_FAILED = 0, 2
+
+
+def register(subparsers: Any) -> None:
+    """Add `train` and `eval` to the `stair-grasp` command tree."""
+    train = subparsers.add_parser(
+        "train",
+        help="label simulated grasps with the lift tester, compare classifiers, write a model",
+        description=(
+            "Make scenes of the training classes (plates, bowls, blocks) in the simulator, "
+            "perceive them, plan hand-only candidates, label a sample of them with the "
+            "floating-hand lift test, balance the set, compare classifiers by k-fold "
+            "cross-validation (accuracy, ROC-AUC) and write the best as a model file."
+        ),
+    )
+    train.add_argument("--output", type=Path, default=Path("grasp_model.skops"), metavar="PATH",
+                       help="model file to write (grasp_model.skops)")  # fmt: skip
+    train.add_argument("--scenes", type=int, default=48, help="training scenes (48)")
+    train.add_argument(
+        "--grasps-per-scene", type=int, default=50, help="candidates lift-tested per scene (50)"
+    )
+    train.add_argument(
+        "--clutter-fraction", type=float, default=0.25, help="share of clutter scenes (0.25)"
+    )
+    train.add_argument("--folds", type=int, default=10, help="cross-validation folds (10)")
+    train.add_argument(
+        "--classifiers",
+        default="logistic,svm,boosting,forest",
+        help="comma-separated, among logistic, svm, boosting, forest (all)",
+    )
+    train.add_argument("--workers", type=int, default=2, help="worker processes (2)")
+    train.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    train.add_argument("--json", action="store_true", help="print the training report as JSON")
+    train.set_defaults(func=cmd_train)
+
+    ev = subparsers.add_parser(
+        "eval",
+        help="lift-test the planner's grasps on novel objects and clutter in simulation",
+        description=(
+            "Floating-hand lift tests on simulated scenes of classes not used in training, "
+            "single objects and clutter, several trials per scene: success with Wilson 95%% "
+            "intervals beside a random-grasp baseline and the paper's numbers."
+        ),
+    )
+    ev.add_argument("--model", type=Path, default=None, help="model file (the packaged one)")
+    ev.add_argument("--single", type=int, default=26, help="single-object scenes (26)")
+    ev.add_argument("--clutter", type=int, default=10, help="clutter scenes (10)")
+    ev.add_argument("--trials", type=int, default=4, help="trials per scene (4)")
+    ev.add_argument("--workers", type=int, default=2, help="worker processes (2)")
+    ev.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    ev.add_argument("--json", action="store_true", help="print the results as JSON")
+    ev.set_defaults(func=cmd_eval)
+
+
+def _setup_logging() -> None:
+    import logging
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import json
+
+    from stair_grasp.grasp_planner.errors import PlannerError
+    from stair_grasp.grasp_planner.training import TrainingSettings, train
+
+    _setup_logging()
+    try:
+        settings = TrainingSettings(
+            scenes=args.scenes,
+            grasps_per_scene=args.grasps_per_scene,
+            clutter_fraction=args.clutter_fraction,
+            folds=args.folds,
+            classifiers=tuple(c.strip() for c in args.classifiers.split(",") if c.strip()),
+            workers=args.workers,
+            seed=args.seed,
+        )
+        model, report = train(settings)
+        path = model.save(args.output)
+    except (ValueError, PlannerError, OSError) as exc:
+        print(f"stair-grasp train: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(format_training(report))
+    print(f"wrote {path}", file=sys.stderr)
+    return EXIT_OK
+
+
+def format_training(report: dict[str, Any]) -> str:
+    """The classifier comparison as a table a person reads."""
+    lines = [
+        f"{report['scenes']} scenes, {report['labelled']} lift tests, "
+        f"{report['successes']} held; balanced set {report['balanced']}; "
+        f"{report['folds']}-fold CV (paper: 85% accuracy, 10-fold, 300 grasps)",
+        f"{'classifier':<10} {'accuracy':>16} {'ROC-AUC':>16}   by scene: {'accuracy':>16} "
+        f"{'ROC-AUC':>16}",
+    ]
+    for name, row in report["comparison"].items():
+        cells = [
+            f"{row[split][m][0]:.3f} ± {row[split][m][1]:.3f}"
+            for split in ("stratified", "by_scene")
+            for m in ("accuracy", "roc_auc")
+        ]
+        mark = " *" if name == report["chosen"] else ""
+        lines.append(
+            f"{name:<10} {cells[0]:>16} {cells[1]:>16}   {'':9} {cells[2]:>16} {cells[3]:>16}{mark}"
+        )
+    lines.append(f"* chosen (best ROC-AUC); outcomes: {report['outcomes']}")
+    lines.append(f"took {report['seconds']['total']:.0f} s")
+    return "\n".join(lines)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    import json
+
+    from stair_grasp.grasp_planner.errors import PlannerError
+    from stair_grasp.grasp_planner.evaluation import EvalSettings, evaluate, format_report
+
+    _setup_logging()
+    try:
+        settings = EvalSettings(
+            single_scenes=args.single,
+            clutter_scenes=args.clutter,
+            trials=args.trials,
+            workers=args.workers,
+            seed=args.seed,
+            model=None if args.model is None else str(args.model),
+        )
+        result = evaluate(settings)
+    except (ValueError, PlannerError) as exc:
+        print(f"stair-grasp eval: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    print(json.dumps(result, indent=2) if args.json else format_report(result))
+    return EXIT_OK

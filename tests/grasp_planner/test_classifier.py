@@ -1,0 +1,107 @@
+"""The grasp classifier: scores, a safe model file, refusal of other feature schemas."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import skops.io as sio
+from sklearn.linear_model import LogisticRegression
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
+
+from stair_grasp.grasp_planner import classifier, features
+from stair_grasp.grasp_planner.classifier import GraspClassifier
+from stair_grasp.grasp_planner.errors import ModelError
+
+
+def _data(n: int = 200, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(n, 19))
+    return X, (X[:, 1] - X[:, 7] > 0).astype(int)
+
+
+@pytest.fixture(scope="module")
+def fitted() -> GraspClassifier:
+    X, y = _data()
+    model = make_pipeline(StandardScaler(), LogisticRegression()).fit(X, y)
+    return GraspClassifier(model, {"note": "test"})
+
+
+def test_scores_are_probabilities_of_success(fitted: GraspClassifier) -> None:
+    X, y = _data(100, seed=1)
+    p = fitted.predict_proba(X)
+    assert p.shape == (100,) and np.all((p >= 0) & (p <= 1))
+    assert np.mean((p > 0.5) == y) > 0.9
+    assert fitted.predict_proba(np.zeros((0, 19))).shape == (0,)
+
+
+@pytest.mark.parametrize("bad", [np.zeros((3, 18)), np.zeros(19), np.full((2, 19), np.nan)])
+def test_bad_features_are_refused(fitted: GraspClassifier, bad: np.ndarray) -> None:
+    with pytest.raises(ModelError):
+        fitted.predict_proba(bad)
+
+
+def test_a_saved_model_loads_and_scores_the_same(fitted: GraspClassifier, tmp_path: Path) -> None:
+    path = fitted.save(tmp_path / "m.skops")
+    loaded = GraspClassifier.load(path)
+    X, _ = _data(50, seed=2)
+    np.testing.assert_allclose(loaded.predict_proba(X), fitted.predict_proba(X))
+    assert loaded.report == {"note": "test"}
+
+
+def test_a_model_of_another_feature_schema_is_refused(
+    fitted: GraspClassifier, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = fitted.save(tmp_path / "m.skops")
+    monkeypatch.setattr(classifier, "FEATURE_SCHEMA_HASH", "0123456789abcdef")
+    with pytest.raises(ModelError, match="feature schema"):
+        GraspClassifier.load(path)
+
+
+def test_the_schema_hash_follows_the_feature_names(monkeypatch: pytest.MonkeyPatch) -> None:
+    before = classifier._schema_hash()
+    monkeypatch.setattr(features, "FEATURE_NAMES", (*features.FEATURE_NAMES[:-1], "other"))
+    assert classifier._schema_hash() != before
+
+
+class Gadget:
+    """A type no model file may hold."""
+
+    def __init__(self) -> None:
+        self.payload = "anything"
+
+
+def test_a_file_with_untrusted_types_is_refused_before_loading(tmp_path: Path) -> None:
+    path = tmp_path / "evil.skops"
+    sio.dump({"format": classifier.MODEL_FORMAT, "estimator": Gadget()}, path)
+    with pytest.raises(ModelError, match="refusing"):
+        GraspClassifier.load(path)
+
+
+@pytest.mark.parametrize("content", [b"", b"not a zip file", b"PK\x03\x04broken"])
+def test_a_damaged_or_foreign_file_is_refused(tmp_path: Path, content: bytes) -> None:
+    path = tmp_path / "bad.skops"
+    path.write_bytes(content)
+    with pytest.raises(ModelError):
+        GraspClassifier.load(path)
+
+
+def test_a_missing_file_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ModelError):
+        GraspClassifier.load(tmp_path / "none.skops")
+
+
+def test_a_skops_file_that_is_not_a_grasp_model_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "other.skops"
+    sio.dump({"format": "something else"}, path)
+    with pytest.raises(ModelError, match="not a grasp model"):
+        GraspClassifier.load(path)
+
+
+def test_the_packaged_model_loads_and_matches_these_features() -> None:
+    model = GraspClassifier.load()
+    assert model.report["feature_schema_hash"] == classifier.FEATURE_SCHEMA_HASH
+    p = model.predict_proba(np.zeros((4, len(features.FEATURE_NAMES))))
+    assert p.shape == (4,) and np.all((p >= 0) & (p <= 1))

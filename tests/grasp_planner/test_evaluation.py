@@ -1,0 +1,72 @@
+"""Evaluation: Wilson intervals, the summary beside the paper, one real scene's trials."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sklearn.linear_model import LogisticRegression
+
+from stair_grasp.grasp_planner import evaluation
+from stair_grasp.grasp_planner.classifier import GraspClassifier
+from stair_grasp.grasp_planner.evaluation import EvalSettings, Trial
+
+
+@pytest.mark.parametrize(
+    ("k", "n", "lo", "hi"),
+    [
+        (0, 10, 0.0, 0.2775),
+        (10, 10, 0.7225, 1.0),
+        (5, 10, 0.2366, 0.7634),
+        (76, 100, 0.6677, 0.8330),
+    ],
+)
+def test_wilson_intervals_match_the_textbook(k: int, n: int, lo: float, hi: float) -> None:
+    assert evaluation.wilson(k, n) == pytest.approx((lo, hi), abs=1e-4)
+
+
+def test_no_trials_know_nothing() -> None:
+    assert evaluation.wilson(0, 0) == (0.0, 1.0)
+
+
+def _trial(kind: str, mine: bool, rand: bool, seed: int = 1) -> Trial:
+    return Trial(seed, kind, ("mug_0",), 10, mine, "lifted" if mine else "dropped", 0.8, rand,
+                 "lifted" if rand else "dropped")  # fmt: skip
+
+
+def test_the_summary_counts_planner_and_baseline_per_kind() -> None:
+    trials = [_trial("single", True, False)] * 9 + [_trial("single", False, True, seed=2)]
+    trials += [_trial("clutter", True, True, seed=3)] * 4
+    s = evaluation.summarise(trials)
+    assert s["single"]["planner"]["rate"] == 0.9 and s["single"]["random"]["rate"] == 0.1
+    assert s["single"]["scenes"] == 2 and s["clutter"]["planner"]["trials"] == 4
+    assert s["single"]["planner"]["ci95"] == pytest.approx(list(evaluation.wilson(9, 10)))
+    assert s["single"]["planner_outcomes"] == {"lifted": 9, "dropped": 1}
+    text = evaluation.format_report({"summary": s})
+    assert "76%" in text and "75%" in text and "GPD" in text and "90.0%" in text
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"trials": 0}, {"single_scenes": 0, "clutter_scenes": 0}, {"workers": 0}]
+)
+def test_bad_eval_settings_are_refused(kwargs) -> None:
+    with pytest.raises(ValueError):
+        EvalSettings(**kwargs)
+
+
+def test_training_classes_cannot_be_evaluation_classes() -> None:
+    with pytest.raises(ValueError, match="training classes"):
+        evaluation.evaluate(EvalSettings(classes=("mug", "plate"), single_scenes=1))
+
+
+def test_one_scenes_trials_run_the_planner_and_the_baseline(tmp_path) -> None:
+    # a stand-in model that prefers more contact: the real chain around it is what is tested
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(60, 19))
+    model = GraspClassifier(LogisticRegression().fit(X, (X[:, 0] > 0).astype(int)))
+    path = model.save(tmp_path / "m.skops")
+    trials = evaluation.evaluate_scene(50_001, False, ("box",), trials=1, model=str(path))
+    assert len(trials) == 1
+    (t,) = trials
+    assert t.kind == "single" and t.objects[0].startswith("box")
+    assert t.planner_success == (t.planner_reason == "lifted")
+    assert t.random_success == (t.random_reason == "lifted")

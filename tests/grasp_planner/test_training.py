@@ -1,0 +1,103 @@
+"""Training: balancing, the classifier comparison, the report and model, one labelled scene."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+from stair_grasp.grasp_planner import trainer_cli, training
+from stair_grasp.grasp_planner.classifier import FEATURE_SCHEMA_HASH, GraspClassifier
+from stair_grasp.grasp_planner.training import LabelledSet, TrainingSettings
+
+
+def _separable(n: int = 240, positives: float = 0.25, seed: int = 0) -> LabelledSet:
+    rng = np.random.default_rng(seed)
+    y = (rng.random(n) < positives).astype(int)
+    X = rng.normal(size=(n, 19))
+    X[:, 0] += 3.0 * y  # contact: successes have more of the object in the hand
+    return LabelledSet(X, y, np.arange(n) // 8)
+
+
+def test_balancing_keeps_every_success_and_as_many_failures() -> None:
+    data = _separable()
+    out = training.balanced(data, seed=0)
+    assert out.y.sum() == data.y.sum() == len(out.y) - out.y.sum()
+    assert len({tuple(r) for r in out.X}) == len(out.X)
+
+
+def test_the_comparison_measures_every_classifier_under_both_splits() -> None:
+    data = training.balanced(_separable(), seed=0)
+    result = training.compare(data, ["logistic", "svm"], folds=3, seed=0)
+    assert set(result) == {"logistic", "svm"}
+    for row in result.values():
+        for split in ("stratified", "by_scene"):
+            acc, auc = row[split]["accuracy"], row[split]["roc_auc"]
+            assert 0.85 < acc[0] <= 1.0 and 0.9 < auc[0] <= 1.0 and acc[1] >= 0.0
+
+
+def test_the_best_by_roc_auc_is_refitted() -> None:
+    data = training.balanced(_separable(), seed=0)
+    comparison = {
+        "logistic": {"stratified": {"roc_auc": [0.7, 0.1]}},
+        "svm": {"stratified": {"roc_auc": [0.9, 0.1]}},
+    }
+    name, model = training.fit_best(data, comparison, seed=0)
+    assert name == "svm" and model.predict_proba(data.X).shape == (len(data.y), 2)
+
+
+def test_train_writes_a_model_with_its_report(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    data = _separable()
+    scene = training.SceneLabels(1, "single", data.X, data.y, ("lifted",) * len(data.y), 9)
+    monkeypatch.setattr(training, "generate", lambda settings: (data, [scene]))
+    settings = TrainingSettings(folds=3, classifiers=("logistic", "svm"), workers=1)
+    model, report = training.train(settings)
+    assert report["chosen"] in ("logistic", "svm")
+    assert report["balanced"] == 2 * data.y.sum() and report["feature_schema_hash"]
+    loaded = GraspClassifier.load(model.save(tmp_path / "m.skops"))
+    assert loaded.report["comparison"].keys() == {"logistic", "svm"}
+    assert loaded.schema_hash == FEATURE_SCHEMA_HASH
+    text = trainer_cli.format_training(report)
+    assert "paper: 85%" in text and "logistic" in text
+
+
+def test_one_outcome_only_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    data = _separable()
+    data = LabelledSet(data.X, np.zeros_like(data.y), data.groups)
+    monkeypatch.setattr(training, "generate", lambda settings: (data, []))
+    with pytest.raises(ValueError, match="only one outcome"):
+        training.train(TrainingSettings(workers=1))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"scenes": 0}, {"folds": 1}, {"clutter_fraction": 1.5}, {"classifiers": ("tree",)}],
+)
+def test_bad_training_settings_are_refused(kwargs) -> None:
+    with pytest.raises(ValueError):
+        TrainingSettings(**kwargs)
+
+
+def test_train_and_eval_are_registered_on_the_command_line() -> None:
+    parser = argparse.ArgumentParser()
+    trainer_cli.register(parser.add_subparsers())
+    args = parser.parse_args(["train", "--scenes", "3", "--output", "x.skops"])
+    assert args.func is trainer_cli.cmd_train and args.scenes == 3
+    args = parser.parse_args(["eval", "--trials", "2", "--json"])
+    assert args.func is trainer_cli.cmd_eval and args.trials == 2 and args.json
+
+
+def test_a_simulated_scene_gives_lift_labels_for_planner_candidates() -> None:
+    # a real chain: simulator scene and cameras, perception, the planner's candidates, lift tests
+    labels = training.label_scene(10_004, clutter=False, classes=("block",), grasps=4)
+    assert labels.features.shape == (len(labels.labels), 19) and 0 < len(labels.labels) <= 4
+    assert labels.candidates >= len(labels.labels)
+    assert set(labels.reasons) <= {
+        "lifted",
+        "dropped",
+        "nothing_grasped",
+        "collision_at_pose",
+        "collision_at_approach",
+    }
+    assert list(labels.labels) == [r == "lifted" for r in labels.reasons]
