@@ -235,6 +235,12 @@ class MotionPlanner:
             log.info("motion scene %s: %d points above the table, roadmaps cleared", key, len(pts))
 
     @property
+    def scene_key(self) -> object:
+        """The key of the scene planned in (None before the first)."""
+        with self._lock:
+            return None if self._scene is None else self._scene.key
+
+    @property
     def transit_checks(self) -> int:
         """State validity checks run for transits in the current scene (its kept roadmaps)."""
         with self._lock:

@@ -157,9 +157,10 @@ def test_prm_keeps_its_roadmap_until_the_scene_changes() -> None:
     assert p.plan(request(top_grasp(preshape=0.61))).grasp is not None
     first, second = p.queries
     assert second.milestones >= first.milestones + 2  # the new start and goal join the old ones
-    p.set_scene(cloud, TABLE, key=2)
+    assert p.transit_checks > 0
+    p.set_scene(cloud, TABLE, key=2)  # a new scene drops the roadmaps with their checkers
+    assert p.scene_key == 2 and p.transit_checks == 0
     assert p.plan(request(top_grasp())).grasp is not None
-    assert p.queries[2].milestones < second.milestones
 
 
 def test_a_start_outside_the_limits_is_refused(planner: MotionPlanner) -> None:

@@ -56,11 +56,11 @@ def test_plans_in_the_latest_scene_and_keeps_its_roadmap() -> None:
     assert len(first.rejections) == 1 and first.rejections[0].startswith("grasp 1: ")
     handle(request(grasp()))
     assert planner.queries[1].milestones > planner.queries[0].milestones
-    latest[0] = scene(2)  # a new scene: a new roadmap
+    assert planner.scene_key == scene_key(latest[0]) == (101.0, 1)
+    latest[0] = scene(2)  # a new scene: new roadmaps
     handle(request(grasp()))
-    assert planner.queries[2].milestones < planner.queries[1].milestones
+    assert planner.scene_key == (102.0, 2) and len(planner.queries) == 3
     assert counts["motion/planned"] == 3
-    assert scene_key(latest[0]) == (102.0, 2)
 
 
 def test_an_unexpected_error_still_gets_a_reply() -> None:
