@@ -25,7 +25,7 @@ from sklearn.linear_model import RANSACRegressor
 
 from stair_grasp.common.robot import params
 from stair_grasp.grasp_planner import kinematics
-from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker, cloud_octree
+from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker
 from stair_grasp.grasp_planner.hand_model import (
     HandCollisionChecker,
     box_half_extents,
@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 _TABLE_MIN_SHARE = 0.2
 _TABLE_MIN_NZ = 0.95
 _RANSAC_THRESHOLD = 0.004
+_RANSAC_SAMPLE = 2000  # points the plane is fitted to
+_RANSAC_TRIALS = 50  # a plane of half the points is missed with odds (1 - 0.5**3)**50 < 0.002
 _PALM = 0  # the palm's index among the hand's boxes
 _NO_POINTS = np.zeros((0, 3))
 #: Radius of the balls that test the palm's swept volume for cloud points (metres).
@@ -50,10 +52,13 @@ def estimate_table_plane(points: np.ndarray, rng: np.random.Generator) -> np.nda
     """The dominant near-level plane (a, b, c, d), normal up, or None if there is none."""
     if len(points) < 50:
         return None
-    sample = points[rng.choice(len(points), size=min(len(points), 4000), replace=False)]
+    pick = rng.choice(len(points), size=min(len(points), _RANSAC_SAMPLE), replace=False)
     ransac = RANSACRegressor(
-        residual_threshold=_RANSAC_THRESHOLD, random_state=int(rng.integers(2**31))
+        residual_threshold=_RANSAC_THRESHOLD,
+        max_trials=_RANSAC_TRIALS,
+        random_state=int(rng.integers(2**31)),
     )
+    sample = points[pick]
     try:
         ransac.fit(sample[:, :2], sample[:, 2])
     except ValueError:
@@ -136,7 +141,7 @@ def palm_sweep_blocked(
     axes = [np.linspace(-h + r, h - r, max(1, int(np.ceil((h - r) / r)) + 1)) for h in half]
     lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     balls = centres[:, None] + np.einsum("mij,kj->mki", R, lattice)
-    dist, _ = cloud.query(balls.reshape(-1, 3), k=1, distance_upper_bound=r, workers=-1)
+    dist, _ = cloud.query(balls.reshape(-1, 3), k=1, distance_upper_bound=r)
     blocked |= np.isfinite(dist).reshape(len(poses), -1).any(axis=1)
     return blocked
 
@@ -178,10 +183,10 @@ class FingerSelector:
         with_arm: bool,
     ) -> None:
         self.params = params
-        self._arm_octree = cloud_octree(points) if with_arm and len(points) else None
         halfspaces = np.zeros((0, 4)) if table_plane is None else _solid_below(table_plane)
-        octree = make_octree(points) if len(points) else None
-        self.hand = HandCollisionChecker(octree, halfspaces, params.tolerance)
+        # One octree (the hand's resolution) serves the hand and the arm checkers.
+        self._octree = make_octree(points) if len(points) else None
+        self.hand = HandCollisionChecker(self._octree, halfspaces, params.tolerance)
         self._with_arm = with_arm
         self._arm: dict[tuple[float, float], ArmCollisionChecker] = {}
 
@@ -189,7 +194,7 @@ class FingerSelector:
         key = (float(spread), float(preshape))
         if key not in self._arm:
             self._arm[key] = ArmCollisionChecker(
-                self._arm_octree,
+                self._octree,
                 None,  # its table pair pads the hand too; the hand is the hand checker's
                 *key,
                 hand_points=_NO_POINTS,  # the hand is the hand checker's, with its tolerance

@@ -1,0 +1,146 @@
+"""Grasp planner benchmark: per-stage time for a 30k-point fused cloud and 1000 candidates.
+
+The cloud: a table top and five objects (boxes, a cylinder, a ball) as a fused cloud sees them
+(surfaces, not the parts resting on the table), 30,000 points in all, with the table plane as
+perception's Scene carries it. The planner runs the
+paper's pipeline with each orientation sampler (uniform over SO(3), informed, mixed); per stage
+the median of `--repeats` runs, the candidates that survive each check, candidates per second
+(1000 / the time of stages 2-6) and the classifier's best and mean score of the survivors.
+
+    python bench/planner.py [--repeats 3] [--hand-only]
+
+Target (the issue): candidates + IK + collision + features + scoring <= 100 ms on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from stair_grasp.grasp_planner.pipeline import STAGES, Planner
+from stair_grasp.grasp_planner.scene_input import SceneInput
+from stair_grasp.grasp_planner.settings import PlannerSettings
+
+TABLE_Z = -0.10
+N_POINTS = 30_000
+TIMED = ("orientations", "ik", "fingers", "features", "score")
+
+
+def _box(rng: np.random.Generator, centre, half, n: int) -> np.ndarray:
+    """n points on the faces of an axis-aligned box above the table (no bottom face)."""
+    half = np.asarray(half, float)
+    areas = np.array([half[1] * half[2]] * 2 + [half[0] * half[2]] * 2 + [half[0] * half[1]])
+    face = rng.choice(5, size=n, p=areas / areas.sum())
+    p = rng.uniform(-1, 1, (n, 3)) * half
+    axis = np.array([0, 0, 1, 1, 2])[face]
+    sign = np.array([-1, 1, -1, 1, 1])[face]
+    p[np.arange(n), axis] = sign * half[axis]
+    return p + centre
+
+
+def _cylinder(rng: np.random.Generator, centre, radius: float, height: float, n: int):
+    t = rng.uniform(0, 2 * np.pi, n)
+    side = np.c_[radius * np.cos(t), radius * np.sin(t), rng.uniform(0, height, n)]
+    k = n // 5
+    r = radius * np.sqrt(rng.uniform(0, 1, k))
+    side[:k] = np.c_[r * np.cos(t[:k]), r * np.sin(t[:k]), np.full(k, height)]
+    return side + centre
+
+
+def _ball(rng: np.random.Generator, centre, radius: float, n: int) -> np.ndarray:
+    v = rng.normal(size=(n, 3))
+    return centre + radius * v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def fused_cloud(seed: int = 0) -> np.ndarray:
+    """30,000 points: a table top and five objects on it, in `base`."""
+    rng = np.random.default_rng(seed)
+    z = TABLE_Z
+    objects = [
+        _box(rng, [0.55, -0.15, z + 0.05], [0.03, 0.03, 0.05], 2000),
+        _box(rng, [0.70, 0.10, z + 0.02], [0.10, 0.07, 0.02], 2500),
+        _box(rng, [0.45, 0.20, z + 0.04], [0.02, 0.08, 0.04], 1500),
+        _cylinder(rng, [0.62, -0.02, z], 0.035, 0.12, 2000),
+        _ball(rng, [0.80, -0.20, z + 0.04], 0.04, 1500),
+    ]
+    n_table = N_POINTS - sum(len(o) for o in objects)
+    table = np.c_[rng.uniform(0.3, 1.0, n_table), rng.uniform(-0.45, 0.45, n_table)]
+    table = np.c_[table, z + rng.normal(0, 0.001, n_table)]
+    return np.concatenate([table, *objects]).astype(np.float32)
+
+
+def _scorer():
+    """The packaged grasp classifier, or (if it is missing) a stand-in of the same cost."""
+    from stair_grasp.grasp_planner.classifier import GraspClassifier
+    from stair_grasp.grasp_planner.errors import ModelError
+
+    try:
+        return GraspClassifier.load(), "packaged grasp classifier"
+    except ModelError as exc:
+        from sklearn.linear_model import LogisticRegression
+
+        X = np.random.default_rng(0).normal(size=(200, 19))
+        model = LogisticRegression().fit(X, X[:, 1] > 0)
+
+        class StandIn:
+            def predict_proba(self, f: np.ndarray) -> np.ndarray:
+                return model.predict_proba(f)[:, 1]
+
+        return StandIn(), f"stand-in logistic model ({exc})"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--hand-only", action="store_true")
+    parser.add_argument(
+        "--no-table-plane",
+        action="store_true",
+        help="give no table plane (as a bare .pcd): stage 1 then estimates it (RANSAC)",
+    )
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    plane = None if args.no_table_plane else np.array([0.0, 0.0, 1.0, -TABLE_Z])
+    scene = SceneInput(
+        points=fused_cloud(), viewpoints=np.array([[-0.15, 0.0, 0.62]]), table_plane=plane
+    )
+    scorer, scorer_name = _scorer()
+    print(
+        f"cloud {len(scene.points)} points; scorer: {scorer_name}; "
+        f"{'hand only' if args.hand_only else 'with arm IK'}; median of {args.repeats}"
+    )
+    header = f"{'sampler':>9} " + " ".join(f"{s:>12}" for s in STAGES) + f" {'2-6 total':>10}"
+    header += f" {'cand/s':>8} {'ik':>5} {'free':>5} {'best':>5} {'mean':>5}"
+    print(header)
+    for mode in ("uniform", "informed", "mixed"):
+        s = PlannerSettings()
+        s = replace(
+            s,
+            points=replace(s.points, count=50, use_images=False),
+            orientations=replace(s.orientations, per_point=20, mode=mode),
+            max_candidates=1000,
+        )
+        planner = Planner(s, scorer=scorer)
+        runs = []
+        for r in range(args.repeats):
+            planner.settings = replace(s, seed=r)
+            t0 = time.perf_counter()
+            result = planner.plan(scene, hand_only=args.hand_only, top_k=1000)
+            runs.append((result, time.perf_counter() - t0))
+        med = {k: float(np.median([r.timings.get(k, 0.0) for r, _ in runs])) for k in STAGES}
+        timed = sum(med[k] for k in TIMED)
+        last = runs[-1][0]
+        assert last.counts["candidates"] == 1000, last.counts
+        scores = [g.score for g in last.grasps] or [0.0]
+        row = f"{mode:>9} " + " ".join(f"{med[k] * 1000:>9.1f} ms" for k in STAGES)
+        row += f" {timed * 1000:>7.1f} ms {1000 / timed:>8.0f} {last.counts['ik']:>5}"
+        row += f" {last.counts['collision_free']:>5} {max(scores):>5.2f} {np.mean(scores):>5.2f}"
+        print(row)
+
+
+if __name__ == "__main__":
+    main()
