@@ -48,6 +48,7 @@ from stair_grasp.grasp_planner.arm_collision import (
     points_above_table,
     points_outside,
 )
+from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, TrajectorySegment
 
 log = logging.getLogger(__name__)
@@ -59,7 +60,7 @@ PLANNERS = ("prm", "rrtconnect")
 HAND_SHAPE_STEP = 0.05
 
 
-class MotionError(Exception):
+class MotionError(PlannerError):
     """A motion request that cannot be served as asked (bad start, bad scene)."""
 
 
@@ -209,7 +210,8 @@ class MotionPlanner:
     # ------------------------------------------------------------------------------- scene
 
     def set_scene(self, points: np.ndarray, table_plane: np.ndarray | None, key: object) -> None:
-        """Use this scene (cloud (N, 3) in `base`, table plane or None) from now on.
+        """Use this scene (cloud (N, 3) in `base`, table plane or None) from now on; points
+        that are not finite are dropped.
 
         Roadmaps are kept while `key` stays the same (the same scene) and dropped when it changes.
         """
@@ -217,8 +219,9 @@ class MotionPlanner:
             if self._scene is not None and self._scene.key == key:
                 return
             pts = np.asarray(points, dtype=float)
-            if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
-                raise MotionError(f"scene points must be finite, shape (N, 3), got {pts.shape}")
+            if pts.ndim != 2 or pts.shape[1] != 3:
+                raise MotionError(f"scene points must have shape (N, 3), got {pts.shape}")
+            pts = pts[np.all(np.isfinite(pts), axis=1)]  # sensors' missing returns
             plane = None if table_plane is None else np.asarray(table_plane, float)
             if plane is not None:
                 if plane.shape != (4,) or not np.all(np.isfinite(plane)) or not plane[:3].any():

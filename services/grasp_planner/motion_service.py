@@ -12,7 +12,9 @@ import logging
 from collections.abc import Callable
 
 from stair_grasp.common.bus import Bus
-from stair_grasp.grasp_planner.motion import MotionError, MotionPlanner, MotionSettings
+from stair_grasp.grasp_planner.errors import PlannerError
+from stair_grasp.grasp_planner.motion import MotionPlanner, MotionSettings
+from stair_grasp.grasp_planner.scene_input import from_scene
 from stair_grasp.schemas import MotionPlan, MotionRequest, Scene, keys
 
 log = logging.getLogger(__name__)
@@ -36,9 +38,10 @@ def motion_handler(
             if scene is None:
                 count("motion/no_scene")
                 return MotionPlan(request_id=request.request_id, reason="no scene perceived yet")
-            planner.set_scene(scene.points, scene.table_plane, scene_key(scene))
+            cloud = from_scene(scene)
+            planner.set_scene(cloud.points, cloud.table_plane, scene_key(scene))
             plan = planner.plan(request)
-        except MotionError as exc:
+        except PlannerError as exc:
             count("motion/failed")
             return MotionPlan(request_id=request.request_id, reason=str(exc))
         except Exception as exc:  # a reply is owed whatever happened; the log keeps the trace

@@ -186,6 +186,9 @@ def test_planning_needs_a_scene_and_a_known_planner() -> None:
         p.plan_grasp(params.WAM_READY, top_grasp(), planner="rrt*")
     with pytest.raises(MotionError):
         p.set_scene(np.zeros((4, 2)), TABLE, key=1)
+    holes = np.concatenate([tabletop(), np.full((3, 3), np.nan)])  # missing returns are dropped
+    p.set_scene(holes, TABLE, key=3)
+    assert p.plan(request(top_grasp(), planner="rrtconnect")).grasp is not None
     with pytest.raises(MotionError):
         p.set_scene(tabletop(), np.zeros(4), key=2)
 

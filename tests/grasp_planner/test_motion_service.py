@@ -63,6 +63,13 @@ def test_plans_in_the_latest_scene_and_keeps_its_roadmap() -> None:
     assert counts["motion/planned"] == 3
 
 
+def test_a_scene_in_another_frame_is_refused() -> None:
+    s = scene(1)
+    wrong = Scene(stamp=s.stamp, seq=s.seq, frame_id="tof", points=s.points)
+    plan = motion_handler(MotionPlanner(), lambda: wrong)(request(grasp()))
+    assert plan.grasp is None and "frame 'tof'" in plan.reason
+
+
 def test_an_unexpected_error_still_gets_a_reply() -> None:
     def broken() -> Scene:
         raise RuntimeError("perception cache is gone")
