@@ -19,13 +19,14 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import coal
 import numpy as np
 from scipy.spatial import cKDTree
 from sklearn.linear_model import RANSACRegressor
 
 from stair_grasp.common.robot import params
 from stair_grasp.grasp_planner import kinematics
-from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker
+from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker, cloud_octree
 from stair_grasp.grasp_planner.hand_model import (
     HandCollisionChecker,
     box_half_extents,
@@ -184,17 +185,21 @@ class FingerSelector:
     ) -> None:
         self.params = params
         halfspaces = np.zeros((0, 4)) if table_plane is None else _solid_below(table_plane)
-        # One octree (the hand's resolution) serves the hand and the arm checkers.
-        self._octree = make_octree(points) if len(points) else None
-        self.hand = HandCollisionChecker(self._octree, halfspaces, params.tolerance)
+        self.hand = HandCollisionChecker(
+            make_octree(points) if len(points) else None, halfspaces, params.tolerance
+        )
+        self._points = points
+        self._arm_octree: coal.OcTree | None = None  # the motion planner's, built when needed
         self._with_arm = with_arm
         self._arm: dict[tuple[float, float], ArmCollisionChecker] = {}
 
     def _arm_checker(self, spread: float, preshape: float) -> ArmCollisionChecker:
         key = (float(spread), float(preshape))
         if key not in self._arm:
+            if self._arm_octree is None and len(self._points):
+                self._arm_octree = cloud_octree(self._points)
             self._arm[key] = ArmCollisionChecker(
-                self._octree,
+                self._arm_octree,
                 None,  # its table pair pads the hand too; the hand is the hand checker's
                 *key,
                 hand_points=_NO_POINTS,  # the hand is the hand checker's, with its tolerance
