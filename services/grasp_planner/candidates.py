@@ -216,7 +216,7 @@ class FingerSelector:
         preshape = np.full(M, np.nan)
         ok = np.zeros(M, bool)
         rejected = {"hand_collision": 0, "approach_blocked": 0, "arm_collision": 0}
-        check_arm = self._with_arm and q is not None
+        arm_q = q if self._with_arm else None
         for i in range(M):
             why = "hand_collision"
             for p in self.params.preshapes:
@@ -225,7 +225,7 @@ class FingerSelector:
                 if not self.hand.approach_clear(poses[i], spreads[i], p):
                     why = "approach_blocked"
                     continue
-                if check_arm and not self._arm_checker(spreads[i], p).is_valid(q[i]):
+                if arm_q is not None and not self._arm_checker(spreads[i], p).is_valid(arm_q[i]):
                     why = "arm_collision"
                     continue
                 preshape[i], why = p, ""

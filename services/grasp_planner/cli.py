@@ -7,6 +7,7 @@ command runs.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from pathlib import Path
 from typing import Any
@@ -42,7 +43,7 @@ def register(subparsers: Any) -> None:
     plan.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     plan.set_defaults(func=cmd_plan)
     try:
-        from stair_grasp.grasp_planner import trainer_cli
+        trainer_cli = importlib.import_module("stair_grasp.grasp_planner.trainer_cli")
     except ModuleNotFoundError as exc:
         if exc.name != "stair_grasp.grasp_planner.trainer_cli":
             raise

@@ -105,7 +105,7 @@ def _view(data: np.lib.npyio.NpzFile, name: str, path: Path) -> CameraView:
 
 
 def _read_pcd(path: Path) -> SceneInput:
-    from pypcd4 import PointCloud
+    from pypcd4.pypcd4 import PointCloud
 
     cloud = PointCloud.from_path(path)
     missing = {"x", "y", "z"} - set(cloud.fields)

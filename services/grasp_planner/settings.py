@@ -138,7 +138,8 @@ class PlannerSettings:
             table = tomllib.loads(path.read_text())
         except (OSError, tomllib.TOMLDecodeError) as exc:
             raise SettingsError(f"cannot read planner settings {path}: {exc}") from None
-        return _merge(self, table, str(path))
+        merged: PlannerSettings = _merge(self, table, str(path))
+        return merged
 
 
 def _merge(obj: Any, table: dict[str, Any], where: str) -> Any:
