@@ -164,6 +164,11 @@ def test_up_serves_then_sigint_leaves_no_process(up_runs: Up) -> None:
         time.sleep(0.05)
     job = httpx.get(job_url).json()
     assert job["status"] == "aborted" and "on the bus" in job["reason"]  # never a fake success
+    grasp = subprocess.run(
+        [*cli, "grasp", "--data-dir", str(up.data_dir)], capture_output=True, text=True, timeout=20
+    )
+    assert grasp.returncode == 1, grasp.stderr
+    assert "accepted" in grasp.stdout and "aborted" in grasp.stdout and "on the bus" in grasp.stdout
     status = subprocess.run(
         [*cli, "status", "--data-dir", str(up.data_dir), "--wait", "1.2"],
         capture_output=True,

@@ -1,0 +1,99 @@
+"""`stair-grasp grasp` and `stair-grasp cancel`: the HTTP API from the command line.
+
+Only argparse at import time; the HTTP client is imported when a command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+
+def _client_args(parser: argparse.ArgumentParser) -> None:
+    from stair_grasp.deploy import runtime
+
+    runtime.add_client_args(parser)
+
+
+def _connect(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
+    from stair_grasp.api.auth import read_token
+    from stair_grasp.deploy import runtime
+
+    token = read_token(runtime.data_dir(args) / "token")
+    return runtime.http_url(args), {"Authorization": f"Bearer {token}"}
+
+
+def _line(job: dict[str, Any]) -> str:
+    stage = job["stage"] or "-"
+    reason = f": {job['reason']}" if job["reason"] else ""
+    return f"{job['id']}  {job['status']:<10} {stage:<9}{reason}"
+
+
+def cmd_grasp(args: argparse.Namespace) -> int:
+    import json
+
+    import httpx
+
+    from stair_grasp.api.errors import SettingsError
+
+    try:
+        url, headers = _connect(args)
+    except SettingsError as exc:
+        print(f"stair-grasp grasp: {exc}", file=sys.stderr)
+        return 2
+    body = {"after": args.after, "planner": args.planner}
+    try:
+        r = httpx.post(f"{url}/grasp", headers=headers, json=body, timeout=10)
+        if r.status_code != 202:
+            print(f"stair-grasp grasp: {r.status_code} {r.text}", file=sys.stderr)
+            return 1
+        job = r.json()
+        print(_line(job), flush=True)
+        if args.no_wait:
+            return 0
+        with httpx.stream("GET", f"{url}{r.headers['location']}/events", timeout=None) as events:
+            for raw in events.iter_lines():
+                if raw.startswith("data: "):
+                    changed = json.loads(raw.removeprefix("data: "))
+                    if (changed["status"], changed["stage"]) != (job["status"], job["stage"]):
+                        print(_line(changed), flush=True)
+                    job = changed
+    except httpx.HTTPError as exc:
+        print(f"stair-grasp grasp: cannot reach the API at {url}: {exc}", file=sys.stderr)
+        return 2
+    if job["timings"]:
+        print("timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in job["timings"].items()))
+    return 0 if job["status"] == "succeeded" else 1
+
+
+def cmd_cancel(args: argparse.Namespace) -> int:
+    import httpx
+
+    from stair_grasp.api.errors import SettingsError
+
+    try:
+        url, headers = _connect(args)
+        r = httpx.post(f"{url}/grasp/{args.job_id}/cancel", headers=headers, timeout=10)
+    except (SettingsError, httpx.HTTPError) as exc:
+        print(f"stair-grasp cancel: {exc}", file=sys.stderr)
+        return 2
+    if r.status_code != 200:
+        print(f"stair-grasp cancel: {r.status_code} {r.json().get('detail')}", file=sys.stderr)
+        return 1
+    print(_line(r.json()))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add `grasp` and `cancel` to the stair-grasp command."""
+    g = subparsers.add_parser("grasp", help="start a grasp job and follow it to its end")
+    g.add_argument("--after", choices=("place", "hold"), default="place")
+    g.add_argument("--planner", choices=("prm", "rrtconnect"), default="prm")
+    g.add_argument("--no-wait", action="store_true", help="print the job and return")
+    _client_args(g)
+    g.set_defaults(func=cmd_grasp)
+    c = subparsers.add_parser("cancel", help="cancel a grasp job")
+    c.add_argument("job_id")
+    _client_args(c)
+    c.set_defaults(func=cmd_cancel)
