@@ -8,6 +8,7 @@ replies, the safety module's broadcast, other nodes' traffic) are dropped and co
 from __future__ import annotations
 
 import logging
+import socket
 import threading
 import time
 from collections.abc import Iterable
@@ -23,6 +24,15 @@ log = logging.getLogger(__name__)
 
 def open_bus(settings: ArmDriverSettings) -> can.BusABC:
     """The python-can bus the settings name (socketcand to the simulator, socketcan on a robot)."""
+    if settings.can_interface == "socketcand":
+        # python-can's socketcand client retries a refused connection in a tight loop for 10 s:
+        # find out first whether anything listens, and let the caller retry at its own pace.
+        try:
+            socket.create_connection((settings.can_host, settings.can_port), timeout=1.0).close()
+        except OSError as exc:
+            raise CanLinkError(
+                f"no socketcand server on {settings.can_host}:{settings.can_port}: {exc}"
+            ) from exc
     try:
         return can.Bus(**settings.can_kwargs())
     except (can.CanError, OSError, ValueError, TimeoutError) as exc:

@@ -178,11 +178,11 @@ class ControlLoop:
             tau = self._control(now, q_prev, qd, q_new is not None)
             self._publish_state(now, q_prev, qd, tau, self.cycles)
             self.cycles += 1
-            late = time.monotonic() > deadline + self.settings.deadline_slack * period
-            if late:
+            lateness = time.monotonic() - deadline
+            if lateness > self.settings.deadline_slack * period:
                 self.missed += 1
                 deadline = max(deadline, time.monotonic() - period)  # do not try to catch up
-            self._supervise(now, late, q_new is not None, qd)
+            self._supervise(now, lateness, q_new is not None, qd)
             time.sleep(max(0.0, deadline - time.monotonic()))
 
     def _read_positions(self) -> np.ndarray | None:
@@ -276,12 +276,12 @@ class ControlLoop:
             reason = f"did not reach the goal: {final_error:.3f} rad off after settling"
             self.on_update(CommandUpdate(motion.id, "aborted", 1.0, reason, motion.max_error))
 
-    def _supervise(self, now: float, late: bool, fresh: bool, qd: np.ndarray) -> None:
+    def _supervise(self, now: float, lateness: float, fresh: bool, qd: np.ndarray) -> None:
         with self._lock:
             tracking = self._motion is not None
         action, causes = self.watchdog.check(
             now,
-            missed_deadline=late,
+            lateness=lateness,
             positions_ok=fresh,
             too_fast=bool((np.abs(qd) > VELOCITY_LIMIT).any()),
             tracking=tracking,

@@ -51,6 +51,7 @@ class ArmDriver:
 
     def connect(self) -> ArmDriver:
         s = self.settings
+        self._hand_stop = threading.Event()  # a new one per connection: close() set the last one
         self.link = link = CanLink(open_bus(s))
         try:
             present = find_pucks(link)

@@ -1,6 +1,7 @@
 """Software safety: the watchdog of the control loop and the checks a trajectory must pass.
 
-The watchdog turns trouble into actions: missed control deadlines, CAN position replies that stop,
+The watchdog turns trouble into actions: missed control deadlines (many in a row) or one long stall,
+CAN position replies that stop,
 a joint faster than allowed (for a few cycles in a row: one late sample is not a runaway), or the
 commander's heartbeat lost while a trajectory runs -> HOLD (abort the motion, hold the current
 position); trouble that outlasts `hold_before_idle`, or
@@ -41,14 +42,15 @@ class Watchdog:
         self,
         now: float,
         *,
-        missed_deadline: bool,
+        lateness: float,
         positions_ok: bool,
         too_fast: bool,
         tracking: bool,
         heartbeat_age: float,
     ) -> tuple[Action, list[str]]:
         s = self.settings
-        self.missed_in_row = self.missed_in_row + 1 if missed_deadline else 0
+        missed = lateness > s.deadline_slack * s.period
+        self.missed_in_row = self.missed_in_row + 1 if missed else 0
         self.lost_in_row = 0 if positions_ok else self.lost_in_row + 1
         self.fast_in_row = self.fast_in_row + 1 if too_fast else 0
         heartbeat_lost = heartbeat_age > s.heartbeat_timeout
@@ -56,6 +58,8 @@ class Watchdog:
         causes = []
         if self.missed_in_row >= s.missed_cycles_to_hold:
             causes.append("missed control deadlines")
+        elif lateness > s.max_stall:
+            causes.append(f"control loop stalled for {lateness * 1e3:.0f} ms")
         if self.lost_in_row >= s.lost_replies_to_hold:
             causes.append("CAN position replies stopped")
         if self.fast_in_row >= s.fast_cycles_to_hold:
@@ -91,10 +95,14 @@ def check_trajectory(trajectory: Trajectory, current: np.ndarray, start_toleranc
             f"trajectory starts {offset.max():.3f} rad from the arm at joint {joint + 1} "
             f"(tolerance {start_tolerance:.3f})"
         )
+    # An arm resting on a limit (the home pose does) may start a hair outside it: it may move
+    # back in, never further out.
+    lower = np.minimum(params.WAM_LOWER, trajectory.positions[0]) - 1e-9
+    upper = np.maximum(params.WAM_UPPER, trajectory.positions[0]) + 1e-9
     pos, _, _ = trajectory.dense()
-    low, high = pos < params.WAM_LOWER, pos > params.WAM_UPPER
-    if low.any() or high.any():
-        joint = int(np.argwhere(low | high)[0][1])
+    outside = (pos < lower) | (pos > upper)
+    if outside.any():
+        joint = int(np.argwhere(outside)[0][1])
         raise TrajectoryError(
             f"trajectory leaves the limits of joint {joint + 1} "
             f"[{params.WAM_LOWER[joint]:.2f}, {params.WAM_UPPER[joint]:.2f}] rad"

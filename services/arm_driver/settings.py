@@ -34,8 +34,9 @@ class ArmDriverSettings:
     velocity_warning: float = 0.5
     velocity_fault: float = 1.0
     # watchdog
-    missed_cycles_to_hold: int = 5  # consecutive missed deadlines
+    missed_cycles_to_hold: int = 25  # consecutive missed deadlines
     deadline_slack: float = 1.0  # a cycle ending this many periods past its deadline missed it
+    max_stall: float = 0.1  # s: one cycle this late holds at once
     lost_replies_to_hold: int = 3  # consecutive cycles without all 7 positions
     lost_replies_to_idle: int = 25
     fast_cycles_to_hold: int = 5  # consecutive cycles over the software velocity limit

@@ -140,5 +140,6 @@ def running_sim(q0: np.ndarray, zeroed: bool = True) -> Iterator[SimBus]:
             wake_time=0.05,
             heartbeat_timeout=0.3,
             missed_cycles_to_hold=50,
+            max_stall=1.0,
         )
         yield SimBus(arm, pucks, server, settings)

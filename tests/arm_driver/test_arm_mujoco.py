@@ -30,7 +30,7 @@ def driver_on_world(
     # Timing is bench/arm.py's business; on a shared, loaded machine late cycles must not abort
     # the motion this test is about.
     settings = ArmDriverSettings(
-        can_host=host, can_port=port, wake_time=0.05, missed_cycles_to_hold=100
+        can_host=host, can_port=port, wake_time=0.05, missed_cycles_to_hold=100, max_stall=1.0
     )
     with ArmDriver(settings, on_update=updates.append) as driver:
         assert driver.wait_active(3.0)

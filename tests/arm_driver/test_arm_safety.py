@@ -15,7 +15,7 @@ S = ArmDriverSettings(
     missed_cycles_to_hold=3, lost_replies_to_hold=2, lost_replies_to_idle=5, hold_before_idle=1.0
 )
 OK = {
-    "missed_deadline": False,
+    "lateness": 0.0,
     "positions_ok": True,
     "too_fast": False,
     "tracking": False,
@@ -29,13 +29,20 @@ def test_a_quiet_cycle_needs_nothing() -> None:
 
 def test_missed_deadlines_hold_then_idle() -> None:
     wd = Watchdog(S)
-    late = {**OK, "missed_deadline": True}
+    late = {**OK, "lateness": 0.003}  # more than one period (2 ms) late
     assert wd.check(0.0, **late)[0] is Action.NONE
-    assert wd.check(0.002, **late)[0] is Action.NONE
-    assert wd.check(0.004, **late) == (Action.HOLD, ["missed control deadlines"])
+    assert wd.check(0.002, **{**OK, "lateness": 0.001})[0] is Action.NONE  # on time: count restarts
+    assert wd.check(0.004, **late)[0] is Action.NONE
+    assert wd.check(0.006, **late)[0] is Action.NONE
+    assert wd.check(0.008, **late) == (Action.HOLD, ["missed control deadlines"])
     assert wd.check(0.5, **late)[0] is Action.HOLD
     assert wd.check(1.01, **late)[0] is Action.IDLE
     assert wd.check(1.02, **OK)[0] is Action.NONE
+
+
+def test_one_long_stall_holds() -> None:
+    action, causes = Watchdog(S).check(0.0, **{**OK, "lateness": 0.15})
+    assert action is Action.HOLD and causes == ["control loop stalled for 150 ms"]
 
 
 def test_lost_replies_hold_after_two_cycles_and_idle_after_five() -> None:
@@ -77,6 +84,13 @@ def test_trajectory_checks() -> None:
     beyond[3] = 3.2
     with pytest.raises(TrajectoryError, match="joint 4"):
         check_trajectory(_traj(q, beyond), q, 0.05)
+    home = params.WAM_HOME.copy()
+    home[1] = params.WAM_LOWER[1] - 0.004  # resting a hair past the J2 stop
+    check_trajectory(_traj(home, params.WAM_READY), home, 0.05)  # moving back in: fine
+    deeper = home.copy()
+    deeper[1] -= 0.1
+    with pytest.raises(TrajectoryError, match="joint 2"):
+        check_trajectory(_traj(home, deeper), home, 0.05)
 
 
 def test_settings_from_env_and_transport() -> None:
