@@ -133,7 +133,7 @@ def main() -> None:
                     totals.append(time.perf_counter() - t0)
                     checks.append(motion.transit_checks - c0)
             first_pass = first_pass or len(motion.queries)
-        queries = motion.queries
+        queries = list(motion.queries)
         solved = [q.seconds for q in queries if q.solved]
         print(
             f"{planner:>10} {len(queries):>7} {100 * len(solved) / max(len(queries), 1):>8.0f} "

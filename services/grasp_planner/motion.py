@@ -28,7 +28,7 @@ import itertools
 import logging
 import threading
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,6 +58,8 @@ PLANNERS = ("prm", "rrtconnect")
 #: The transit's hand shapes are rounded to this grid (rad): the fingertips, 12 cm out, move
 #: at most 3 mm for half a step, well inside the padding.
 HAND_SHAPE_STEP = 0.05
+#: How many query times `MotionPlanner.queries` keeps.
+QUERIES_KEPT = 1000
 
 
 class MotionError(PlannerError):
@@ -205,7 +207,8 @@ class MotionPlanner:
         self.settings = settings or MotionSettings()
         self._scene: _Scene | None = None
         self._lock = threading.RLock()
-        self.queries: list[QueryTime] = []
+        #: The latest OMPL queries, oldest first.
+        self.queries: deque[QueryTime] = deque(maxlen=QUERIES_KEPT)
 
     # ------------------------------------------------------------------------------- scene
 
