@@ -1,7 +1,7 @@
 """The grasp planner's orchestrator: the paper's Table 1 as separately timed, numbered stages.
 
     1. points        grasp points: the 2-D image classifier through the registered depth,
-                     or, with no usable images, points sampled from the cloud
+                     topped up (or, with no usable images, replaced) by cloud samples
     2. orientations  hand orientations per point (uniform over SO(3) and/or informed), and the
                      palm poses they give
     3. ik            arm inverse kinematics (skipped hand-only)
@@ -21,6 +21,7 @@ import logging
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -122,7 +123,7 @@ class Planner:
             if plane is None:
                 plane = candidates.estimate_table_plane(scene.points, rng)
             points, from_images = self._points(scene, plane, rng)
-        counts["points"], counts["points_from_images"] = len(points), int(from_images)
+        counts["points"], counts["points_from_images"] = len(points), from_images
         if len(points) == 0:
             return result([], _no_points_reason(scene.points, plane, s))
 
@@ -195,18 +196,27 @@ class Planner:
 
     def _points(
         self, scene: SceneInput, plane: np.ndarray | None, rng: np.random.Generator
-    ) -> tuple[np.ndarray, bool]:
-        """Stage 1: image points when a model and registered views exist, else cloud samples."""
+    ) -> tuple[np.ndarray, int]:
+        """Stage 1: the image classifier's points (on the cameras it was trained for), topped up
+        with points sampled from the cloud to `count`; returns them and how many came from images.
+        """
         p = self.settings.points
-        usable = [v for v in scene.views if v.image is not None and v.depth is not None]
-        if p.use_images and self.point_classifier is not None and usable:
-            pts, _ = image_points.image_points(usable, self.point_classifier, p)
+        views = [
+            v
+            for v in scene.views
+            if v.name in p.image_cameras and v.image is not None and v.depth is not None
+        ]
+        from_images = np.zeros((0, 3))
+        if p.use_images and self.point_classifier is not None and views:
+            pts, _ = image_points.image_points(views, self.point_classifier, p)
             keep = candidates.above_plane(pts, plane, p.table_clearance)
             keep &= np.linalg.norm(pts, axis=1) <= p.max_reach
-            if keep.any():
-                return pts[keep], True
-            log.info("no image grasp point above the table within reach: sampling the cloud")
-        return candidates.cloud_points(scene.points, plane, p, rng), False
+            from_images = pts[keep]
+        missing = p.count - len(from_images)
+        if missing <= 0:
+            return from_images, len(from_images)
+        sampled = candidates.cloud_points(scene.points, plane, replace(p, count=missing), rng)
+        return np.concatenate([from_images, sampled]), len(from_images)
 
 
 def _grasp(

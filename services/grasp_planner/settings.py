@@ -37,6 +37,7 @@ class PointParams:
 
     count: int = 50  # grasp points kept
     use_images: bool = True  # False: always sample the cloud
+    image_cameras: tuple[str, ...] = ("tof",)  # the views the image classifier was trained on
     image_stride: int = 6  # pixels between the image classifier's test patches
     image_min_separation: int = 12  # pixels between two kept image points
     image_min_probability: float = 0.3  # image points scored below this are not kept

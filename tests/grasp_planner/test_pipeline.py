@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 from sklearn.linear_model import LogisticRegression
 
 from stair_grasp.common.robot import model
+from stair_grasp.grasp_planner import image_points
 from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker
 from stair_grasp.grasp_planner.errors import SceneInputError
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
@@ -17,6 +18,7 @@ from stair_grasp.grasp_planner.hand_model import HandCollisionChecker
 from stair_grasp.grasp_planner.pipeline import STAGES, Planner
 from stair_grasp.grasp_planner.scene_input import SceneInput
 from stair_grasp.grasp_planner.settings import PlannerSettings
+from stair_grasp.schemas import CameraView
 
 TABLE_Z = -0.10
 VIEW = np.array([[-0.15, 0.0, 0.62]])
@@ -166,3 +168,38 @@ def test_nan_points_are_dropped_and_counted(planner: Planner) -> None:
 def test_bad_clouds_are_refused_clearly(planner: Planner, points: np.ndarray, match: str) -> None:
     with pytest.raises(SceneInputError, match=match):
         planner.plan(SceneInput(points=points))
+
+
+K = np.array([[150.0, 0.0, 80.0], [0.0, 150.0, 60.0], [0.0, 0.0, 1.0]])
+# 0.9 m above the box looking straight down (+z of the camera along -z of base).
+T_CAM = np.array(
+    [[0.0, -1.0, 0.0, 0.6], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.8], [0, 0, 0, 1]]
+)
+
+
+def camera_view(points: np.ndarray, rng: np.random.Generator) -> CameraView:
+    """A depth map (z-buffer of the cloud) and an image in which the object is bright."""
+    cam = (points - T_CAM[:3, 3]) @ T_CAM[:3, :3]
+    uv = np.round((cam @ K.T)[:, :2] / cam[:, 2:]).astype(int)
+    ok = (uv[:, 0] >= 0) & (uv[:, 0] < 160) & (uv[:, 1] >= 0) & (uv[:, 1] < 120)
+    depth = np.full((120, 160), np.inf, np.float32)
+    np.minimum.at(depth, (uv[ok, 1], uv[ok, 0]), cam[ok, 2].astype(np.float32))
+    depth[~np.isfinite(depth)] = 0.0
+    image = rng.integers(50, 80, depth.shape).astype(np.uint8)
+    image[(depth > 0) & (depth < 0.85)] = 210  # nearer than the table: the box top
+    return CameraView(name="tof", K=K, T_base_cam=T_CAM, image=image, depth=depth)
+
+
+def test_image_grasp_points_come_first(planner: Planner) -> None:
+    rng = np.random.default_rng(0)
+    scene = box_scene()
+    view = camera_view(scene.points, rng)
+    X, y = image_points.training_examples([view], lambda p: bool(p[2] > TABLE_Z + 0.05), 600, rng)
+    with_images = Planner(
+        planner.settings, scorer=planner.scorer, point_classifier=image_points.fit(X, y)
+    )
+    result = with_images.plan(replace(scene, views=(view,)), top_k=3)
+    assert 0 < result.counts["points_from_images"] <= result.counts["points"]
+    assert result.grasps
+    other = replace(scene, views=(replace(view, name="stereo"),))  # not the trained camera
+    assert with_images.plan(other, top_k=1).counts["points_from_images"] == 0
