@@ -347,11 +347,9 @@ class MotionPlanner:
             raise GraspRejectedError(
                 f"no IK for pre-grasp ({offsets[reached] * 100:.0f} cm back along the approach)"
             )
-        clear = [k for k in range(n_min, reached) if free.checker.is_valid(back[k])]
-        if not clear:
-            k = min(n_min, reached - 1)
-            raise GraspRejectedError(f"pre-grasp {free.checker.why_invalid(back[k])}")
-        n_pre = clear[0]
+        n_pre = next((k for k in range(n_min, reached) if free.checker.is_valid(back[k])), None)
+        if n_pre is None:
+            raise GraspRejectedError(f"pre-grasp {free.checker.why_invalid(back[n_min])}")
         standoff = float(offsets[n_pre])
         steps = int(np.ceil(standoff / hand_model.SWEEP_STEP)) + 1
         for offset in np.linspace(0.0, standoff, steps):

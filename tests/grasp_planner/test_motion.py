@@ -199,3 +199,14 @@ def test_plans_are_messages(planner: MotionPlanner) -> None:
     plan = planner.plan(request(top_grasp(), planner="rrtconnect"))
     back = decode_as(encode(plan), MotionPlan)
     assert [s.name for s in back.segments] == NAMES
+
+
+def test_a_shelf_over_the_object_blocks_the_pre_grasp() -> None:
+    rng = np.random.default_rng(3)
+    shelf = np.c_[rng.uniform(0.4, 0.8, 3000), rng.uniform(-0.25, 0.25, 3000), np.full(3000, 0.15)]
+    p = MotionPlanner()
+    p.set_scene(np.concatenate([tabletop(), shelf]), TABLE, key="shelf")
+    plan = p.plan(request(top_grasp()))
+    assert plan.grasp is None
+    assert plan.rejections[0].startswith("grasp 1: pre-grasp collides: ")
+    assert "vs scene_hand_cloud" in plan.rejections[0]  # the palm, 5 cm back and more
