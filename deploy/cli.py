@@ -84,7 +84,7 @@ def cmd_status(args: argparse.Namespace) -> int:
         alive = watch.alive(session, rt.robot)
         health = watch.health(session, rt.robot, wait=args.wait)
     finally:
-        session.close()
+        session.close()  # type: ignore[no-untyped-call]
     names = sorted(set(alive) | set(health) | set(live.skipped if live else []))
     if not names:
         print("no service on the bus")
@@ -119,7 +119,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        session.close()
+        session.close()  # type: ignore[no-untyped-call]
     return 0
 
 

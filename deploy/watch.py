@@ -62,7 +62,7 @@ def samples(
             seen += 1
             yield item
     finally:
-        sub.undeclare()
+        sub.undeclare()  # type: ignore[no-untyped-call]
 
 
 def health(session: zenoh.Session, robot: str, wait: float = 1.2) -> dict[str, Health]:

@@ -36,7 +36,7 @@ def build_app(parts: ApiParts) -> FastAPI:
             for router in ROUTERS
             for route in router.routes
             if isinstance(route, APIRoute) and route.path_regex.match(request.url.path)
-            for m in route.methods
+            for m in route.methods or ()
         }
         return JSONResponse(
             {"detail": "Method Not Allowed"}, 405, headers={"Allow": ", ".join(sorted(methods))}

@@ -18,12 +18,15 @@ class GraspRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     after: Literal["place", "hold"] = Field(
-        "place",
+        default="place",
         description="after a verified lift: set the object back down and retreat, or hold it",
     )
-    planner: Literal["prm", "rrtconnect"] = Field("prm", description="the OMPL motion planner")
+    planner: Literal["prm", "rrtconnect"] = Field(
+        default="prm", description="the OMPL motion planner"
+    )
     scene: Literal["latest"] = Field(
-        "latest", description="plan on the first scene perception publishes after the request"
+        default="latest",
+        description="plan on the first scene perception publishes after the request",
     )
 
 

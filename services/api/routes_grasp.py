@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import AsyncIterator
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends, Header, HTTPException, Path, Query, Response, status
 from fastapi.responses import StreamingResponse
@@ -15,10 +15,11 @@ from stair_grasp.api.models import ErrorOut, GraspRequest, JobList, JobOut, Stat
 from stair_grasp.api.store import JobRow
 
 router = APIRouter(tags=["grasp"])
+Responses = dict[int | str, dict[str, Any]]
 
 JobId = Annotated[str, Path(description="the job id", max_length=64)]
-NOT_FOUND = {404: {"model": ErrorOut, "description": "no such job"}}
-UNAUTHORIZED = {401: {"model": ErrorOut, "description": "missing or wrong bearer token"}}
+NOT_FOUND: Responses = {404: {"model": ErrorOut, "description": "no such job"}}
+UNAUTHORIZED: Responses = {401: {"model": ErrorOut, "description": "missing or wrong bearer token"}}
 KEEPALIVE = 15.0
 
 
@@ -79,7 +80,7 @@ def list_grasps(
     status_: Annotated[Status | None, Query(alias="status")] = None,
 ) -> JobList:
     """The newest jobs first."""
-    return JobList(jobs=[JobOut.of(j) for j in parts.store.list(limit, status_)])
+    return JobList(jobs=[JobOut.of(j) for j in parts.store.recent(limit, status_)])
 
 
 @router.get("/grasp/{job_id}", operation_id="get_grasp", responses=NOT_FOUND)

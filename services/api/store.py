@@ -140,7 +140,7 @@ class JobStore:
             raise JobNotFoundError(f"no job {job_id!r}")
         return _row(r)
 
-    def list(self, limit: int = 50, status: str | None = None) -> list[JobRow]:
+    def recent(self, limit: int = 50, status: str | None = None) -> list[JobRow]:
         """The newest `limit` jobs, newest first, optionally only those with `status`."""
         query, args = "SELECT * FROM jobs", []
         if status is not None:

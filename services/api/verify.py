@@ -31,7 +31,8 @@ def grasp_point(grasp: Grasp) -> np.ndarray:
     """Where the object is: GRASP_DEPTH beyond the palm along its +z (the approach)."""
     pose = grasp.palm_pose
     approach = Rotation.from_quat(np.asarray(pose.quaternion)).apply([0.0, 0.0, 1.0])
-    return np.asarray(pose.position, dtype=float) + GRASP_DEPTH * approach
+    point: np.ndarray = np.asarray(pose.position, dtype=float) + GRASP_DEPTH * approach
+    return point
 
 
 def table_points_near(scene: Scene, center: np.ndarray, radius: float, top: float) -> int:

@@ -62,10 +62,10 @@ def test_idempotency_key_returns_the_first_job(store: JobStore) -> None:
 
 def test_list_is_newest_first_with_limit_and_status(store: JobStore) -> None:
     ids = [store.create(BODY)[0].id for _ in range(5)]
-    assert [j.id for j in store.list()] == ids[::-1]
-    assert [j.id for j in store.list(limit=2)] == ids[:-3:-1]
+    assert [j.id for j in store.recent()] == ids[::-1]
+    assert [j.id for j in store.recent(limit=2)] == ids[:-3:-1]
     store.update(replace(store.get(ids[1]), status="aborted"))
-    assert [j.id for j in store.list(status="aborted")] == [ids[1]]
+    assert [j.id for j in store.recent(status="aborted")] == [ids[1]]
 
 
 def test_jobs_survive_a_restart_and_unfinished_ones_are_aborted(tmp_path: Path) -> None:
@@ -106,4 +106,4 @@ def test_many_threads_create_and_read_safely(store: JobStore) -> None:
     for t in threads:
         t.join()
     assert len(set(ids)) == 80
-    assert len(store.list(limit=500)) == 80
+    assert len(store.recent(limit=500)) == 80
