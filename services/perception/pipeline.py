@@ -2,9 +2,10 @@
 
 Per sensor (cached per frame, so a slower sensor's last frame is not recomputed): depth in its
 camera frame (ToF: filtered depth; stereo: SGBM), points through the extrinsic into `base`, the
-workspace crop. Then for the fused cloud: voxel down-sampling, statistical outlier removal, the
-table plane by RANSAC, and per camera a depth image registered to its image (its own depth,
-filled where it has none with the fused cloud seen from that camera).
+workspace crop, voxel down-sampling and statistical outlier removal (each sensor's outliers
+against its own density). Then the union on the voxel grid, the table plane by RANSAC, and per
+camera a depth image registered to its image (its own depth, filled where it has none with the
+fused cloud seen from that camera).
 """
 
 from __future__ import annotations
@@ -59,20 +60,28 @@ class Pipeline:
         self._stereo = StereoMatcher(settings)
         self._cache: dict[str, tuple[SensorFrame, SensorCloud]] = {}
 
-    def sensor_cloud(self, f: SensorFrame) -> SensorCloud:
-        """The cloud of one frame (computed once per frame and camera info)."""
+    def sensor_cloud(self, f: SensorFrame, timings: Timings | None = None) -> SensorCloud:
+        """The cleaned cloud of one frame (computed once per frame and camera info)."""
         cached = self._cache.get(f.sensor)
         if cached is not None and cached[0].frame is f.frame and cached[0].info is f.info:
             return cached[1]
-        info, frame = f.info, f.frame
-        if isinstance(frame, DepthImage):
-            depth = filter_tof_depth(frame.depth, frame.amplitude, info.K[0, 0], self.settings)
-            image = amplitude_image(frame.amplitude, frame.depth)
-        else:
-            depth = self._stereo.depth(frame.left, frame.right, info.K[0, 0], info.baseline).depth
-            image = frame.left
+        s, info, frame = self.settings, f.info, f.frame
+        timings = Timings() if timings is None else timings
+        with timings.stage(f"{f.sensor}.depth"):
+            if isinstance(frame, DepthImage):
+                depth = filter_tof_depth(frame.depth, frame.amplitude, info.K[0, 0], s)
+                image = amplitude_image(frame.amplitude, frame.depth)
+            else:
+                pair = self._stereo.depth(frame.left, frame.right, info.K[0, 0], info.baseline)
+                depth, image = pair.depth, frame.left
         T = info.T_base_cam
-        points = fusion.crop(transform(backproject(depth, info.K), T), *self.settings.workspace)
+        with timings.stage(f"{f.sensor}.points"):
+            points = fusion.crop(transform(backproject(depth, info.K), T), *s.workspace)
+            points = fusion.voxel_downsample(points, s.voxel_size)
+        with timings.stage(f"{f.sensor}.outliers"):
+            points = fusion.remove_outliers(
+                points, s.outlier_neighbours, s.outlier_std, s.outlier_radius
+            )
         view = CameraView(name=f.sensor, K=info.K, T_base_cam=T, image=image, depth=depth)
         cloud = SensorCloud(f.sensor, points, view, T[:3, 3].copy())
         self._cache[f.sensor] = (f, cloud)
@@ -86,17 +95,10 @@ class Pipeline:
             raise PerceptionError("no sensor frames to fuse")
         s = self.settings
         timings = Timings()
-        clouds = []
-        for name, f in sorted(frames.items()):
-            with timings.stage(name):
-                clouds.append(self.sensor_cloud(f))
-        with timings.stage("voxel"):
+        clouds = [self.sensor_cloud(f, timings) for _, f in sorted(frames.items())]
+        with timings.stage("merge"):
             merged = np.concatenate([c.points for c in clouds])
             points = fusion.voxel_downsample(merged, s.voxel_size)
-        with timings.stage("outliers"):
-            points = fusion.remove_outliers(
-                points, s.outlier_neighbours, s.outlier_std, s.outlier_radius
-            )
         with timings.stage("plane"):
             try:
                 plane, _ = fusion.fit_table_plane(

@@ -95,5 +95,6 @@ def test_a_scene_from_one_sensor_names_the_other_missing(sim) -> None:
 
 def test_timings_name_every_stage(fused) -> None:
     _, _, timings = fused
-    assert {"tof", "stereo", "voxel", "outliers", "plane", "register"} <= set(timings)
+    stages = {f"{s}.{step}" for s in ("tof", "stereo") for step in ("depth", "points", "outliers")}
+    assert stages | {"merge", "plane", "register"} <= set(timings)
     assert all(t >= 0 for t in timings.values())
