@@ -1,23 +1,24 @@
 """`stair-grasp plan`: ranked grasps for a scene file, offline (no bus, no running services).
 
-Only argparse at the top: the planner (NumPy, coal, Pinocchio, scikit-learn) loads when a
-command runs.
+Only light modules at the top: the planner (NumPy, coal, Pinocchio, scikit-learn) loads when
+a command runs. `register` also adds the trainer's `train` and `eval` (trainer_cli).
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from pathlib import Path
 from typing import Any
+
+from stair_grasp.grasp_planner import trainer_cli  # light too: argparse only at its top
 
 #: Exit codes of `plan`: grasps printed; no grasp (the reason on stderr); unusable input.
 EXIT_OK, EXIT_NO_GRASP, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def register(subparsers: Any) -> None:
-    """Add `plan` (and the trainer's `train`/`eval`, when that module is there)."""
+    """Add `plan`, and the trainer's `train` and `eval`."""
     plan = subparsers.add_parser(
         "plan",
         help="rank grasps on a scene file (.npz bundle, .pcd or .ply, metres in `base`)",
@@ -42,13 +43,7 @@ def register(subparsers: Any) -> None:
     plan.add_argument("--settings", type=Path, default=None, help="planner settings TOML file")
     plan.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     plan.set_defaults(func=cmd_plan)
-    try:
-        trainer_cli = importlib.import_module("stair_grasp.grasp_planner.trainer_cli")
-    except ModuleNotFoundError as exc:
-        if exc.name != "stair_grasp.grasp_planner.trainer_cli":
-            raise
-    else:
-        trainer_cli.register(subparsers)
+    trainer_cli.register(subparsers)
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
