@@ -24,9 +24,11 @@ Features (FEATURE_NAMES, in order):
   mean of |u . h| over random directions) and the variance ratios (0, 1/2, 1); an isotropic one
   (sigma_1 - sigma_3 below ISOTROPIC_EPS of sigma_1) takes the middle ratio 1/2.
 
-Speed: the cloud is first reduced to weighted voxel centroids (FEATURE_VOXEL); every count and
-moment weighs a centroid by its points, so only the regions' boundaries move, by at most half a
-voxel. One cKDTree query finds all (candidate, centroid) pairs of the local regions.
+Speed: the cloud is first reduced to weighted voxel centroids (FEATURE_VOXEL, 1.5 cm); every
+count and moment weighs a centroid by its points, so only points near a region's boundary can
+be counted on the wrong side of it (by less than a voxel). One cKDTree query finds all
+(candidate, centroid) pairs of the local regions; the rest is NumPy over those pairs
+(bench/features.py measures it).
 """
 
 from __future__ import annotations

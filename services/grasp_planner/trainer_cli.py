@@ -42,6 +42,10 @@ def register(subparsers: Any) -> None:
     )
     train.add_argument("--workers", type=int, default=2, help="worker processes (2)")
     train.add_argument("--seed", type=int, default=0, help="random seed (0)")
+    train.add_argument("--save-data", type=Path, default=None, metavar="NPZ",
+                       help="also write the labelled set (plain .npz)")  # fmt: skip
+    train.add_argument("--from-data", type=Path, default=None, metavar="NPZ",
+                       help="train on a saved labelled set instead of simulating")  # fmt: skip
     train.add_argument("--json", action="store_true", help="print the training report as JSON")
     train.set_defaults(func=cmd_train)
 
@@ -68,13 +72,15 @@ def _setup_logging() -> None:
     import logging
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    for name in ("training", "evaluation"):  # progress of the long runs
+        logging.getLogger(f"stair_grasp.grasp_planner.{name}").setLevel(logging.INFO)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     import json
 
     from stair_grasp.grasp_planner.errors import PlannerError
-    from stair_grasp.grasp_planner.training import TrainingSettings, train
+    from stair_grasp.grasp_planner.training import LabelledSet, TrainingSettings, train
 
     _setup_logging()
     try:
@@ -87,8 +93,11 @@ def cmd_train(args: argparse.Namespace) -> int:
             workers=args.workers,
             seed=args.seed,
         )
-        model, report = train(settings)
+        given = None if args.from_data is None else LabelledSet.load(args.from_data)
+        model, report, data = train(settings, given)
         path = model.save(args.output)
+        if args.save_data is not None:
+            data.save(args.save_data)
     except (ValueError, PlannerError, OSError) as exc:
         print(f"stair-grasp train: {exc}", file=sys.stderr)
         return EXIT_FAILED

@@ -19,13 +19,16 @@ processes (MuJoCo rendering and physics per process).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
 import time
+import zipfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -234,21 +237,49 @@ def _label_job(job: tuple[int, bool, tuple[str, ...], int]) -> SceneLabels:
 def run_scenes(
     jobs: Sequence[tuple[Any, ...]], worker: Callable[..., Any], workers: int
 ) -> list[Any]:
-    """worker(job) for every job, over `workers` spawned processes (in order)."""
-    if workers <= 1 or len(jobs) < 2:
-        return [worker(j) for j in jobs]
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context) as pool:
-        return list(pool.map(worker, jobs))
+    """worker(job) for every job, over `workers` spawned processes (in order), logging progress."""
+    t0, out = time.perf_counter(), []
+    with contextlib.ExitStack() as stack:
+        if workers <= 1 or len(jobs) < 2:
+            results = map(worker, jobs)
+        else:
+            context = multiprocessing.get_context("spawn")
+            pool = stack.enter_context(
+                ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context)
+            )
+            results = pool.map(worker, jobs)
+        for k, result in enumerate(results, 1):
+            out.append(result)
+            log.info("scene %d of %d done (%.0f s)", k, len(jobs), time.perf_counter() - t0)
+    return out
 
 
 @dataclass(frozen=True)
 class LabelledSet:
-    """Features X (n, 19), labels y (n,) and each row's scene seed (n,)."""
+    """Features X (n, 19), labels y (n,), each row's scene seed (n,) and lift outcome (n,)."""
 
     X: np.ndarray
     y: np.ndarray
     groups: np.ndarray
+    reasons: np.ndarray
+
+    def save(self, path: str | Path) -> None:
+        """Write the set as a plain .npz (no pickles), with the feature names and schema."""
+        np.savez_compressed(
+            path, X=self.X, y=self.y, groups=self.groups, reasons=self.reasons.astype(str),
+            feature_names=np.array(FEATURE_NAMES), schema=np.array(FEATURE_SCHEMA_HASH),
+        )  # fmt: skip
+
+    @classmethod
+    def load(cls, path: str | Path) -> LabelledSet:
+        """Read a set written by save; ValueError if unreadable or of another feature schema."""
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                if str(f["schema"]) != FEATURE_SCHEMA_HASH:
+                    raise ValueError(f"{path}: features of another schema ({f['schema']})")
+                return cls(f["X"], f["y"].astype(int), f["groups"], f["reasons"])
+        except (OSError, KeyError, zipfile.BadZipFile) as exc:
+            raise ValueError(f"{path}: not a labelled set: {exc}") from None
 
 
 def generate(settings: TrainingSettings) -> tuple[LabelledSet, list[SceneLabels]]:
@@ -270,7 +301,8 @@ def generate(settings: TrainingSettings) -> tuple[LabelledSet, list[SceneLabels]
     X = np.concatenate([s.features for s in scenes]).reshape(-1, len(FEATURE_NAMES))
     y = np.concatenate([s.labels for s in scenes]).astype(int)
     groups = np.concatenate([np.full(len(s.labels), s.seed) for s in scenes])
-    return LabelledSet(X, y, groups), scenes
+    reasons = np.array([r for s in scenes for r in s.reasons], dtype=str)
+    return LabelledSet(X, y, groups, reasons), scenes
 
 
 def balanced(data: LabelledSet, seed: int) -> LabelledSet:
@@ -279,7 +311,7 @@ def balanced(data: LabelledSet, seed: int) -> LabelledSet:
     pos, neg = np.flatnonzero(data.y == 1), np.flatnonzero(data.y == 0)
     n = min(len(pos), len(neg))
     keep = np.sort(np.concatenate([rng.permutation(pos)[:n], rng.permutation(neg)[:n]]))
-    return LabelledSet(data.X[keep], data.y[keep], data.groups[keep])
+    return LabelledSet(data.X[keep], data.y[keep], data.groups[keep], data.reasons[keep])
 
 
 def compare(data: LabelledSet, names: Sequence[str], folds: int, seed: int) -> dict[str, Any]:
@@ -320,10 +352,14 @@ def fit_best(data: LabelledSet, comparison: dict[str, Any], seed: int) -> tuple[
     return best, model
 
 
-def train(settings: TrainingSettings) -> tuple[GraspClassifier, dict[str, Any]]:
-    """The whole of `stair-grasp train` but writing the file: the model and its report."""
+def train(
+    settings: TrainingSettings, raw: LabelledSet | None = None
+) -> tuple[GraspClassifier, dict[str, Any], LabelledSet]:
+    """`stair-grasp train` but writing the file: the model, its report and the labelled set
+    (generated unless given)."""
     t0 = time.perf_counter()
-    raw, scenes = generate(settings)
+    if raw is None:
+        raw, _ = generate(settings)
     t_data = time.perf_counter() - t0
     if len(np.unique(raw.y)) < 2:
         raise ValueError(f"the lift tests gave only one outcome ({raw.y.sum()} of {len(raw.y)})")
@@ -331,22 +367,19 @@ def train(settings: TrainingSettings) -> tuple[GraspClassifier, dict[str, Any]]:
     folds = min(settings.folds, int(np.bincount(data.y).min()))
     comparison = compare(data, settings.classifiers, folds, settings.seed)
     best, model = fit_best(data, comparison, settings.seed)
-    reasons: dict[str, int] = {}
-    for s in scenes:
-        for r in s.reasons:
-            reasons[r] = reasons.get(r, 0) + 1
+    outcomes, counts = np.unique(raw.reasons, return_counts=True)
     report = {
         "feature_schema_hash": FEATURE_SCHEMA_HASH,
         "settings": asdict(settings),
-        "scenes": len(scenes),
+        "scenes": len(np.unique(raw.groups)),
         "labelled": len(raw.y),
         "successes": int(raw.y.sum()),
         "balanced": len(data.y),
         "folds": folds,
-        "outcomes": reasons,
+        "outcomes": {str(k): int(v) for k, v in zip(outcomes, counts, strict=True)},
         "comparison": comparison,
         "chosen": best,
         "seconds": {"data": t_data, "total": time.perf_counter() - t0},
         "trained_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    return GraspClassifier(model, report), report
+    return GraspClassifier(model, report), report, raw

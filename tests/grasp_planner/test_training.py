@@ -17,7 +17,7 @@ def _separable(n: int = 240, positives: float = 0.25, seed: int = 0) -> Labelled
     y = (rng.random(n) < positives).astype(int)
     X = rng.normal(size=(n, 19))
     X[:, 0] += 3.0 * y  # contact: successes have more of the object in the hand
-    return LabelledSet(X, y, np.arange(n) // 8)
+    return LabelledSet(X, y, np.arange(n) // 8, np.where(y == 1, "lifted", "dropped"))
 
 
 def test_balancing_keeps_every_success_and_as_many_failures() -> None:
@@ -47,12 +47,12 @@ def test_the_best_by_roc_auc_is_refitted() -> None:
     assert name == "svm" and model.predict_proba(data.X).shape == (len(data.y), 2)
 
 
-def test_train_writes_a_model_with_its_report(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+def test_train_writes_a_model_with_its_report(tmp_path) -> None:
     data = _separable()
-    scene = training.SceneLabels(1, "single", data.X, data.y, ("lifted",) * len(data.y), 9)
-    monkeypatch.setattr(training, "generate", lambda settings: (data, [scene]))
     settings = TrainingSettings(folds=3, classifiers=("logistic", "svm"), workers=1)
-    model, report = training.train(settings)
+    model, report, raw = training.train(settings, data)
+    n_ok = int(data.y.sum())
+    assert raw is data and report["outcomes"] == {"lifted": n_ok, "dropped": len(data.y) - n_ok}
     assert report["chosen"] in ("logistic", "svm")
     assert report["balanced"] == 2 * data.y.sum() and report["feature_schema_hash"]
     loaded = GraspClassifier.load(model.save(tmp_path / "m.skops"))
@@ -62,12 +62,24 @@ def test_train_writes_a_model_with_its_report(monkeypatch: pytest.MonkeyPatch, t
     assert "paper: 85%" in text and "logistic" in text
 
 
-def test_one_outcome_only_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_one_outcome_only_is_a_clear_error() -> None:
     data = _separable()
-    data = LabelledSet(data.X, np.zeros_like(data.y), data.groups)
-    monkeypatch.setattr(training, "generate", lambda settings: (data, []))
+    data = LabelledSet(data.X, np.zeros_like(data.y), data.groups, data.reasons)
     with pytest.raises(ValueError, match="only one outcome"):
-        training.train(TrainingSettings(workers=1))
+        training.train(TrainingSettings(workers=1), data)
+
+
+def test_a_labelled_set_round_trips_through_a_plain_npz(tmp_path) -> None:
+    data = _separable(40)
+    data.save(tmp_path / "d.npz")
+    back = LabelledSet.load(tmp_path / "d.npz")
+    np.testing.assert_array_equal(back.X, data.X)
+    np.testing.assert_array_equal(back.reasons, data.reasons)
+    np.savez(tmp_path / "other.npz", X=data.X, schema=np.array("0000"))
+    with pytest.raises(ValueError, match="another schema"):
+        LabelledSet.load(tmp_path / "other.npz")
+    with pytest.raises(ValueError):
+        LabelledSet.load(tmp_path / "missing.npz")
 
 
 @pytest.mark.parametrize(
