@@ -165,7 +165,7 @@ def test_lost_heartbeat_aborts_the_motion(sim_bus: SimBus) -> None:
 
 def test_hand_initialises_closes_until_stalled_and_moves(sim_bus: SimBus) -> None:
     updates = Updates()
-    sim_bus.arm.finger_block[:] = [0.9, 1.0, 1.3, np.inf]  # an object stops the fingers
+    sim_bus.arm.finger_block[:] = [0.5, 0.6, 0.7, np.inf]  # an object stops the fingers
     with ArmDriver(sim_bus.settings, gravity=fake_gravity, on_update=updates) as driver:
         assert driver.hand is not None
         driver.hand.submit(HandRequest("c", "close"))
@@ -174,9 +174,9 @@ def test_hand_initialises_closes_until_stalled_and_moves(sim_bus: SimBus) -> Non
         assert driver.hand.initialized
         time.sleep(0.05)
         q = driver.hand_positions()
-        assert q[0] == pytest.approx(0.9, abs=0.01) and q[1] == pytest.approx(1.0, abs=0.01)
-        assert q[2] == pytest.approx(1.3, abs=0.01)
-        driver.hand.submit(HandRequest("m", "move", spread=1.2, fingers=np.array([0.3, 0.3, 0.3])))
+        assert q[0] == pytest.approx(0.5, abs=0.01) and q[1] == pytest.approx(0.6, abs=0.01)
+        assert q[2] == pytest.approx(0.7, abs=0.01)
+        driver.hand.submit(HandRequest("m", "move", spread=1.2, fingers=np.array([0.2, 0.2, 0.2])))
         assert updates.final("m", 5.0).state == "succeeded"
         assert sim_bus.arm.fingers[3] == pytest.approx(1.2, abs=0.02)
         with pytest.raises(ArmDriverError):
