@@ -4,8 +4,9 @@ The scene: a table (its top sampled every 5 mm, as a fused cloud would hold it) 
 and cylinders on it (surface points). Grasps: top grasps over each object at several yaws and
 side grasps from the front. Every grasp is planned in full (`MotionPlanner.plan_grasp`) from the
 ready pose, once per planner, the PRM keeping its roadmap across the queries of the scene.
-Printed: the OMPL query times (median / p90), the whole per-grasp planning time, how many grasps
-got a plan, and the state validity checker's cost.
+Printed: the OMPL query times (median / p90), the whole per-grasp planning time (wall clock, and
+CPU time: the machine may be shared), how many grasps got a plan, the checks per transit, and
+the state validity checker's cost.
 Run: python bench/motion.py [--rounds 3] [--objects 6] [--timeout 1.0]
 """
 
@@ -103,11 +104,13 @@ def main() -> None:
 
     checker = ArmCollisionChecker(points_above_table(cloud, TABLE, 0.01), TABLE, 0.0, 0.6)
     qs = rng.uniform(params.WAM_LOWER, params.WAM_UPPER, (5000, 7))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     free = sum(checker.collision_free(q) for q in qs)
     per_check = (time.perf_counter() - t0) / len(qs)
+    per_cpu = (time.process_time() - c0) / len(qs)
     print(
-        f"checker: {per_check * 1e6:.1f} us per check, {1 / per_check:.0f} checks/s "
+        f"checker: {per_check * 1e6:.1f} us per check, {1 / per_check:.0f} checks/s; "
+        f"{per_cpu * 1e6:.1f} us of CPU per check "
         f"(random configurations, {100 * free / len(qs):.0f} % free)"
     )
 
@@ -118,12 +121,12 @@ def main() -> None:
     for planner in args.planners:
         motion = MotionPlanner(MotionSettings(prm_neighbors=args.prm_neighbors))
         motion.set_scene(cloud, TABLE, key="bench")
-        totals, planned, reasons, checks = [], 0, Counter[str](), []
+        totals, cpu, planned, reasons, checks = [], [], 0, Counter[str](), []
         first_pass = 0
         for _ in range(args.rounds):
             for g in candidates:
-                before, c0 = len(motion.queries), motion.transit_checks
-                t0 = time.perf_counter()
+                before, n0 = len(motion.queries), motion.transit_checks
+                t0, c0 = time.perf_counter(), time.process_time()
                 try:
                     motion.plan_grasp(params.WAM_READY, g, planner, args.timeout)
                     planned += 1
@@ -131,7 +134,8 @@ def main() -> None:
                     reasons[str(exc).split(":")[0].split(" (")[0]] += 1
                 if len(motion.queries) > before:
                     totals.append(time.perf_counter() - t0)
-                    checks.append(motion.transit_checks - c0)
+                    cpu.append(time.process_time() - c0)
+                    checks.append(motion.transit_checks - n0)
             first_pass = first_pass or len(motion.queries)
         queries = list(motion.queries)
         solved = [q.seconds for q in queries if q.solved]
@@ -140,6 +144,7 @@ def main() -> None:
             f"{stats([q.seconds for q in queries]):>22} {stats(totals):>22} "
             f"{planned:>8} {np.median(checks) if checks else 0:>12.0f}"
         )
+        print(f"{'':>10} CPU per planned grasp (all threads): {stats(cpu)} (median, p90 ms)")
         if args.rounds > 1:
             print(
                 f"{'':>10} first pass {stats([q.seconds for q in queries[:first_pass]])}, "
