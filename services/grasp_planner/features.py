@@ -222,7 +222,8 @@ def _vertical_extents(spread: np.ndarray, preshape: np.ndarray) -> tuple[np.ndar
 def _imbalance(above: np.ndarray, below: np.ndarray) -> np.ndarray:
     """|1/2 - above / (above + below)|, and 1/2 where both are 0."""
     n = np.asarray(above + below, dtype=float)
-    return np.abs(0.5 - np.divide(above, n, out=np.zeros_like(n), where=n > 0))
+    share = np.divide(above, n, out=np.zeros_like(n), where=n > 0)
+    return np.asarray(np.abs(0.5 - share))
 
 
 def _force(moments: np.ndarray, distinct: np.ndarray) -> np.ndarray:

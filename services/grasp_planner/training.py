@@ -25,7 +25,7 @@ import multiprocessing
 import os
 import time
 import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -239,6 +239,7 @@ def run_scenes(
 ) -> list[Any]:
     """worker(job) for every job, over `workers` spawned processes (in order), logging progress."""
     t0, out = time.perf_counter(), []
+    results: Iterator[Any]
     with contextlib.ExitStack() as stack:
         if workers <= 1 or len(jobs) < 2:
             results = map(worker, jobs)
