@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 from plyfile import PlyData, PlyElement
-from pypcd4 import PointCloud as PcdCloud
+from pypcd4 import PointCloud as PcdCloud  # type: ignore[attr-defined]
 
 POINT_SUFFIXES = (".npz", ".pcd", ".ply")
 _CAMERA_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")

@@ -26,7 +26,8 @@ def voxel_downsample(points: np.ndarray, size: float) -> np.ndarray:
     keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     sums = np.column_stack([np.bincount(inverse, weights=points[:, i]) for i in range(3)])
-    return sums / counts[:, None]
+    means: np.ndarray = sums / counts[:, None]
+    return means
 
 
 def remove_outliers(
@@ -41,13 +42,14 @@ def remove_outliers(
     if len(points) <= neighbours:
         return points
     tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
-    dist, _ = tree.query(points, k=neighbours + 1, distance_upper_bound=radius)
+    dist: np.ndarray = tree.query(points, k=neighbours + 1, distance_upper_bound=radius)[0]
     near = np.all(np.isfinite(dist), axis=1)
     mean = dist[:, 1:].mean(axis=1)
-    if not near.any():
-        return points[near]
-    limit = mean[near].mean() + std_ratio * mean[near].std()
-    return points[near & (mean <= limit)]
+    keep = near.copy()
+    if near.any():
+        keep &= mean <= mean[near].mean() + std_ratio * mean[near].std()
+    kept: np.ndarray = points[keep]
+    return kept
 
 
 def fit_table_plane(

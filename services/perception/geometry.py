@@ -12,12 +12,14 @@ def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     z = depth[v, u].astype(np.float64)
     x = (u - K[0, 2]) / K[0, 0] * z
     y = (v - K[1, 2]) / K[1, 1] * z
-    return np.column_stack([x, y, z])
+    points: np.ndarray = np.column_stack([x, y, z])
+    return points
 
 
 def transform(points: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Apply the 4x4 rigid transform T to points (N, 3)."""
-    return points @ T[:3, :3].T + T[:3, 3]
+    out: np.ndarray = points @ T[:3, :3].T + T[:3, 3]
+    return out
 
 
 def register_depth(
@@ -40,9 +42,9 @@ def register_depth(
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
     zbuf = np.full(h * w, np.inf)
     np.minimum.at(zbuf, v[inside] * w + u[inside], cam[inside, 2])
-    zbuf = minimum_filter(zbuf.reshape(h, w), size=2 * splat + 1)
-    zbuf[~np.isfinite(zbuf)] = 0.0
-    return zbuf.astype(np.float32)
+    image: np.ndarray = minimum_filter(zbuf.reshape(h, w), size=2 * splat + 1)
+    image[~np.isfinite(image)] = 0.0
+    return image.astype(np.float32)
 
 
 def drop_depth_edges(

@@ -9,6 +9,7 @@ per reason, counted in health and skipped.
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
@@ -45,6 +46,7 @@ class SensorFrame:
 def check_frame(info: CameraInfo, frame: Frame) -> None:
     """Raise FrameError if the frame does not fit its camera info or holds non-finite values."""
     size = (info.height, info.width)
+    arrays: dict[str, np.ndarray | None]
     if isinstance(frame, DepthImage):
         arrays = {"depth": frame.depth, "amplitude": frame.amplitude}
         if info.baseline > 0:
@@ -170,7 +172,7 @@ def subscribe_sensors(bus: Bus, store: FrameStore) -> None:
             log.warning("no bus topics known for sensor %r; it will be reported missing", sensor)
             continue
         frame_topic, frame_type, info_topic = SENSOR_TOPICS[sensor]
-        bus.subscribe(info_topic, CameraInfo, lambda m, s=sensor: store.put_info(s, m))
+        bus.subscribe(info_topic, CameraInfo, functools.partial(store.put_info, sensor))
         bus.subscribe(
-            frame_topic, frame_type, lambda m, s=sensor: store.put_frame(s, m), queue_size=2
+            frame_topic, frame_type, functools.partial(store.put_frame, sensor), queue_size=2
         )

@@ -72,7 +72,7 @@ class Recorder:
             (folder / INFO_FILE).write_text(json.dumps(info, indent=1))
             self._infos[f.sensor] = info
         frame = f.frame
-        arrays: dict[str, np.ndarray] = {"stamp": np.float64(frame.stamp)}
+        arrays: dict[str, np.ndarray] = {"stamp": np.array(frame.stamp, dtype=np.float64)}
         if isinstance(frame, DepthImage):
             arrays["depth"] = frame.depth
             if frame.amplitude is not None:
@@ -91,15 +91,24 @@ def _read_frame(path: Path, sensor: str, seq: int) -> Frame:
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise RecordingError(f"{path}: not a readable .npz frame: {exc}") from None
     stamp = float(a.get("stamp", seq))
-    common = {"stamp": stamp, "seq": seq, "sensor": sensor, "frame_id": f"{sensor}_optical"}
+    frame_id = f"{sensor}_optical"
     try:
         if "depth" in a:
             depth = np.nan_to_num(a["depth"].astype(np.float32), nan=0.0, posinf=0.0)
             amp = a.get("amplitude")
             amp = None if amp is None else np.nan_to_num(amp.astype(np.float32))
-            return DepthImage(**common, depth=depth, amplitude=amp)
+            return DepthImage(
+                stamp=stamp, seq=seq, sensor=sensor, frame_id=frame_id, depth=depth, amplitude=amp
+            )
         if "left" in a and "right" in a:
-            return StereoImages(**common, left=a["left"], right=a["right"])
+            return StereoImages(
+                stamp=stamp,
+                seq=seq,
+                sensor=sensor,
+                frame_id=frame_id,
+                left=a["left"],
+                right=a["right"],
+            )
     except (TypeError, ValueError) as exc:
         raise RecordingError(f"{path}: {exc}") from None
     raise RecordingError(f"{path}: holds neither `depth` nor `left` and `right`")

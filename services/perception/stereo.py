@@ -39,7 +39,7 @@ class StereoMatcher:
         s = settings
         self.settings = s
         channels = 1
-        self._sgbm = cv2.StereoSGBM_create(
+        self._sgbm = cv2.StereoSGBM_create(  # type: ignore[attr-defined]
             minDisparity=s.min_disparity,
             numDisparities=s.num_disparities,
             blockSize=s.block_size,

@@ -145,20 +145,21 @@ class _PinholeRenderer:
     def depth(self, data: mujoco.MjData, T: np.ndarray, lock: _Lock) -> np.ndarray:
         self.renderer.enable_depth_rendering()
         self.update(data, T, lock)
-        out = self.renderer.render()
+        out: np.ndarray = self.renderer.render()
         self.renderer.disable_depth_rendering()
         return out
 
     def segmentation(self, data: mujoco.MjData, T: np.ndarray, lock: _Lock) -> np.ndarray:
         self.renderer.enable_segmentation_rendering()
         self.update(data, T, lock)
-        out = self.renderer.render()
+        out: np.ndarray = self.renderer.render()
         self.renderer.disable_segmentation_rendering()
         return out
 
     def rgb(self, data: mujoco.MjData, T: np.ndarray, lock: _Lock) -> np.ndarray:
         self.update(data, T, lock)
-        return self.renderer.render()
+        out: np.ndarray = self.renderer.render()
+        return out
 
     def close(self) -> None:
         self.renderer.close()
@@ -171,9 +172,10 @@ def _add_room_light(scene: mujoco.MjvScene) -> None:
     light = scene.lights[scene.nlight]
     light.type = mujoco.mjtLightType.mjLIGHT_DIRECTIONAL
     light.pos[:] = (0.5, 0.0, 2.0)
-    light.dir[:] = (0.2, 0.1, -1.0) / np.linalg.norm((0.2, 0.1, -1.0))
+    direction = np.array([0.2, 0.1, -1.0])
+    light.dir[:] = direction / np.linalg.norm(direction)
     light.ambient[:] = (0.25, 0.25, 0.25)
-    light.diffuse[:] = (0.7, 0.7, 0.7)
+    light.diffuse[:] = (0.55, 0.55, 0.55)
     light.specular[:] = (0.1, 0.1, 0.1)
     light.castshadow = False
     light.headlight = False
