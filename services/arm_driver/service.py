@@ -18,6 +18,7 @@ from stair_grasp.arm_driver.hand_control import HandRequest
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.health import HealthCounters
 from stair_grasp.common.robot import params
 from stair_grasp.schemas import (
     ArmState,
@@ -50,6 +51,7 @@ class ArmService:
         self.bus = Bus(SERVICE, bus_config)
         self.driver = ArmDriver(settings, gravity=gravity, on_update=self._on_update)
         self._updates: queue.Queue[CommandUpdate] = queue.Queue()
+        self._counted: dict[str, int] = {}
         self._state_pub = self.bus.publisher(keys.ARM_STATE, ArmState)
         self._status_pub = self.bus.publisher(keys.ARM_STATUS, CommandStatus)
         self.bus.serve(keys.ARM_TRAJECTORY, JointTrajectory, self._on_trajectory)
@@ -131,6 +133,7 @@ class ArmService:
                 return
             log.warning("no CAN replies for %.0f s: reconnecting", RECONNECT_AFTER)
             self.driver.close()
+            self._counted.clear()  # the new link and loop count from zero
 
     def _connect(self, stop: threading.Event) -> bool:
         health = self.bus.health
@@ -177,12 +180,29 @@ class ArmService:
             )
         )
         counters = self.bus.health
+        self._count_events(counters)
         active = s.mode in ("hold", "tracking")
         counters.state = "ok" if active else "degraded"
         counters.detail = (
             "" if active else f"arm {s.mode}" + (f": {', '.join(s.faults)}" if s.faults else "")
         )
         return s.mode
+
+    def _count_events(self, counters: HealthCounters) -> None:
+        """Carry the loop's and the CAN link's event counts into the health counters."""
+        loop, link = self.driver.loop, self.driver.link
+        if loop is None or link is None:
+            return
+        now = {
+            "control_cycles_missed": loop.missed,
+            "can_frames_dropped": link.dropped,
+            "can_frames_bad": link.bad,
+        }
+        for name, value in now.items():
+            delta = value - self._counted.get(name, 0)
+            if delta > 0:
+                counters.count(name, delta)
+            self._counted[name] = value
 
     def _publish_updates(self, stop: threading.Event) -> None:
         while not stop.is_set():

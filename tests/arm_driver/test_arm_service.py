@@ -98,10 +98,15 @@ def test_service_publishes_state_and_runs_commands(sim_bus: SimBus, bus_config: 
                 lambda: any(s.id == "h1" and s.state == "succeeded" for s in statuses), 8.0
             )
             assert states[-1].hand[0] > 2.0
+            assert service.bus.health.snapshot().state == "ok"
+            assert service.bus.health.counts()["trajectories_refused"] == 1
             client.publisher(keys.ARM_ESTOP, EStop).put(
                 EStop(stamp=time.time(), source="test", reason="button")
             )
             assert wait_until(lambda: states[-1].mode == "estop", 2.0)
+            time.sleep(0.05)
+            health = service.bus.health.snapshot()
+            assert health.state == "degraded" and health.detail == "arm estop"
         finally:
             stop.set()
             runner.join(timeout=3.0)
