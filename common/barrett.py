@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
-from stair_grasp.common.robot.params import HOST_ID
+from stair_grasp.common.robot.params import HOST_ID, PUCK_TORQUE_MAX
 
 # --- errors --------------------------------------------------------------------------------------
 
@@ -354,8 +354,8 @@ def decode_packed_torques(data: bytes) -> tuple[int, tuple[int, int, int, int]]:
 
 
 def saturate_torque(value: float) -> int:
-    """Round a puck torque and clip it to the 14-bit range the packed frame carries."""
-    return int(max(TORQUE_MIN + 1, min(TORQUE_MAX, round(value))))
+    """Round a puck torque and clip it to ±PUCK_TORQUE_MAX (what the packed frame carries)."""
+    return int(max(-PUCK_TORQUE_MAX, min(PUCK_TORQUE_MAX, round(value))))
 
 
 def wam_torque_frames(puck_torques: Sequence[int], prop: int = TORQUE_PROP_DEFAULT) -> list[Frame]:

@@ -206,9 +206,18 @@ class SocketcandServer:
             except bt.FrameError as exc:
                 self._malformed(client, f"{line} ({exc})")
                 return None
-        if words == ["open", self.channel] and not client.opened:
-            client.opened = True
-            self._queue(client, "< ok >")
+        if words[:1] == ["open"] and not client.opened:
+            if words[1:] == [self.channel]:
+                client.opened = True
+                self._queue(client, "< ok >")
+            else:
+                log.warning(
+                    "client %s asked for bus %s; this server has %s",
+                    client.name,
+                    words[1:],
+                    self.channel,
+                )
+                self._queue(client, "< error could not open bus >")
         elif words == ["rawmode"] and client.opened:
             client.raw_since = time.monotonic()
             self._queue(client, "< ok >")

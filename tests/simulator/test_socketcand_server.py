@@ -115,3 +115,9 @@ def test_group_round_trip_latency_fits_a_500_hz_cycle(server: SocketcandServer) 
             assert len(recv_all(bus, 7)) == 7
             times.append(time.perf_counter() - t0)
     assert float(np.median(times)) < 0.002
+
+
+def test_a_client_asking_for_another_bus_gets_an_error(server: SocketcandServer) -> None:
+    host, port = server.address
+    with pytest.raises(can.CanError, match="error"):
+        can.Bus(interface="socketcand", channel="vcan7", host=host, port=port)
