@@ -1,4 +1,5 @@
-"""Test doubles of perception, the grasp planner and the arm driver, on a real Zenoh bus.
+"""Test doubles of perception, the grasp planner and the arm driver, on a real Zenoh bus,
+and a rig that runs the real executive against them.
 
 They speak the real messages on the real keys, so the executive under test cannot tell them
 from the services; their behaviour is set by plain attributes (see FakeCell).
@@ -9,17 +10,27 @@ from __future__ import annotations
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from stair_grasp.api.events import JobEvents
+from stair_grasp.api.executive import NEEDS, Executive
+from stair_grasp.api.presence import Presence
+from stair_grasp.api.settings import ExecutiveSettings
+from stair_grasp.api.store import JobRow, JobStore
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.robot import params
+from stair_grasp.deploy.router import run_router
 from stair_grasp.schemas import (
     ArmState,
     Cancel,
     CommandStatus,
     Grasp,
+    GraspJob,
     GraspList,
     HandCommand,
     Heartbeat,
@@ -65,28 +76,14 @@ def object_cloud() -> np.ndarray:
     return np.r_[table, box].astype(np.float32)
 
 
-@dataclass
 class FakeCell:
-    """What the executive talks to. Set attributes to choose each fake's answer."""
+    """What the executive talks to. Set attributes (see reset) to choose each fake's answer."""
 
-    config: BusConfig
-    segment_time: dict[str, float] = field(default_factory=dict)  # default 0.05 s each
-    no_grasps: bool = False
-    unreachable: bool = False
-    abort_segment: str = ""  # the driver aborts this segment (a lost CAN link)
-    closed_fingers: tuple[float, float, float] = (1.2, 1.25, 1.1)  # stalled on an object
-    object_lifts: bool = True  # the object leaves the table when the lift ends
-    publish_scenes: bool = True
-    commands: list[str] = field(default_factory=list)  # ids, in the order received
-    cancels: list[Cancel] = field(default_factory=list)
-    beats: list[float] = field(default_factory=list)
-
-    def __post_init__(self) -> None:
-        self.hand = np.array([0.0, 0.0, 0.0, 0.0])
-        self.on_table = True
+    def __init__(self, config: BusConfig) -> None:
+        self.config = config
         self._stop = threading.Event()
-        self._canceled: set[str] = set()
         self._lock = threading.Lock()
+        self.reset()
         self.perception = Bus("perception", self.config)
         self.planner = Bus("grasp_planner", self.config)
         self.driver = Bus("arm_driver", self.config)
@@ -110,6 +107,22 @@ class FakeCell:
         ]
         for t in self._threads:
             t.start()
+
+    def reset(self) -> None:
+        """Back to the default behaviour and an empty record (between tests)."""
+        self.segment_time: dict[str, float] = {}  # seconds per segment, default 0.05
+        self.no_grasps = False  # the planner finds none
+        self.unreachable = False  # the motion planner rejects every grasp
+        self.abort_segment = ""  # the driver aborts this segment (a lost CAN link)
+        self.closed_fingers = (1.2, 1.25, 1.1)  # where the fingers stall on the object
+        self.object_lifts = True  # the object leaves the table when the lift ends
+        self.publish_scenes = True
+        self.commands: list[str] = []  # command ids, in the order received
+        self.cancels: list[Cancel] = []
+        self.beats: list[float] = []  # heartbeat arrival times
+        self.hand = np.zeros(4)
+        self.on_table = True
+        self._canceled: set[str] = set()
 
     def close(self) -> None:
         self._stop.set()
@@ -232,3 +245,56 @@ class FakeCell:
         with self._lock:
             self._canceled.add(msg.id)
         self.cancels.append(msg)
+
+
+@dataclass
+class Rig:
+    """A router, the doubles, and a real executive with its store, presence and bus."""
+
+    cell: FakeCell
+    store: JobStore
+    executive: Executive
+    presence: Presence
+    published: list[GraspJob]
+
+    def submit(self, after: str = "place") -> str:
+        job, _ = self.store.create({"after": after, "planner": "prm", "scene": "latest"})
+        self.executive.submit(job)
+        return job.id
+
+    def finish(self, job_id: str, timeout: float = 8.0) -> JobRow:
+        assert wait_until(lambda: self.store.get(job_id).finished, timeout), self.store.get(job_id)
+        return self.store.get(job_id)
+
+
+SETTINGS = ExecutiveSettings(
+    scene_timeout=1.0, command_margin=1.0, hand_timeout=1.0, plan_timeout=2.0, motion_timeout=2.0
+)
+
+
+@contextmanager
+def running_rig(data_dir: Path) -> Iterator[Rig]:
+    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
+    stop = threading.Event()
+    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
+    router.start()
+    time.sleep(0.2)
+    cell = FakeCell(config)
+    bus = Bus("api", config)
+    published: list[GraspJob] = []
+    bus.subscribe(keys.EXECUTIVE_JOB, GraspJob, published.append, queue_size=256)
+    store = JobStore(data_dir / "jobs.sqlite3")
+    presence = Presence(bus, period=0.05)
+    executive = Executive(bus, store, JobEvents(), presence, SETTINGS)
+    executive.start()
+    try:
+        assert wait_until(lambda: not presence.missing(NEEDS), 3)
+        yield Rig(cell, store, executive, presence, published)
+    finally:
+        executive.close()
+        presence.close()
+        cell.close()
+        bus.close()
+        store.close()
+        stop.set()
+        router.join(timeout=2.0)

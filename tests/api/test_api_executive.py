@@ -1,81 +1,29 @@
-"""The executive against perception, planner and driver doubles on a real Zenoh bus."""
+"""The executive against perception, planner and driver doubles on a real Zenoh bus.
+
+One rig serves the whole module; services taken off the bus: test_api_executive_faults.py.
+"""
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
-from api_fakes import CLOSED, FakeCell, free_port, wait_until
-
-from stair_grasp.api.events import JobEvents
-from stair_grasp.api.executive import Executive
-from stair_grasp.api.presence import Presence
-from stair_grasp.api.settings import ExecutiveSettings
-from stair_grasp.api.store import JobRow, JobStore
-from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.deploy.router import run_router
-from stair_grasp.schemas import GraspJob, keys
+from api_fakes import CLOSED, Rig, running_rig, wait_until
 
 pytestmark = pytest.mark.integration
 
-SETTINGS = ExecutiveSettings(
-    scene_timeout=1.0, command_margin=1.0, hand_timeout=1.0, plan_timeout=2.0, motion_timeout=2.0
-)
-
 
 @pytest.fixture(scope="module")
-def bus_config() -> Iterator[BusConfig]:
-    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
-    router.start()
-    time.sleep(0.2)
-    yield config
-    stop.set()
-    router.join(timeout=2.0)
-
-
-@dataclass
-class Rig:
-    cell: FakeCell
-    store: JobStore
-    executive: Executive
-    presence: Presence
-    published: list[GraspJob]
-
-    def submit(self, after: str = "place") -> str:
-        job, _ = self.store.create({"after": after, "planner": "prm", "scene": "latest"})
-        self.executive.submit(job)
-        return job.id
-
-    def finish(self, job_id: str, timeout: float = 8.0) -> JobRow:
-        assert wait_until(lambda: self.store.get(job_id).finished, timeout), self.store.get(job_id)
-        return self.store.get(job_id)
+def shared(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    with running_rig(tmp_path_factory.mktemp("exec")) as rig:
+        yield rig
 
 
 @pytest.fixture
-def rig(bus_config: BusConfig, tmp_path: Path) -> Iterator[Rig]:
-    cell = FakeCell(bus_config)
-    bus = Bus("api", bus_config)
-    published: list[GraspJob] = []
-    bus.subscribe(keys.EXECUTIVE_JOB, GraspJob, published.append, queue_size=256)
-    store = JobStore(tmp_path / "jobs.sqlite3")
-    presence = Presence(bus, period=0.05)
-    executive = Executive(bus, store, JobEvents(), presence, SETTINGS)
-    executive.start()
-    assert wait_until(
-        lambda: not presence.missing(("perception", "grasp_planner", "arm_driver")), 3
-    )
-    yield Rig(cell, store, executive, presence, published)
-    executive.close()
-    presence.close()
-    cell.close()
-    bus.close()
-    store.close()
+def rig(shared: Rig) -> Rig:
+    shared.cell.reset()
+    return shared
 
 
 def _steps(rig: Rig, job_id: str) -> list[str]:
@@ -118,17 +66,6 @@ def test_hold_keeps_the_object_after_the_lift(rig: Rig) -> None:
     assert "place" not in job.timings
 
 
-def test_a_missing_service_aborts_at_once(rig: Rig) -> None:
-    rig.cell.kill("grasp_planner")
-    assert wait_until(lambda: "grasp_planner" in rig.presence.missing(["grasp_planner"]), 3)
-    t0 = time.monotonic()
-    job = rig.finish(rig.submit(), timeout=2.0)
-    assert time.monotonic() - t0 < 1.0
-    assert job.status == "aborted"
-    assert "no grasp_planner on the bus" in job.reason
-    assert rig.cell.commands == []
-
-
 def test_cancel_stops_the_arm_mid_approach(rig: Rig) -> None:
     rig.cell.segment_time = {"approach": 5.0}
     job_id = rig.submit()
@@ -139,18 +76,6 @@ def test_cancel_stops_the_arm_mid_approach(rig: Rig) -> None:
     assert job.status == "canceled" and job.stage == "move"
     assert [c.id for c in rig.cell.cancels] == [f"{job_id}-approach"]
     assert _steps(rig, job_id)[-1] == "approach"  # nothing after the cancel
-
-
-def test_perception_dying_mid_job_aborts_with_its_name(rig: Rig) -> None:
-    rig.cell.publish_scenes = False  # the job waits in perceive
-    job_id = rig.submit()
-    assert wait_until(lambda: rig.store.get(job_id).stage == "perceive", 3)
-    rig.cell.kill("perception")
-    t0 = time.monotonic()
-    job = rig.finish(job_id, timeout=3.0)
-    assert time.monotonic() - t0 < 0.8
-    assert job.status == "aborted" and job.stage == "perceive"
-    assert "no perception on the bus during perceive" in job.reason
 
 
 def test_an_unreachable_object_aborts_with_the_planners_reasons(rig: Rig) -> None:
