@@ -102,7 +102,7 @@ class ControlLoop:
         q = self.wam.read_positions(self.settings.property_timeout)
         if q is None:
             raise CanLinkError("WAM pucks do not answer GET P")
-        self._publish_state(time.monotonic(), q, np.zeros_like(q), np.zeros_like(q), 0)
+        self._publish_state(q, np.zeros_like(q), np.zeros_like(q), 0)
         gc.freeze()  # what exists now is never collected: full collections stay short
         self._thread = threading.Thread(
             target=self._run, args=(q,), name="arm-control", daemon=True
@@ -176,7 +176,7 @@ class ControlLoop:
                 qd = alpha * (q_new - q_prev) / max(now - sampled, 1e-4) + (1 - alpha) * qd
                 q_prev, sampled = q_new, now
             tau = self._control(now, q_prev, qd, q_new is not None)
-            self._publish_state(now, q_prev, qd, tau, self.cycles)
+            self._publish_state(q_prev, qd, tau, self.cycles)
             self.cycles += 1
             lateness = time.monotonic() - deadline
             if lateness > self.settings.deadline_slack * period:
@@ -321,9 +321,7 @@ class ControlLoop:
             return "fault" if self._dropped else "idle"
         return "tracking" if self._motion is not None else "hold"
 
-    def _publish_state(
-        self, now: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, seq: int
-    ) -> None:
+    def _publish_state(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray, seq: int) -> None:
         motion = self._motion
         state = LoopState(
             stamp=time.time(),
