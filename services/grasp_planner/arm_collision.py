@@ -132,6 +132,7 @@ class ArmCollisionChecker:
         geom = model.arm_collision_model(self.spread, self.preshape)
         # (name, parent joint) per robot shape, copied: adding objects reallocates the vector.
         robot = [(o.name, int(o.parentJoint)) for o in geom.geometryObjects]
+        self._n_robot = len(robot)
         n_self = len(geom.collisionPairs)
         cloud = _octree(points)
         hand_cloud = cloud if hand_points is None else _octree(hand_points)
@@ -195,6 +196,29 @@ class ArmCollisionChecker:
             return "outside the joint limits of " + ", ".join(f"J{j + 1}" for j in out)
         found = self.contacts(q)
         return "" if not found else "collides: " + "; ".join(str(c) for c in found[:3])
+
+    def on_robot(self, points: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray:
+        """Mask (N,) of the points (N, 3) within `margin` of the robot's own shapes at q (7,):
+        what a camera saw of the robot itself (the URDF's shapes are boxes and cylinders)."""
+        pts = np.asarray(points, dtype=float)
+        mask = np.zeros(len(pts), dtype=bool)
+        with self._lock:
+            pin.updateGeometryPlacements(
+                self._model, self._data, self._geom, self._geom_data, np.asarray(q, float)
+            )
+            for k in range(self._n_robot):
+                shape = self._geom.geometryObjects[k].geometry
+                placement = self._geom_data.oMg[k]
+                local = (pts - placement.translation) @ placement.rotation
+                if isinstance(shape, coal.Box):
+                    inside = np.all(np.abs(local) <= shape.halfSide + margin, axis=1)
+                elif isinstance(shape, coal.Cylinder):
+                    radial = np.hypot(local[:, 0], local[:, 1]) <= shape.radius + margin
+                    inside = radial & (np.abs(local[:, 2]) <= shape.halfLength + margin)
+                else:
+                    raise TypeError(f"no point test for a {type(shape).__name__}")
+                mask |= inside
+        return mask
 
     def motion_valid(self, q0: np.ndarray, q1: np.ndarray) -> bool:
         """Whether the straight joint-space motion q0 -> q1 is valid at `motion_resolution`."""

@@ -58,6 +58,8 @@ PLANNERS = ("prm", "rrtconnect")
 #: The transit's hand shapes are rounded to this grid (rad): the fingertips, 12 cm out, move
 #: at most 3 mm for half a step, well inside the padding.
 HAND_SHAPE_STEP = 0.05
+#: Hand shapes (spread, preshape) whose union is the hand when the cloud is cleared of the robot.
+_SELF_FILTER_HANDS = ((0.0, 0.0), (0.0, np.pi / 2), (np.pi, np.pi / 2))
 #: How many query times `MotionPlanner.queries` keeps.
 QUERIES_KEPT = 1000
 
@@ -80,6 +82,7 @@ class MotionSettings:
     line_step: float = 0.01
     max_joint_step: float = 0.2
     lift_clearance_radius: float = 0.12
+    self_filter_margin: float = 0.03
     roadmaps: int = 4
     dt: float = timing.DEFAULT_DT
     max_velocity: tuple[float, ...] = tuple(params.WAM_MAX_VELOCITY)
@@ -212,9 +215,17 @@ class MotionPlanner:
 
     # ------------------------------------------------------------------------------- scene
 
-    def set_scene(self, points: np.ndarray, table_plane: np.ndarray | None, key: object) -> None:
+    def set_scene(
+        self,
+        points: np.ndarray,
+        table_plane: np.ndarray | None,
+        key: object,
+        arm_joints: np.ndarray | None = None,
+    ) -> None:
         """Use this scene (cloud (N, 3) in `base`, table plane or None) from now on; points
-        that are not finite are dropped.
+        that are not finite are dropped, and with `arm_joints` (7,), the arm's joints when the
+        cloud was seen, so are the points on the robot itself (within `self_filter_margin` of
+        its shapes, whatever the hand's shape).
 
         Roadmaps are kept while `key` stays the same (the same scene) and dropped when it changes.
         """
@@ -230,6 +241,14 @@ class MotionPlanner:
                 if plane.shape != (4,) or not np.all(np.isfinite(plane)) or not plane[:3].any():
                     raise MotionError(f"table_plane must be (a, b, c, d), normal non-zero: {plane}")
                 pts = points_above_table(pts, plane, TABLE_BAND)
+            on_robot = 0
+            if arm_joints is not None:
+                q = checked_start(arm_joints)
+                mask = np.zeros(len(pts), dtype=bool)
+                for shape in _SELF_FILTER_HANDS:
+                    checker = ArmCollisionChecker(None, None, *shape)
+                    mask |= checker.on_robot(pts, q, self.settings.self_filter_margin)
+                pts, on_robot = pts[~mask], int(mask.sum())
             halfspaces = None if plane is None else np.array([[*plane[:3], -plane[3]]])
             self._scene = _Scene(
                 key=key,
@@ -238,7 +257,13 @@ class MotionPlanner:
                 octree=cloud_octree(pts),
                 hand=hand_model.HandCollisionChecker(pts, halfspaces),
             )
-            log.info("motion scene %s: %d points above the table, roadmaps cleared", key, len(pts))
+            log.info(
+                "motion scene %s: %d points above the table (%d on the robot dropped), "
+                "roadmaps cleared",
+                key,
+                len(pts),
+                on_robot,
+            )
 
     @property
     def scene_key(self) -> object:

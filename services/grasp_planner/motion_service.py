@@ -2,8 +2,10 @@
 
 `register_motion(bus, latest_scene_getter)` is called by the planner's service; the getter
 returns the newest perceived `schemas.Scene` (or None before the first one). The scene's
-(stamp, seq) names it: PRM roadmaps are kept while it stays the same. Every request gets a
-reply: a plan, or an empty plan whose `reason` says what went wrong.
+(stamp, seq) names it: PRM roadmaps are kept while it stays the same. The cloud is cleared of
+the robot's own points at the first request's start joints (the arm is taken not to have moved
+since perception saw it). Every request gets a reply: a plan, or an empty plan whose `reason`
+says what went wrong.
 """
 
 from __future__ import annotations
@@ -39,7 +41,10 @@ def motion_handler(
                 count("motion/no_scene")
                 return MotionPlan(request_id=request.request_id, reason="no scene perceived yet")
             cloud = from_scene(scene)
-            planner.set_scene(cloud.points, cloud.table_plane, scene_key(scene))
+            # The arm is taken to be where it was when the cloud was seen: at the start.
+            planner.set_scene(
+                cloud.points, cloud.table_plane, scene_key(scene), arm_joints=request.start
+            )
             plan = planner.plan(request)
         except PlannerError as exc:
             count("motion/failed")

@@ -129,3 +129,18 @@ def test_bad_settings_are_refused() -> None:
         ArmCollisionChecker(np.zeros((3, 2)), None, 0.0, 0.6)
     with pytest.raises(ValueError):
         ArmCollisionChecker(None, None, 4.0, 0.6)
+
+
+def test_points_on_the_robot_are_found() -> None:
+    q = params.WAM_READY
+    T = palm_at(q)
+    arm = model.arm_model(0.0, 0.6)
+    data = arm.createData()
+    pin.framesForwardKinematics(arm, data, q)
+    forearm = (data.oMi[4].translation + data.oMi[6].translation) / 2
+    on_palm = blob(T[:3, 3] - T[:3, 2] * 0.04, radius=0.02)  # inside the palm box
+    on_forearm = blob(forearm, radius=0.02)
+    away = blob(T[:3, 3] + np.array([0.0, 0.0, -0.3]), radius=0.02)  # 30 cm below the palm
+    checker = ArmCollisionChecker(None, None, 0.0, 0.6)
+    mask = checker.on_robot(np.concatenate([on_palm, on_forearm, away]), q, margin=0.01)
+    assert mask[: 2 * len(on_palm)].all() and not mask[2 * len(on_palm) :].any()

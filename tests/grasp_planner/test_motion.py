@@ -210,3 +210,15 @@ def test_a_shelf_over_the_object_blocks_the_pre_grasp() -> None:
     assert plan.grasp is None
     assert plan.rejections[0].startswith("grasp 1: pre-grasp collides: ")
     assert "vs scene_hand_cloud" in plan.rejections[0]  # the palm, 5 cm back and more
+
+
+def test_the_robots_own_points_are_cleared_at_its_joints() -> None:
+    T = palm(params.WAM_READY)
+    seen_hand = T[:3, 3] - T[:3, 2] * 0.04 + np.random.default_rng(4).uniform(-0.02, 0.02, (300, 3))
+    cloud = np.concatenate([tabletop(), seen_hand])
+    p = MotionPlanner()
+    p.set_scene(cloud, TABLE, key="raw")
+    plan = p.plan(request(top_grasp(), planner="rrtconnect"))
+    assert plan.rejections[0].startswith("grasp 1: the start collides: ")
+    p.set_scene(cloud, TABLE, key="cleared", arm_joints=params.WAM_READY)
+    assert p.plan(request(top_grasp(), planner="rrtconnect")).grasp is not None
