@@ -14,7 +14,8 @@ set straight from K and T_base_cam, so a rendered pixel (u, v) is the ray K^-1 [
   It publishes images only; depth from stereo is perception's job.
 
 A camera's renderer holds a GL context: create and use each camera on one thread. `capture`
-reads `data` only while it builds the render scene; pass the world's lock to hold it just then.
+reads `data` once, while it builds the render scene (pass the world's lock to hold it just then),
+so a ToF frame's depth and amplitude, and both images of a stereo pair, show one instant.
 """
 
 from __future__ import annotations
@@ -126,9 +127,14 @@ class _PinholeRenderer:
         self.near = float(model.vis.map.znear * model.stat.extent)
         self.far = float(model.vis.map.zfar * model.stat.extent)
 
-    def update(self, data: mujoco.MjData, T_base_cam: np.ndarray, lock: _Lock) -> None:
+    def update(self, data: mujoco.MjData, lock: _Lock) -> None:
+        """Take the scene's geometry from `data` (holding `lock` just for that)."""
         with lock:
             self.renderer.update_scene(data)
+        _add_room_light(self.renderer.scene)
+
+    def aim(self, T_base_cam: np.ndarray) -> None:
+        """Point the GL camera: pose T_base_cam, frustum from the pinhole K."""
         K, w, h, n = self.intrinsics.K, self.intrinsics.width, self.intrinsics.height, self.near
         R, p = T_base_cam[:3, :3], T_base_cam[:3, 3]
         for cam in self.renderer.scene.camera:
@@ -140,24 +146,22 @@ class _PinholeRenderer:
             cam.frustum_bottom = -n * (h - 0.5 - K[1, 2]) / K[1, 1]
             cam.frustum_center = n * (w - 1 - 2 * K[0, 2]) / (2 * K[0, 0])
             cam.frustum_width = 0.0  # 0: left and right follow the aspect ratio
-        _add_room_light(self.renderer.scene)
 
-    def depth(self, data: mujoco.MjData, T: np.ndarray, lock: _Lock) -> np.ndarray:
+    def depth(self) -> np.ndarray:
+        """Z-depth (H, W) of the current scene from the current aim."""
         self.renderer.enable_depth_rendering()
-        self.update(data, T, lock)
         out: np.ndarray = self.renderer.render()
         self.renderer.disable_depth_rendering()
         return out
 
-    def segmentation(self, data: mujoco.MjData, T: np.ndarray, lock: _Lock) -> np.ndarray:
+    def segmentation(self) -> np.ndarray:
+        """(H, W, 2) object id and type of each pixel (-1 where nothing)."""
         self.renderer.enable_segmentation_rendering()
-        self.update(data, T, lock)
         out: np.ndarray = self.renderer.render()
         self.renderer.disable_segmentation_rendering()
         return out
 
-    def rgb(self, data: mujoco.MjData, T: np.ndarray, lock: _Lock) -> np.ndarray:
-        self.update(data, T, lock)
+    def rgb(self) -> np.ndarray:
         out: np.ndarray = self.renderer.render()
         return out
 
@@ -254,8 +258,10 @@ class ToFCamera:
         """Render one frame; `stamp` defaults to the simulated time data.time."""
         s, lock = self.settings, lock or contextlib.nullcontext()
         stamp = float(data.time) if stamp is None else stamp
-        z = self._render.depth(data, self.T_base_cam, lock).astype(float)
-        seg = self._render.segmentation(data, self.T_base_cam, lock)
+        self._render.update(data, lock)
+        self._render.aim(self.T_base_cam)
+        z = self._render.depth().astype(float)
+        seg = self._render.segmentation()
         geom = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
         hit = (geom >= 0) & (z < self._render.far * 0.99)
         points = self._rays * z[..., None]
@@ -335,8 +341,11 @@ class StereoCamera:
         """Render both images of one instant; `stamp` defaults to the simulated time."""
         lock = lock or contextlib.nullcontext()
         stamp = float(data.time) if stamp is None else stamp
-        left = self._noisy(self._render.rgb(data, self.T_base_cam, lock))
-        right = self._noisy(self._render.rgb(data, self.T_base_right, lock))
+        self._render.update(data, lock)  # one instant for both images
+        self._render.aim(self.T_base_cam)
+        left = self._noisy(self._render.rgb())
+        self._render.aim(self.T_base_right)
+        right = self._noisy(self._render.rgb())
         self._seq += 1
         return StereoImages(
             stamp=stamp,
