@@ -27,8 +27,11 @@ MODEL_VERSION = 1
 #: The model that ships in the package, written by `stair-grasp train`.
 PACKAGED_MODEL = Path(__file__).with_name("grasp_model.skops")
 #: Types a model file may hold beyond those skops trusts by default (scikit-learn's estimators,
-#: builtins, numpy arrays): the tree structures of the tree ensembles.
+#: builtins, numpy arrays): the tree structures of the tree ensembles and the calibration of the
+#: SVM, all of them plain data (training.CLASSIFIERS' models need no more).
 TRUSTED_TYPES: tuple[str, ...] = (
+    "sklearn.calibration._CalibratedClassifier",
+    "sklearn.calibration._SigmoidCalibration",
     "sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",
     "sklearn.tree._tree.Tree",
 )

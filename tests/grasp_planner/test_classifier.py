@@ -105,3 +105,13 @@ def test_the_packaged_model_loads_and_matches_these_features() -> None:
     assert model.report["feature_schema_hash"] == classifier.FEATURE_SCHEMA_HASH
     p = model.predict_proba(np.zeros((4, len(features.FEATURE_NAMES))))
     assert p.shape == (4,) and np.all((p >= 0) & (p <= 1))
+
+
+def test_every_classifier_training_compares_saves_and_loads(tmp_path: Path) -> None:
+    from stair_grasp.grasp_planner import training
+
+    X, y = _data(80)
+    for name in training.CLASSIFIERS:
+        model = GraspClassifier(training.make_classifier(name).fit(X, y))
+        loaded = GraspClassifier.load(model.save(tmp_path / f"{name}.skops"))
+        np.testing.assert_allclose(loaded.predict_proba(X), model.predict_proba(X))
