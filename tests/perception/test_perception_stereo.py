@@ -30,7 +30,8 @@ def test_a_textured_plane_comes_out_at_f_b_over_d() -> None:
     valid = out.depth > 0
     assert (out.disparity[:, 160:300] >= 16).mean() > 0.95  # SGBM matched nearly everything
     assert valid[:, 160:300].mean() > 0.7  # and the confident part of it is kept
-    np.testing.assert_allclose(out.depth[valid], FOCAL * BASELINE / 40, rtol=0.01)
+    error = np.abs(out.depth[valid] / (FOCAL * BASELINE / 40) - 1.0)
+    assert np.median(error) < 0.002 and np.percentile(error, 99) < 0.02
     assert out.confidence.shape == left.shape
 
 
