@@ -64,22 +64,23 @@ def test_back_projection_inverts_the_camera() -> None:
     assert not image_points.back_project(holes, pixels)[1].any()
 
 
-def fitted(rng: np.random.Generator) -> image_points.PointClassifier:
+@pytest.fixture(scope="module")
+def fitted() -> image_points.PointClassifier:
     """A classifier taught that object pixels (bright squares) are good grasp points."""
-    views = [scene_view(rng) for _ in range(6)]
+    rng = np.random.default_rng(1)
+    views = [scene_view(rng) for _ in range(4)]
 
     def lift(point: np.ndarray) -> bool:  # a fake lift test: the objects stand 10 cm up
         return bool(point[2] > -0.05)
 
-    X, y = image_points.training_examples([v for v, _ in views], lift, 400, rng)
+    X, y = image_points.training_examples([v for v, _ in views], lift, 300, rng)
     assert X.shape == (len(y), image_points.N_FEATURES) and 0 < y.mean() < 1
     return image_points.fit(X, y)
 
 
-def test_fit_learns_and_round_trips(tmp_path: Path) -> None:
-    rng = np.random.default_rng(1)
-    clf = fitted(rng)
-    view, mask = scene_view(rng)
+def test_fit_learns_and_round_trips(fitted: image_points.PointClassifier, tmp_path: Path) -> None:
+    clf = fitted
+    view, mask = scene_view(np.random.default_rng(5))
     v, u = np.nonzero(np.ones_like(mask))
     pixels = np.stack([u, v], axis=1)[::7]
     p = clf.predict_proba(image_points.patch_features(view.image, pixels))
@@ -87,8 +88,10 @@ def test_fit_learns_and_round_trips(tmp_path: Path) -> None:
     assert ((p > 0.5) == truth).mean() > 0.85
     path = tmp_path / "points.skops"
     clf.save(path)
-    again = image_points.PointClassifier.load(path)
-    assert np.array_equal(again.predict_proba(image_points.patch_features(view.image, pixels)), p)
+    loaded = image_points.PointClassifier.load(path)
+    again = loaded.predict_proba(image_points.patch_features(view.image, pixels))
+    assert np.allclose(again, p, rtol=1e-6, atol=1e-9)  # BLAS may sum in another order
+    assert np.array_equal(loaded.pipeline[-1].coef_, clf.pipeline[-1].coef_)
 
 
 def test_load_refuses_bad_files(tmp_path: Path) -> None:
@@ -106,10 +109,9 @@ def test_fit_needs_both_classes() -> None:
         image_points.fit(X, np.ones(20))
 
 
-def test_image_points_land_on_the_objects() -> None:
-    rng = np.random.default_rng(2)
-    clf = fitted(rng)
-    view, _ = scene_view(rng)
+def test_image_points_land_on_the_objects(fitted: image_points.PointClassifier) -> None:
+    clf = fitted
+    view, _ = scene_view(np.random.default_rng(2))
     params = PointParams(count=10, image_stride=4, image_min_separation=6)
     pts, probs = image_points.image_points([view], clf, params)
     assert 0 < len(pts) <= 10 and np.all(np.diff(probs) <= 0)
