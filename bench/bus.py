@@ -4,6 +4,8 @@
     python bench/bus.py [--clouds 200] [--clients 50] [--requests 20]
 
 Targets (issue "Foundation"): cloud p50 <= 2 ms, >= 200 MB/s; POST /grasp p99 <= 20 ms.
+POST /grasp runs twice: clients back to back (the server's saturation), then each client paced
+at --rate requests/s (an open load, the latency a client sees when the server is not saturated).
 One-way latency is receive-and-decode time minus the sender's perf_counter stamp (one clock:
 both processes are on this host).
 """
@@ -106,7 +108,8 @@ def cloud_bench(config: BusConfig, n: int) -> dict[str, float]:
     return results
 
 
-def http_bench(config: BusConfig, clients: int, per_client: int) -> dict[str, float]:
+def http_bench(config: BusConfig, clients: int, per_client: int, rate: float) -> dict[str, float]:
+    """POST /grasp from `clients` threads: back to back, then each at `rate` requests/s."""
     port = free_port()
     with tempfile.TemporaryDirectory() as data:
         env = {**os.environ, **config.env()}
@@ -129,40 +132,55 @@ def http_bench(config: BusConfig, clients: int, per_client: int) -> dict[str, fl
                     raise RuntimeError("the API did not start")
                 time.sleep(0.1)
             token = (Path(data) / "token").read_text().strip()
-            headers = {"Authorization": f"Bearer {token}"}
-            latencies: list[float] = []
-            codes: list[int] = []
-            lock = threading.Lock()
-            barrier = threading.Barrier(clients)
-
-            def client() -> None:
-                with httpx.Client(base_url=url, headers=headers) as c:
-                    c.get("/livez")  # open the connection before timing
-                    barrier.wait()
-                    for _ in range(per_client):
-                        t0 = time.perf_counter()
-                        r = c.post("/grasp")
-                        dt = time.perf_counter() - t0
-                        with lock:
-                            latencies.append(dt)
-                            codes.append(r.status_code)
-
-            threads = [threading.Thread(target=client) for _ in range(clients)]
-            t0 = time.perf_counter()
-            for t in threads:
-                t.start()
-            for t in threads:
-                t.join()
-            span = time.perf_counter() - t0
+            rows = {}
+            for label, r in (("back to back", 0.0), (f"{rate:g}/s each", rate)):
+                rows.update(_post_load(url, token, clients, per_client, r, label))
+            return rows
         finally:
             api.terminate()
             api.wait(timeout=10)
+
+
+def _post_load(
+    url: str, token: str, clients: int, per_client: int, rate: float, label: str
+) -> dict[str, float]:
+    headers = {"Authorization": f"Bearer {token}"}
+    latencies: list[float] = []
+    codes: list[int] = []
+    lock = threading.Lock()
+    barrier = threading.Barrier(clients)
+    rng = np.random.default_rng(0)
+    offsets = rng.uniform(0, 1 / rate, clients) if rate else np.zeros(clients)
+
+    def client(offset: float) -> None:
+        with httpx.Client(base_url=url, headers=headers) as c:
+            c.get("/livez")  # open the connection before timing
+            barrier.wait()
+            start = time.perf_counter() + offset
+            for i in range(per_client):
+                if rate:
+                    time.sleep(max(0.0, start + i / rate - time.perf_counter()))
+                t0 = time.perf_counter()
+                r = c.post("/grasp")
+                dt = time.perf_counter() - t0
+                with lock:
+                    latencies.append(dt)
+                    codes.append(r.status_code)
+
+    threads = [threading.Thread(target=client, args=(o,)) for o in offsets]
+    t0 = time.perf_counter()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    span = time.perf_counter() - t0
     lat = np.array(latencies) * 1e3
+    name = f"POST /grasp x{clients} {label}"
     return {
-        "POST /grasp p50 ms": float(np.percentile(lat, 50)),
-        "POST /grasp p99 ms": float(np.percentile(lat, 99)),
-        "POST /grasp requests/s": len(lat) / span,
-        "POST /grasp non-202": sum(c != 202 for c in codes),
+        f"{name}: p50 ms": float(np.percentile(lat, 50)),
+        f"{name}: p99 ms": float(np.percentile(lat, 99)),
+        f"{name}: requests/s": len(lat) / span,
+        f"{name}: non-202": sum(c != 202 for c in codes),
     }
 
 
@@ -171,6 +189,7 @@ def main() -> int:
     parser.add_argument("--clouds", type=int, default=200)
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--requests", type=int, default=20, help="per client")
+    parser.add_argument("--rate", type=float, default=2.0, help="requests/s per client (paced)")
     args = parser.parse_args()
     config = BusConfig(endpoint=f"tcp/127.0.0.1:{free_port()}")
     ctx = mp.get_context("spawn")
@@ -181,16 +200,16 @@ def main() -> int:
     try:
         rows = {
             **cloud_bench(config, args.clouds),
-            **http_bench(config, args.clients, args.requests),
+            **http_bench(config, args.clients, args.requests, args.rate),
         }
     finally:
         stop.set()
         router.join(timeout=5)
         if router.is_alive():
             router.kill()
-    print(f"{'measure':<32}{'value':>12}")
+    print(f"{'measure':<44}{'value':>10}")
     for name, value in rows.items():
-        print(f"{name:<32}{value:>12.2f}")
+        print(f"{name:<44}{value:>10.2f}")
     return 0
 
 
