@@ -1,4 +1,5 @@
-"""Scenes as bundles: the current scene from the bus, or a recorded directory perceived offline."""
+"""Scenes and bundles both ways: the current scene from the bus, a recorded directory perceived
+offline, and a user's scene file (.npz, .pcd, .ply) as a Scene to publish."""
 
 from __future__ import annotations
 
@@ -9,13 +10,14 @@ import numpy as np
 
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.health import HealthCounters
+from stair_grasp.perception import fusion
 from stair_grasp.perception.bundle import Bundle, BundleCamera
 from stair_grasp.perception.errors import PerceptionError
 from stair_grasp.perception.inputs import FrameStore
 from stair_grasp.perception.pipeline import Pipeline
 from stair_grasp.perception.recording import read_recording
 from stair_grasp.perception.settings import PerceptionSettings
-from stair_grasp.schemas import Scene, keys
+from stair_grasp.schemas import CameraView, Scene, keys
 
 
 class CaptureError(PerceptionError):
@@ -28,6 +30,31 @@ def scene_to_bundle(scene: Scene) -> Bundle:
         BundleCamera(c.name, c.K, c.T_base_cam, c.image, c.depth) for c in scene.cameras
     )
     return Bundle(np.asarray(scene.points, np.float32), np.asarray(scene.viewpoints), cameras)
+
+
+def bundle_to_scene(
+    bundle: Bundle, settings: PerceptionSettings, stamp: float, seq: int = 0
+) -> Scene:
+    """A Scene of a bundle or plain cloud as given (no crop), with its table plane fitted."""
+    try:
+        s = settings
+        plane, _ = fusion.fit_table_plane(
+            bundle.points.astype(np.float64), s.plane_threshold, s.plane_trials, s.plane_sample
+        )
+    except PerceptionError:
+        plane = None
+    cameras = [
+        CameraView(name=c.name, K=c.K, T_base_cam=c.T_base_cam, image=c.image, depth=c.depth)
+        for c in bundle.cameras
+    ]
+    return Scene(
+        stamp=stamp,
+        seq=seq,
+        points=bundle.points,
+        viewpoints=bundle.viewpoints,
+        table_plane=plane,
+        cameras=cameras,
+    )
 
 
 def capture_scene(bus_config: BusConfig, timeout: float) -> Scene:

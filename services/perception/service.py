@@ -2,6 +2,7 @@
 Scene and PointCloud on the bus, at the sensors' rate, with health naming missing sensors.
 
     python -m stair_grasp.perception [--replay DIR [--loop] [--speed X]] [--record DIR]
+    python -m stair_grasp.perception --scene FILE.npz|.pcd|.ply   (a fixed scene of your own)
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import time
 from pathlib import Path
 
 from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.perception.bundle import BundleError, read_scene_file
+from stair_grasp.perception.capture import bundle_to_scene
 from stair_grasp.perception.errors import PerceptionError
 from stair_grasp.perception.inputs import FrameStore, SensorFrame, subscribe_sensors
 from stair_grasp.perception.pipeline import Pipeline
@@ -74,7 +77,15 @@ class PerceptionService:
             health.count("failed_scenes")
             log.warning("no scene from this frame set: %s", exc)
             return None
-        self._seq += 1
+        self.publish(scene)
+        ms = {k: round(v * 1e3, 1) for k, v in timings.items()}
+        total = 1e3 * (time.perf_counter() - t0)
+        health.detail = f"last scene: {len(scene.points)} points in {total:.0f} ms {ms}"
+        return scene
+
+    def publish(self, scene: Scene) -> None:
+        """Put a scene on perception/scene and its cloud on perception/cloud."""
+        self._seq = scene.seq
         self._scene_pub.put(scene)
         self._cloud_pub.put(
             PointCloud(
@@ -86,11 +97,18 @@ class PerceptionService:
                 viewpoints=scene.viewpoints,
             )
         )
-        health.count("scenes")
-        ms = {k: round(v * 1e3, 1) for k, v in timings.items()}
-        total = 1e3 * (time.perf_counter() - t0)
-        health.detail = f"last scene: {len(scene.points)} points in {total:.0f} ms {ms}"
-        return scene
+        self.bus.health.count("scenes")
+
+    def serve_file(self, path: Path, stop: threading.Event, period: float = 1.0) -> None:
+        """Publish the scene of a file (.npz bundle, .pcd, .ply) every `period` until `stop`."""
+        bundle = read_scene_file(path)
+        self.bus.health.state = "ok"
+        for sensor in self.settings.sensor_names:
+            self.bus.health.clear_missing(sensor)
+        self.bus.health.detail = f"serving {path}: {len(bundle.points)} points"
+        while not stop.is_set():
+            self.publish(bundle_to_scene(bundle, self.settings, time.time(), self._seq + 1))
+            stop.wait(period)
 
     def _record(self, frames: dict[str, SensorFrame]) -> None:
         if self._recorder is None:
@@ -125,6 +143,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--loop", action="store_true", help="replay the directory again and again")
     p.add_argument("--speed", type=float, default=1.0, help="replay speed factor")
     p.add_argument("--record", type=Path, help="write the frames used into this directory")
+    p.add_argument("--scene", type=Path, help="publish this scene file (.npz, .pcd, .ply) at 1 Hz")
     return p
 
 
@@ -141,6 +160,13 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
     service = PerceptionService(settings, BusConfig.from_env(), record=args.record)
     try:
+        if args.scene is not None:
+            try:
+                service.serve_file(args.scene, stop)
+            except BundleError as exc:
+                log.error("cannot serve %s: %s", args.scene, exc)
+                return 2
+            return 0
         if args.replay is None:
             service.listen()
         else:

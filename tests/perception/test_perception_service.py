@@ -16,7 +16,7 @@ import pytest
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.deploy import runtime
 from stair_grasp.perception import cli
-from stair_grasp.perception.bundle import read_bundle
+from stair_grasp.perception.bundle import read_bundle, write_ply
 from stair_grasp.perception.service import PerceptionService
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.schemas import (
@@ -152,3 +152,27 @@ def test_capture_writes_the_next_scene(running, tmp_path, capsys) -> None:
     assert code == cli.EXIT_OK, capsys.readouterr().err
     bundle = read_bundle(out)
     assert len(bundle.points) > 1000 and {c.name for c in bundle.cameras} <= {"tof", "stereo"}
+
+
+def test_a_scene_file_is_served_as_scenes(router: BusConfig, tmp_path) -> None:
+    rng = np.random.default_rng(0)
+    table = np.column_stack([rng.uniform(0.3, 1.0, 3000), rng.uniform(-0.5, 0.5, 3000)])
+    points = np.column_stack([table, np.full(3000, -0.1)]).astype(np.float32)
+    path = write_ply(tmp_path / "mine.ply", points)
+    service = PerceptionService(PerceptionSettings(), router)
+    stop = threading.Event()
+    server = threading.Thread(target=service.serve_file, args=(path, stop, 0.2), daemon=True)
+    got: list[Scene] = []
+    try:
+        with Bus("api", router) as client:
+            client.subscribe(keys.PERCEPTION_SCENE, Scene, got.append)
+            time.sleep(0.3)
+            server.start()
+            assert wait_until(lambda: len(got) >= 2, 10.0)
+    finally:
+        stop.set()
+        server.join(timeout=2)
+        service.close()
+    np.testing.assert_array_equal(got[-1].points, points)
+    assert got[-1].seq > got[0].seq and got[-1].sensors_missing == []
+    np.testing.assert_allclose(got[-1].table_plane, [0, 0, 1, 0.1], atol=1e-6)
