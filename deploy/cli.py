@@ -85,7 +85,7 @@ def cmd_status(args: argparse.Namespace) -> int:
         health = watch.health(session, rt.robot, wait=args.wait)
     finally:
         session.close()  # type: ignore[no-untyped-call]
-    names = sorted(set(alive) | set(health) | set(live.skipped if live else []))
+    names = sorted(set(alive) | set(health) | set(live.services if live else []))
     if not names:
         print("no service on the bus")
         return 1

@@ -265,6 +265,7 @@ class Launcher:
                     bus_port=o.bus_port,
                     http_host=o.http_host,
                     http_port=o.http_port,
+                    services=[s.name for s in o.profile.services],
                     skipped=self.skipped,
                 ),
             )

@@ -30,6 +30,7 @@ class Runtime:
     http_host: str = "127.0.0.1"
     http_port: int = DEFAULT_HTTP_PORT
     started: float = field(default_factory=time.time)
+    services: list[str] = field(default_factory=list)  # the profile's, in start order
     skipped: list[str] = field(default_factory=list)  # services whose modules are missing
 
     @property

@@ -197,7 +197,11 @@ class Executive:
             self._change(job.id, status="succeeded", stage="done", reason="")
             log.info("job %s succeeded", job.id)
         except JobCanceledError:
-            self._change(job.id, status="canceled", reason="canceled by request; the arm holds")
+            if self._stop.is_set():
+                reason = f"the API service stopped during {guard.stage or 'start'}; the arm holds"
+                self._change(job.id, status="aborted", reason=reason)
+            else:
+                self._change(job.id, status="canceled", reason="canceled by request; the arm holds")
             log.info("job %s canceled", job.id)
         except JobAbortedError as exc:
             self._change(job.id, status="aborted", reason=str(exc))

@@ -16,6 +16,7 @@ import httpx
 import pytest
 from api_fakes import free_port, wait_until
 
+from stair_grasp.api.store import JobStore
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.deploy.router import run_router
 
@@ -91,8 +92,14 @@ def test_a_job_running_when_the_process_died_is_aborted_at_restart(
         assert job["status"] == "aborted"
         assert "stopped while this job was executing at stage perceive" in job["reason"]
         assert "not resumed" in job["reason"]
+        second = httpx.post(f"{again.url}/grasp", headers=again.auth).headers["location"]
+        assert wait_until(lambda: httpx.get(again.url + second).json()["stage"] == "perceive", 5)
     finally:
         assert again.stop() == 0  # a clean stop on SIGTERM
+    store = JobStore(tmp_path / "jobs.sqlite3")
+    stopped = store.get(second.rsplit("/", 1)[1])
+    assert stopped.status == "aborted"
+    assert stopped.reason == "the API service stopped during perceive; the arm holds"
 
 
 @pytest.mark.skipif(shutil.which("schemathesis") is None, reason="schemathesis CLI not installed")
