@@ -16,7 +16,9 @@ least two joints apart). The scene is added to it as Pinocchio geometry objects,
 
 Scene pairs are padded by `padding` (coal's security margin): motions are checked only at a
 resolution (`motion_resolution`), so the padding must cover how far a link moves between two
-checked states. Self-collision pairs get `self_padding`.
+checked states. Self-collision pairs get `self_padding`; the hand's boxes against the table may
+get a padding of their own (`hand_table_padding`): grasps of objects on a table bring the
+fingertips within millimetres of it, where the hand model's rule (`hand_model`) is the judge.
 """
 
 from __future__ import annotations
@@ -124,16 +126,17 @@ class ArmCollisionChecker:
         hand_points: np.ndarray | coal.OcTree | None = None,
         padding: float = DEFAULT_PADDING,
         self_padding: float = DEFAULT_SELF_PADDING,
+        hand_table_padding: float | None = None,
     ) -> None:
-        if not (padding >= 0.0 and self_padding >= 0.0):
-            raise ValueError(f"paddings must be >= 0, got {padding}, {self_padding}")
+        hand_table = padding if hand_table_padding is None else hand_table_padding
+        if not (padding >= 0.0 and self_padding >= 0.0 and hand_table >= 0.0):
+            raise ValueError(f"paddings must be >= 0, got {padding}, {self_padding}, {hand_table}")
         self.spread, self.preshape, self.padding = float(spread), float(preshape), float(padding)
         self._model = model.arm_model(self.spread, self.preshape)
         geom = model.arm_collision_model(self.spread, self.preshape)
         # (name, parent joint) per robot shape, copied: adding objects reallocates the vector.
         robot = [(o.name, int(o.parentJoint)) for o in geom.geometryObjects]
         self._n_robot = len(robot)
-        n_self = len(geom.collisionPairs)
         cloud = _octree(points)
         hand_cloud = cloud if hand_points is None else _octree(hand_points)
         scene: list[tuple[str, coal.CollisionGeometry, Callable[[str, int], bool]]] = []
@@ -144,16 +147,19 @@ class ArmCollisionChecker:
         if table_plane is not None:
             table = table_halfspace(table_plane)
             scene.append((_TABLE, table, lambda name, joint: joint >= _FIRST_TABLE_JOINT))
+        margins = [self_padding] * len(geom.collisionPairs)
         for name, shape, tested in scene:
             index = geom.addGeometryObject(pin.GeometryObject(name, 0, pin.SE3.Identity(), shape))
             for i, (link, joint) in enumerate(robot):
                 if joint > 0 and tested(link, joint):
                     geom.addCollisionPair(pin.CollisionPair(i, index))
+                    hand_on_table = name == _TABLE and _is_hand(link)
+                    margins.append(hand_table if hand_on_table else self.padding)
         self._geom = geom
         self._data = self._model.createData()
         self._geom_data = pin.GeometryData(geom)
-        for k, request in enumerate(self._geom_data.collisionRequests):
-            request.security_margin = self_padding if k < n_self else self.padding
+        for request, margin in zip(self._geom_data.collisionRequests, margins, strict=True):
+            request.security_margin = margin
         # coal's functors keep raw pointers to the shapes: keep them alive with the checker.
         self._shapes = [s for _, s, _ in scene]
         self._lock = threading.Lock()

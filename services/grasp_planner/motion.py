@@ -7,12 +7,12 @@ along (the executive shapes the hand before the arm moves):
 1. the grasp's joints: its own `joints` when given (checked against its palm pose), else the IK
    solution nearest the start;
 2. the approach line: palm poses from the stand-off (at least APPROACH_DISTANCE back along -z of
-   the palm, farther back if the arm is not clear there) to the grasp, IK per pose with J3 held
-   and each solution the nearest to its neighbour's (a jump larger than `max_joint_step` breaks
-   the line). The hand's own corridor is tested with the hand model's rule (`HandCollisionChecker`,
-   ~4 mm of penetration allowed); the arm with the padded arm checker against the whole cloud,
-   the hand against the cloud less its corridor and the grasped object (see `_near_checker`), so
-   the object does not block its own grasp;
+   the palm, farther back if the arm is not clear there) to the grasp, IK per pose, each
+   solution the nearest to its neighbour's (J3 kept where it can be; a jump larger than
+   `max_joint_step` breaks the line). The hand's own corridor is tested with the hand model's
+   rule (`HandCollisionChecker`, ~4 mm of penetration allowed); the arm with the padded arm
+   checker against the whole cloud, the hand against the cloud less its corridor and the
+   grasped object (see `_near_checker`), so the object does not block its own grasp;
 3. the lift: straight up (base +z) by `lift_height`, checked the same way;
 4. the transit, start -> stand-off, planned by PRM (its roadmap kept per scene and hand shape
    between queries) or RRTConnect against the whole cloud, then simplified;
@@ -60,6 +60,10 @@ PLANNERS = ("prm", "rrtconnect")
 HAND_SHAPE_STEP = 0.05
 #: Hand shapes (spread, preshape) whose union is the hand when the cloud is cleared of the robot.
 _SELF_FILTER_HANDS = ((0.0, 0.0), (0.0, np.pi / 2), (np.pi, np.pi / 2))
+#: J3 values (offsets from the grasp's, rad) the straight lines may use: the nearest solution to
+#: the previous waypoint's is taken, so J3 stays put unless a joint limit or the reach forbids.
+LINE_J3_SPAN = 0.6
+_LINE_J3_OFFSETS = np.linspace(-LINE_J3_SPAN, LINE_J3_SPAN, 25)
 #: How many query times `MotionPlanner.queries` keeps.
 QUERIES_KEPT = 1000
 
@@ -77,6 +81,7 @@ class MotionSettings:
     """How motions are planned; distances in metres, angles in radians, times in seconds."""
 
     padding: float = DEFAULT_PADDING
+    hand_table_padding: float = 0.005
     prm_neighbors: int = 6
     max_standoff: float = 0.15
     line_step: float = 0.01
@@ -290,7 +295,11 @@ class MotionPlanner:
             scene.free.move_to_end(key)
             return scene.free[key]
         checker = ArmCollisionChecker(
-            scene.octree, scene.table_plane, *key, padding=self.settings.padding
+            scene.octree,
+            scene.table_plane,
+            *key,
+            padding=self.settings.padding,
+            hand_table_padding=self.settings.hand_table_padding,
         )
         scene.free[key] = free = _FreeSpace(checker, self.settings.prm_neighbors)
         while len(scene.free) > self.settings.roadmaps:
@@ -301,8 +310,8 @@ class MotionPlanner:
 
     def _follow(self, poses: np.ndarray, q_from: np.ndarray) -> tuple[np.ndarray, int]:
         """IK along palm poses (K, 4, 4) continuing from q_from: joints (k, 7) of the first k poses
-        reached continuously, and k."""
-        q, valid = kinematics.ik_palm(poses, redundancy=np.array([q_from[2]]))
+        reached continuously, and k. J3 may wander within LINE_J3_SPAN of q_from's."""
+        q, valid = kinematics.ik_palm(poses, redundancy=q_from[2] + _LINE_J3_OFFSETS)
         path, prev = [], np.asarray(q_from, float)
         for k in range(len(poses)):
             cost = np.where(valid[k], np.linalg.norm(q[k] - prev, axis=1), np.inf)
@@ -429,7 +438,8 @@ class MotionPlanner:
         stand-off to the grasp, which the hand model's own rule has checked, and the region the
         closing fingers sweep) and less the grasped object's column (the points within
         `lift_clearance_radius` of the grasp centre, horizontally, above it less that radius),
-        which rises with the hand."""
+        which rises with the hand. The hand must not touch the table (no padding: the grasp
+        brings the fingertips close to it)."""
         cfg = self.settings
         corners = _box_corners(spread, preshape)
         margin = cfg.padding + 2 * OCTREE_RESOLUTION
@@ -449,6 +459,7 @@ class MotionPlanner:
             preshape,
             hand_points=pts,
             padding=cfg.padding,
+            hand_table_padding=0.0,
         )
 
     @staticmethod

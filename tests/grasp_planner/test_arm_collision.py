@@ -7,6 +7,7 @@ import pinocchio as pin
 import pytest
 
 from stair_grasp.common.robot import model, params
+from stair_grasp.grasp_planner import hand_model, kinematics
 from stair_grasp.grasp_planner.arm_collision import (
     ArmCollisionChecker,
     points_above_table,
@@ -144,3 +145,17 @@ def test_points_on_the_robot_are_found() -> None:
     checker = ArmCollisionChecker(None, None, 0.0, 0.6)
     mask = checker.on_robot(np.concatenate([on_palm, on_forearm, away]), q, margin=0.01)
     assert mask[: 2 * len(on_palm)].all() and not mask[2 * len(on_palm) :].any()
+
+
+def test_the_hand_may_come_closer_to_the_table_than_the_arm() -> None:
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # palm +z down
+    T[:3, 3] = [0.55, 0.0, 0.0]  # fingertips about 10 cm lower, the shoulder well above
+    q, found = kinematics.choose_solution(*kinematics.ik_palm(T), reference=params.WAM_READY)
+    assert found[0]
+    lowest = T[2, 3] - hand_model.fingertip_reach(0.6)
+    table = np.array([0.0, 0.0, 1.0, -(lowest - 0.008)])  # 8 mm below the fingertips
+    assert not ArmCollisionChecker(None, table, 0.0, 0.6).is_valid(q[0])
+    assert ArmCollisionChecker(None, table, 0.0, 0.6, hand_table_padding=0.0).is_valid(q[0])
+    touching = np.array([0.0, 0.0, 1.0, -(lowest + 0.002)])
+    assert not ArmCollisionChecker(None, touching, 0.0, 0.6, hand_table_padding=0.0).is_valid(q[0])
