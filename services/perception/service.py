@@ -14,8 +14,10 @@ import threading
 import time
 from pathlib import Path
 
+import zenoh
+
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.perception.bundle import BundleError, read_scene_file
+from stair_grasp.perception.bundle import Bundle, BundleError, read_scene_file
 from stair_grasp.perception.capture import bundle_to_scene
 from stair_grasp.perception.errors import PerceptionError
 from stair_grasp.perception.inputs import FrameStore, SensorFrame, subscribe_sensors
@@ -99,13 +101,14 @@ class PerceptionService:
         )
         self.bus.health.count("scenes")
 
-    def serve_file(self, path: Path, stop: threading.Event, period: float = 1.0) -> None:
-        """Publish the scene of a file (.npz bundle, .pcd, .ply) every `period` until `stop`."""
-        bundle = read_scene_file(path)
+    def serve_file(
+        self, bundle: Bundle, source: str, stop: threading.Event, period: float = 1.0
+    ) -> None:
+        """Publish the scene of a file (read_scene_file) every `period` until `stop`."""
         self.bus.health.state = "ok"
         for sensor in self.settings.sensor_names:
             self.bus.health.clear_missing(sensor)
-        self.bus.health.detail = f"serving {path}: {len(bundle.points)} points"
+        self.bus.health.detail = f"serving {source}: {len(bundle.points)} points"
         while not stop.is_set():
             self.publish(bundle_to_scene(bundle, self.settings, time.time(), self._seq + 1))
             stop.wait(period)
@@ -152,20 +155,22 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         settings = PerceptionSettings.load()
-    except PerceptionError as exc:
-        log.error("bad settings: %s", exc)
+        bundle = None if args.scene is None else read_scene_file(args.scene)
+    except (PerceptionError, BundleError) as exc:
+        log.error("%s", exc)
         return 2
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    service = PerceptionService(settings, BusConfig.from_env(), record=args.record)
+    bus_config = BusConfig.from_env()
     try:
-        if args.scene is not None:
-            try:
-                service.serve_file(args.scene, stop)
-            except BundleError as exc:
-                log.error("cannot serve %s: %s", args.scene, exc)
-                return 2
+        service = PerceptionService(settings, bus_config, record=args.record)
+    except zenoh.ZError as exc:
+        log.error("cannot reach the bus at %s: %s", bus_config.endpoint, exc)
+        return 1
+    try:
+        if bundle is not None:
+            service.serve_file(bundle, str(args.scene), stop)
             return 0
         if args.replay is None:
             service.listen()

@@ -6,6 +6,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -154,25 +157,24 @@ def test_capture_writes_the_next_scene(running, tmp_path, capsys) -> None:
     assert len(bundle.points) > 1000 and {c.name for c in bundle.cameras} <= {"tof", "stereo"}
 
 
-def test_a_scene_file_is_served_as_scenes(router: BusConfig, tmp_path) -> None:
+def test_the_service_process_serves_a_scene_file(router: BusConfig, tmp_path) -> None:
     rng = np.random.default_rng(0)
     table = np.column_stack([rng.uniform(0.3, 1.0, 3000), rng.uniform(-0.5, 0.5, 3000)])
     points = np.column_stack([table, np.full(3000, -0.1)]).astype(np.float32)
     path = write_ply(tmp_path / "mine.ply", points)
-    service = PerceptionService(PerceptionSettings(), router)
-    stop = threading.Event()
-    server = threading.Thread(target=service.serve_file, args=(path, stop, 0.2), daemon=True)
     got: list[Scene] = []
-    try:
-        with Bus("api", router) as client:
-            client.subscribe(keys.PERCEPTION_SCENE, Scene, got.append)
-            time.sleep(0.3)
-            server.start()
-            assert wait_until(lambda: len(got) >= 2, 10.0)
-    finally:
-        stop.set()
-        server.join(timeout=2)
-        service.close()
+    with Bus("api", router) as client:
+        client.subscribe(keys.PERCEPTION_SCENE, Scene, got.append)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "stair_grasp.perception", "--scene", str(path)],
+            env={**os.environ, **router.env()},
+        )
+        try:
+            assert wait_until(lambda: len(got) >= 2, 30.0)
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            code = proc.wait(timeout=10)
+    assert code == 0
     np.testing.assert_array_equal(got[-1].points, points)
     assert got[-1].seq > got[0].seq and got[-1].sensors_missing == []
     np.testing.assert_allclose(got[-1].table_plane, [0, 0, 1, 0.1], atol=1e-6)
