@@ -141,9 +141,12 @@ class ArmLink:
                 if time.monotonic() > deadline:
                     self.stop(f"{what} overran")
                     raise JobAbortedError(
-                        f"the {what} did not finish within {limit:.1f} s; the arm was told to hold"
+                        f"the {what} did not finish in time (no progress from arm_driver); "
+                        "the arm was told to hold"
                     ) from None
                 continue
+            # progress keeps it alive: a trajectory the driver had to slow down takes longer
+            deadline = max(deadline, time.monotonic() + self._settings.command_margin)
             if status.state == "succeeded":
                 return
             if status.state in FINISHED:

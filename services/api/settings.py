@@ -35,7 +35,7 @@ class ExecutiveSettings:
     motion_planning_time: float = 1.0  # given to the planner per grasp
     command_timeout: float = 3.0  # a JointTrajectory/HandCommand request's reply
     command_margin: float = 5.0  # beyond a trajectory's duration before it counts as stuck
-    hand_timeout: float = 10.0  # for a hand command to finish
+    hand_timeout: float = 20.0  # for a hand command to finish (the first one initialises it)
     state_max_age: float = 0.5  # an ArmState older than this is not the arm's state
     heartbeat_rate: float = 20.0  # Hz while the arm moves
     top_k: int = 10  # grasps asked of the planner
