@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stair_grasp.arm_driver.devices import SafetyModule, Wam
-from stair_grasp.arm_driver.errors import CanLinkError, SafetyError
+from stair_grasp.arm_driver.errors import CanLinkError, DeviceError, SafetyError
 from stair_grasp.arm_driver.safety import Action, Watchdog, check_trajectory
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import Trajectory
@@ -91,7 +91,8 @@ class ControlLoop:
         self._dropped = False  # the safety module idled the arm on its own
         self._estopped = False
         self._last_heartbeat = 0.0
-        self._faults: tuple[str, ...] = ()
+        self._faults: tuple[str, ...] = ()  # the watchdog's causes
+        self._safety_faults: tuple[str, ...] = ()  # read back from the pendant after a drop
         self._state: LoopState | None = None
         self.periods: deque[float] = deque(maxlen=20_000)
         self.cycles = self.missed = 0
@@ -202,14 +203,21 @@ class ControlLoop:
             return  # one lost poll is not a fault; the next one decides
         if self._safety == bt.SafetyMode.ACTIVE and mode != bt.SafetyMode.ACTIVE:
             self._dropped = True
-            self._abort(
-                "the safety module dropped the arm to idle (a velocity, torque or heartbeat fault)"
-            )
+            self._safety_faults = tuple(f"safety module: {f} fault" for f in self._read_faults())
+            what = ", ".join(self._safety_faults) or "no fault shown on the pendant"
+            self._abort(f"the safety module dropped the arm to idle ({what})")
         if mode == bt.SafetyMode.ACTIVE:
-            self._dropped = False
+            self._dropped, self._safety_faults = False, ()
         if mode != bt.SafetyMode.ESTOP:
             self._estopped = False
         self._safety = mode
+
+    def _read_faults(self) -> list[str]:
+        try:
+            return self.safety_module.pendant().faults()
+        except (CanLinkError, DeviceError) as exc:
+            log.warning("could not read the pendant state: %s", exc)
+            return []
 
     def _control(self, now: float, q: np.ndarray, qd: np.ndarray, fresh: bool) -> np.ndarray:
         if self._safety == bt.SafetyMode.ESTOP or self._estopped:
@@ -330,7 +338,7 @@ class ControlLoop:
             velocities=qd.copy(),
             torques=tau.copy(),
             mode=self._mode(),
-            faults=self._faults,
+            faults=self._faults + self._safety_faults,
             active_command=motion.id if motion is not None else "",
         )
         with self._lock:

@@ -125,6 +125,13 @@ class SafetyModule:
             raise DeviceError(f"safety module kept other limits (wanted, got): {wrong}")
         return {p.value: v for p, v in got.items()}
 
+    def pendant(self) -> bt.PendantState:
+        """The pendant's state (PEN): which of velocity, torque, voltage, heartbeat is at fault."""
+        try:
+            return bt.decode_pendant(self._get(Prop.PEN))
+        except bt.FrameError as exc:
+            raise DeviceError(f"safety module: {exc}") from None
+
     def zeroed(self) -> bool:
         return bool(self._get(Prop.ZERO))
 

@@ -219,6 +219,8 @@ class VirtualPucks:
         self.fault: str | None = None
         self.fault_at: float | None = None
         self.warnings = 0
+        self.last_speed = 0.0  # Q4.12 m/s, at the last tick
+        self.last_torque = 0  # largest puck torque of the last torque frame
         self._lock = threading.RLock()  # the server thread and the pendant's callers
         joints.set_idle(braked=True)
 
@@ -310,7 +312,26 @@ class VirtualPucks:
     ) -> bt.Frame:
         if prop is Prop.P and isinstance(puck, WamPuck | HandPuck):
             return self._position_reply(puck, snapshot)
+        if prop is Prop.PEN and puck is self.safety:
+            return bt.reply_frame(puck.node, puck.table[prop], bt.encode_pendant(self._pendant()))
         return bt.reply_frame(puck.node, puck.table[prop], puck.read(prop, now))
+
+    def _pendant(self) -> bt.PendantState:
+        """The pendant's parameter lights: a fault stays lit until the arm is activated again."""
+        sv = self.safety.values
+        levels = {
+            "velocity": "warning" if self.last_speed > sv[Prop.VL1] else "safe",
+            "torque": "warning" if self.last_torque > sv[Prop.TL1] else "safe",
+        }
+        if self.fault is not None:
+            kind = self.fault.split()[0]
+            levels[kind if kind in bt.PENDANT_PARAMETERS else "other"] = "fault"
+        mode = sv[Prop.MODE]
+        return bt.PendantState(
+            levels=levels,
+            activate_light=mode == bt.SafetyMode.ACTIVE,
+            idle_light=mode == bt.SafetyMode.IDLE,
+        )
 
     def _position_reply(
         self, puck: WamPuck | HandPuck, snapshot: dict[str, np.ndarray]
@@ -392,7 +413,8 @@ class VirtualPucks:
         ):
             self.heartbeat_since = now
         self.last_torque_frame = now
-        if max(abs(v) for v in by_index.values()) > self.safety.values[Prop.TL2]:
+        self.last_torque = max(abs(v) for v in by_index.values())
+        if self.last_torque > self.safety.values[Prop.TL2]:
             self._fault("torque fault", now)
             return
         for i, v in by_index.items():
@@ -407,7 +429,7 @@ class VirtualPucks:
     def _watch_safety(self, now: float) -> None:
         s, sv = self.settings, self.safety.values
         mode = sv[Prop.MODE]
-        speed_q412 = self.joints.monitored_speed() * _Q412
+        speed_q412 = self.last_speed = self.joints.monitored_speed() * _Q412
         if mode == bt.SafetyMode.ACTIVE:
             stale = (
                 self.last_torque_frame is None or now - self.last_torque_frame > s.heartbeat_timeout

@@ -136,10 +136,12 @@ def test_velocity_fault_idles_the_arm_and_aborts_the_motion(sim_bus: SimBus) -> 
         )
         sim_bus.arm.speed_boost = 2.0
         final = updates.final("v", 2.0)
-        assert final.state == "aborted" and "safety module" in final.reason
+        assert final.state == "aborted"
+        assert "dropped the arm to idle (safety module: velocity fault)" in final.reason
         assert sim_bus.pucks.fault == "velocity fault"
         time.sleep(0.02)  # the next cycle's state
-        assert driver.loop.state().mode in ("fault", "idle")
+        state = driver.loop.state()
+        assert state.mode == "fault" and "safety module: velocity fault" in state.faults
 
 
 def test_lost_heartbeat_aborts_the_motion(sim_bus: SimBus) -> None:

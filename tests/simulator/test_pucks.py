@@ -155,6 +155,9 @@ def test_velocity_fault_idles_the_wam_and_ifault_skips_one() -> None:
     pucks.tick()
     assert pucks.fault == "velocity fault"
     assert arm.idle[-1] is True
+    (pen,) = pucks.handle(bt.get_frame(10, 43))  # PEN: the pendant shows the fault
+    pendant = bt.decode_pendant(bt.decode_reply(pen.data, 43)[1])
+    assert pendant.faults() == ["velocity"] and pendant.idle_light
     (mode,) = pucks.handle(bt.get_frame(10, MODE_ID))
     assert bt.decode_reply(mode.data)[1] == bt.SafetyMode.IDLE
     clock.t += 0.6
