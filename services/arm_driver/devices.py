@@ -17,6 +17,7 @@ import numpy as np
 from stair_grasp.arm_driver.can_link import CanLink
 from stair_grasp.arm_driver.errors import CanLinkError, DeviceError
 from stair_grasp.common import barrett as bt
+from stair_grasp.common.barrett_pendant import PendantState, decode_pendant
 from stair_grasp.common.barrett_properties import Prop, property_id, property_table
 from stair_grasp.common.robot import params
 
@@ -125,10 +126,10 @@ class SafetyModule:
             raise DeviceError(f"safety module kept other limits (wanted, got): {wrong}")
         return {p.value: v for p, v in got.items()}
 
-    def pendant(self) -> bt.PendantState:
+    def pendant(self) -> PendantState:
         """The pendant's state (PEN): which of velocity, torque, voltage, heartbeat is at fault."""
         try:
-            return bt.decode_pendant(self._get(Prop.PEN))
+            return decode_pendant(self._get(Prop.PEN))
         except bt.FrameError as exc:
             raise DeviceError(f"safety module: {exc}") from None
 

@@ -25,6 +25,7 @@ from typing import Protocol
 import numpy as np
 
 from stair_grasp.common import barrett as bt
+from stair_grasp.common import barrett_pendant as pendant
 from stair_grasp.common.barrett_properties import Prop, property_table
 from stair_grasp.common.robot import params
 
@@ -313,10 +314,12 @@ class VirtualPucks:
         if prop is Prop.P and isinstance(puck, WamPuck | HandPuck):
             return self._position_reply(puck, snapshot)
         if prop is Prop.PEN and puck is self.safety:
-            return bt.reply_frame(puck.node, puck.table[prop], bt.encode_pendant(self._pendant()))
+            return bt.reply_frame(
+                puck.node, puck.table[prop], pendant.encode_pendant(self._pendant())
+            )
         return bt.reply_frame(puck.node, puck.table[prop], puck.read(prop, now))
 
-    def _pendant(self) -> bt.PendantState:
+    def _pendant(self) -> pendant.PendantState:
         """The pendant's parameter lights: a fault stays lit until the arm is activated again."""
         sv = self.safety.values
         levels = {
@@ -325,9 +328,9 @@ class VirtualPucks:
         }
         if self.fault is not None:
             kind = self.fault.split()[0]
-            levels[kind if kind in bt.PENDANT_PARAMETERS else "other"] = "fault"
+            levels[kind if kind in pendant.PENDANT_PARAMETERS else "other"] = "fault"
         mode = sv[Prop.MODE]
-        return bt.PendantState(
+        return pendant.PendantState(
             levels=levels,
             activate_light=mode == bt.SafetyMode.ACTIVE,
             idle_light=mode == bt.SafetyMode.IDLE,

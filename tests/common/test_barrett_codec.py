@@ -126,34 +126,3 @@ def test_set_and_reply_round_trip(prop: int, value: int) -> None:
 def test_feedback_ids_round_trip(puck: int, group: int) -> None:
     fid = bt.feedback_id(puck, group)
     assert bt.source_of(fid) == puck and bt.destination_of(fid) == 0x400 | group
-
-
-def test_pendant_state_bits_follow_libbarrett() -> None:
-    # velocity at fault, torque warning, the rest safe; no button; idle light; character 'I'
-    pen = (0b100 << 0) | (0b010 << 3) | (0b001 << 6) | (0b001 << 9) | (0b001 << 12)
-    pen |= ord("I") << 16 | 1 << 24 | 0b11 << 26
-    state = bt.decode_pendant(pen)
-    assert state.levels == {"velocity": "fault", "torque": "warning", "voltage": "safe",
-                            "heartbeat": "safe", "other": "safe"}  # fmt: skip
-    assert state.faults() == ["velocity"]
-    assert state.button is bt.PendantButton.NONE and state.idle_light and not state.activate_light
-    assert state.character == ord("I")
-    assert bt.encode_pendant(state) == pen
-    with pytest.raises(bt.FrameError, match="not one-hot"):
-        bt.decode_pendant(0)
-    with pytest.raises(bt.FrameError):
-        bt.encode_pendant(bt.PendantState(levels={"speed": "fault"}))
-
-
-@given(
-    st.lists(st.sampled_from(bt.PENDANT_LEVELS), min_size=5, max_size=5),
-    st.sampled_from(list(bt.PendantButton)),
-    st.booleans(),
-    st.booleans(),
-    st.integers(0, 255),
-)
-def test_pendant_round_trip(
-    levels: list[str], button: bt.PendantButton, a: bool, i: bool, c: int
-) -> None:
-    state = bt.PendantState(dict(zip(bt.PENDANT_PARAMETERS, levels, strict=True)), button, a, i, c)
-    assert bt.decode_pendant(bt.encode_pendant(state)) == state

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from stair_grasp.common import barrett as bt
+from stair_grasp.common.barrett_pendant import decode_pendant
 from stair_grasp.common.robot import params
 from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
 
@@ -156,7 +157,7 @@ def test_velocity_fault_idles_the_wam_and_ifault_skips_one() -> None:
     assert pucks.fault == "velocity fault"
     assert arm.idle[-1] is True
     (pen,) = pucks.handle(bt.get_frame(10, 43))  # PEN: the pendant shows the fault
-    pendant = bt.decode_pendant(bt.decode_reply(pen.data, 43)[1])
+    pendant = decode_pendant(bt.decode_reply(pen.data, 43)[1])
     assert pendant.faults() == ["velocity"] and pendant.idle_light
     (mode,) = pucks.handle(bt.get_frame(10, MODE_ID))
     assert bt.decode_reply(mode.data)[1] == bt.SafetyMode.IDLE
