@@ -22,6 +22,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -39,15 +40,21 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def router_main(config: BusConfig, stop: mp.synchronize.Event) -> None:  # type: ignore[name-defined]
+def router_main(config: BusConfig, stop: Any) -> None:
+    """The router in its own process until `stop` (a multiprocessing Event) is set."""
     from stair_grasp.deploy.router import run_router
 
     stop_thread = threading.Event()
-    threading.Thread(target=lambda: (stop.wait(), stop_thread.set()), daemon=True).start()
+
+    def relay() -> None:
+        stop.wait()
+        stop_thread.set()
+
+    threading.Thread(target=relay, daemon=True).start()
     run_router(config, stop_thread)
 
 
-def receiver_main(config: BusConfig, expected: int, out: mp.Queue, ready: mp.Event) -> None:  # type: ignore[name-defined]
+def receiver_main(config: BusConfig, expected: int, out: Any, ready: Any) -> None:
     """Subscribe, decode every cloud, report (one-way latencies, bytes, first and last time)."""
     latencies: list[float] = []
     done = threading.Event()

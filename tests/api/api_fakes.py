@@ -73,7 +73,8 @@ def object_cloud() -> np.ndarray:
     rng = np.random.default_rng(1)
     table = np.c_[rng.uniform(0.3, 0.9, (500, 2)), np.zeros(500)]
     box = rng.uniform([0.58, -0.02, 0.0], [0.62, 0.02, 0.08], (300, 3))
-    return np.r_[table, box].astype(np.float32)
+    cloud: np.ndarray = np.r_[table, box].astype(np.float32)
+    return cloud
 
 
 class FakeCell:

@@ -8,6 +8,7 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
@@ -138,7 +139,7 @@ def test_cancel(api: Api) -> None:
     assert again.status_code == 409 and "already canceled" in again.json()["detail"]
 
 
-def _events(text: str) -> list[dict]:
+def _events(text: str) -> list[dict[str, Any]]:
     return [
         json.loads(line.removeprefix("data: "))
         for line in text.splitlines()

@@ -49,7 +49,8 @@ def descendants(pid: int) -> set[int]:
                 )
             except (OSError, IndexError, ValueError):
                 continue
-    out, frontier = set(), {pid}
+    out: set[int] = set()
+    frontier = {pid}
     while frontier:
         frontier = {p for p, pp in parents.items() if pp in frontier} - out
         out |= frontier

@@ -83,7 +83,7 @@ def test_watch_sees_messages_and_declared_encodings(bus_config: BusConfig) -> No
             got = list(watch.samples(session, watch.full_key("wam1", "executive/*"), 3.0, 2))
             stop.set()
         finally:
-            session.close()
+            session.close()  # type: ignore[no-untyped-call]
     assert len(got) == 2
     key, encoding, payload = got[0]
     assert key == "stair/wam1/executive/heartbeat"
