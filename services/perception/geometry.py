@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
-from scipy.ndimage import maximum_filter, minimum_filter
+
+
+def _window(size: int) -> np.ndarray:
+    return np.ones((size, size), np.uint8)
 
 
 def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -42,7 +46,7 @@ def register_depth(
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
     zbuf = np.full(h * w, np.inf)
     np.minimum.at(zbuf, v[inside] * w + u[inside], cam[inside, 2])
-    image: np.ndarray = minimum_filter(zbuf.reshape(h, w), size=2 * splat + 1)
+    image: np.ndarray = cv2.erode(zbuf.reshape(h, w).astype(np.float32), _window(2 * splat + 1))
     image[~np.isfinite(image)] = 0.0
     return image.astype(np.float32)
 
@@ -60,7 +64,8 @@ def drop_depth_edges(
     # a neighbour r pixels away is r*z/f to the side: a depth step beyond that / tan(min_angle)
     # means a segment steeper than min_angle from the ray
     jump = depth * (radius / focal) / np.tan(min_angle)
-    far = maximum_filter(depth, size=size)
-    near = minimum_filter(np.where(valid, depth, np.inf), size=size)
-    edge = (far - depth > jump) | (depth - near > jump)
-    return np.where(valid & ~edge, depth, 0.0).astype(np.float32)
+    z = depth.astype(np.float32)
+    far = cv2.dilate(z, _window(size))  # grey dilation and erosion: the window's max and min
+    near = cv2.erode(np.where(valid, z, np.float32(np.inf)), _window(size))
+    edge = (far - z > jump) | (z - near > jump)
+    return np.where(valid & ~edge, z, 0.0).astype(np.float32)

@@ -29,8 +29,9 @@ class PerceptionSettings:
     info_timeout: float = 10.0  # camera info (the extrinsic) older than this is stale
     max_rate: float = 15.0  # scenes per second at most
     # --- stereo (OpenCV SGBM on the rectified pair)
-    min_disparity: int = 16
-    num_disparities: int = 96  # a multiple of 16
+    # disparities [32, 96) at f 493 px, B 0.12 m: depths 0.62-1.85 m, the mast's view of the table
+    min_disparity: int = 32
+    num_disparities: int = 64  # a multiple of 16
     block_size: int = 5
     uniqueness_ratio: int = 10
     speckle_window: int = 100
@@ -55,8 +56,8 @@ class PerceptionSettings:
     z_min: float = -0.15
     z_max: float = 0.50
     plane_threshold: float = 0.006
-    plane_trials: int = 100
-    plane_sample: int = 1500
+    plane_trials: int = 50
+    plane_sample: int = 1000
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -45,11 +45,11 @@ def test_a_textureless_surface_is_a_hole() -> None:
 
 
 def test_rgb_pairs_match_like_grey_ones() -> None:
-    left, right = _pair(_texture(120, 320, seed=2), 32)
+    left, right = _pair(_texture(120, 320, seed=2), 48)
     rgb = StereoMatcher(PerceptionSettings()).depth(
         np.dstack([left] * 3), np.dstack([right] * 3), FOCAL, BASELINE
     )
-    assert np.median(rgb.depth[rgb.depth > 0]) == np.float32(FOCAL * BASELINE / 32)
+    assert np.median(rgb.depth[rgb.depth > 0]) == np.float32(FOCAL * BASELINE / 48)
 
 
 def test_amplitude_image_scales_to_8_bits() -> None:
