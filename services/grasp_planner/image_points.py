@@ -15,9 +15,11 @@ types a scikit-learn pipeline of this form holds.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Callable, Iterator, Sequence
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -153,11 +155,14 @@ def training_examples(
     lift: Callable[[np.ndarray], bool],
     per_view: int,
     rng: np.random.Generator,
+    focus: Callable[[np.ndarray], np.ndarray] | None = None,
+    focus_share: float = 0.75,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Features (N, N_FEATURES) and lift-test labels (N,) of pixels sampled in simulated views.
 
-    Pixels are drawn among those with depth; `lift(point_in_base)` says whether a grasp there
-    lifted the object (the trainer tries its hand orientations and reports any success).
+    Pixels are drawn among those with depth; with `focus` (points (P, 3) -> mask (P,), e.g.
+    "above the table"), `focus_share` of them among the pixels it selects. `lift(point)` says
+    whether a grasp at that point in `base` lifted the object.
     """
     feats, labels = [], []
     for view in views:
@@ -166,14 +171,98 @@ def training_examples(
         v, u = np.nonzero(np.asarray(view.depth) > 0)
         if len(u) == 0:
             continue
-        pick = rng.choice(len(u), size=min(per_view, len(u)), replace=False)
-        pixels = np.stack([u[pick], v[pick]], axis=1)
+        pool = np.stack([u, v], axis=1)
+        n_focus = 0
+        pick = np.zeros(0, int)
+        if focus is not None:
+            inside = np.flatnonzero(focus(back_project(view, pool)[0]))
+            n_focus = min(len(inside), round(per_view * focus_share))
+            pick = rng.choice(inside, size=n_focus, replace=False)
+        rest = rng.choice(len(pool), size=min(per_view - n_focus, len(pool)), replace=False)
+        pixels = pool[np.concatenate([pick, rest])]
         points, ok = back_project(view, pixels)
         feats.append(patch_features(view.image, pixels[ok]))
         labels.append(np.array([bool(lift(p)) for p in points]))
     if not feats:
         raise ValueError("no view had both an image and a depth map")
     return np.concatenate(feats), np.concatenate(labels)
+
+
+def simulated_training_set(
+    n_scenes: int, per_view: int = 160, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Training data from the simulator (an offline tool: it imports the simulator when called).
+
+    Scenes: single objects, every third one clutter (seeds from `seed`). View: the mast ToF
+    camera, its amplitude as the 8-bit image (as perception makes it). A pixel is good when one
+    of the grasps `_lift_grasps` tries at its point lifts an object in the lift tester.
+    """
+    from stair_grasp.simulator import scenes
+
+    rng = np.random.default_rng(seed)
+    feats, labels = [], []
+    for k in range(n_scenes):
+        make = scenes.clutter_scene if k % 3 == 2 else scenes.single_object_scene
+        X, y = _scene_examples(make(seed + k), per_view, rng)
+        feats.append(X)
+        labels.append(y)
+        log.info("scene %d: %d pixels, %.2f lifted", k, len(y), y.mean())
+    return np.concatenate(feats), np.concatenate(labels)
+
+
+def _scene_examples(
+    scene: Any, per_view: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """One simulator scene's ToF view, its pixels labelled by lift tests."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    from stair_grasp.simulator import lift, physics, scenes, sensors
+
+    model = physics.compile_spec(scenes.build_spec(scene))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    pose = sensors.look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT)
+    camera = sensors.ToFCamera(model, pose)
+    try:
+        frame, info = camera.capture(data), camera.info()
+    finally:
+        camera.close()
+    image = _amplitude_image(frame.amplitude, frame.depth)
+    view = CameraView(name="tof", K=info.K, T_base_cam=pose, image=image, depth=frame.depth)
+    tester = lift.LiftTester(scene)
+    top = scene.table.top_z
+
+    def lifted(p: np.ndarray) -> bool:
+        grasps = _lift_grasps(p, p - pose[:3, 3])
+        return p[2] > top + 0.005 and any(tester.trial(T, 0.0, g).success for T, g in grasps)
+
+    return training_examples([view], lifted, per_view, rng, lambda pts: pts[:, 2] > top + 0.01)
+
+
+def _lift_grasps(point: np.ndarray, ray: np.ndarray) -> Iterator[tuple[np.ndarray, float]]:
+    """The grasps tried at a point, lazily: down with the fingers closing along base x or y,
+    and along the camera ray; preshapes 0.35 and 0.8; the point 1, 3 or 5 cm before the palm."""
+    down = np.array([0.0, 0.0, -1.0])
+    along = ray / np.linalg.norm(ray)
+    for z, y_hint in ((down, (1.0, 0.0, 0.0)), (down, (0.0, 1.0, 0.0)), (along, (0.0, 0.0, 1.0))):
+        y = np.asarray(y_hint) - np.dot(y_hint, z) * z
+        y /= np.linalg.norm(y)
+        R = np.stack([np.cross(y, z), y, z], axis=1)
+        for standoff in (0.01, 0.03, 0.05):
+            for preshape in (0.35, 0.8):
+                T = np.eye(4)
+                T[:3, :3], T[:3, 3] = R, point - z * standoff
+                yield T, preshape
+
+
+def _amplitude_image(amplitude: np.ndarray | None, depth: np.ndarray) -> np.ndarray:
+    """Perception's 8-bit image of a ToF frame: the amplitude, its 99th percentile at 255."""
+    source = amplitude if amplitude is not None else depth
+    top = float(np.percentile(source, 99)) if source.size else 0.0
+    if top <= 0:
+        return np.zeros(source.shape, np.uint8)
+    return np.clip(source / top * 255.0, 0, 255).astype(np.uint8)
 
 
 def image_points(

@@ -198,8 +198,9 @@ class Planner:
     def _points(
         self, scene: SceneInput, plane: np.ndarray | None, rng: np.random.Generator
     ) -> tuple[np.ndarray, int]:
-        """Stage 1: the image classifier's points (on the cameras it was trained for), topped up
-        with points sampled from the cloud to `count`; returns them and how many came from images.
+        """Stage 1: the image classifier's best points (on the cameras it was trained for, at
+        most `image_share` of `count`), topped up with points sampled from the cloud to `count`;
+        returns them and how many came from images.
         """
         p = self.settings.points
         views = [
@@ -209,7 +210,8 @@ class Planner:
         ]
         from_images = np.zeros((0, 3))
         if p.use_images and self.point_classifier is not None and views:
-            pts, _ = image_points.image_points(views, self.point_classifier, p)
+            best = replace(p, count=max(1, round(p.count * p.image_share)))
+            pts, _ = image_points.image_points(views, self.point_classifier, best)
             keep = candidates.above_plane(pts, plane, p.table_clearance)
             keep &= np.linalg.norm(pts, axis=1) <= p.max_reach
             from_images = pts[keep]

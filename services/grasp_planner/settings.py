@@ -38,6 +38,7 @@ class PointParams:
     count: int = 50  # grasp points kept
     use_images: bool = True  # False: always sample the cloud
     image_cameras: tuple[str, ...] = ("tof",)  # the views the image classifier was trained on
+    image_share: float = 0.5  # at most this share of the points from images, the rest sampled
     image_stride: int = 6  # pixels between the image classifier's test patches
     image_min_separation: int = 12  # pixels between two kept image points
     image_min_probability: float = 0.3  # image points scored below this are not kept
@@ -45,6 +46,10 @@ class PointParams:
     table_clearance: float = 0.01  # points this close to the table plane are the table
     max_reach: float = 1.1  # from the shoulder: farther points cannot be grasped
     min_height: float = -0.5  # below the shoulder: nothing to grasp there
+
+    def __post_init__(self) -> None:
+        if self.count < 1 or not 0.0 <= self.image_share <= 1.0 or self.voxel <= 0:
+            raise SettingsError("count must be >= 1, image_share in [0, 1], voxel > 0")
 
 
 @dataclass(frozen=True)
