@@ -96,6 +96,7 @@ class ControlLoop:
         self._state: LoopState | None = None
         self.periods: deque[float] = deque(maxlen=20_000)
         self.cycles = self.missed = 0
+        self._warned: dict[str, str] = {}
 
     # --- commands (any thread) -----------------------------------------------------------------
 
@@ -192,9 +193,18 @@ class ControlLoop:
             if self.cycles % self.settings.safety_poll_every == 0:
                 self._poll_safety()
         except CanLinkError as exc:
-            log.warning("CAN error in the control loop: %s", exc)
+            self._warn_once("read", f"CAN error in the control loop: {exc}")
             return None
+        if q is not None and self._warned:
+            log.info("CAN link back after: %s", "; ".join(self._warned.values()))
+            self._warned.clear()
         return q
+
+    def _warn_once(self, key: str, message: str) -> None:
+        """Log a CAN problem once, not at 500 Hz; it is logged again after the link recovers."""
+        if key not in self._warned:
+            self._warned[key] = message
+            log.warning("%s", message)
 
     def _poll_safety(self) -> None:
         try:
@@ -245,7 +255,7 @@ class ControlLoop:
         try:
             self.wam.send_torques(tau)
         except CanLinkError as exc:
-            log.warning("could not send torques: %s", exc)
+            self._warn_once("send", f"could not send torques: {exc}")
         return tau
 
     def _setpoint(
@@ -307,8 +317,8 @@ class ControlLoop:
             try:
                 self.wam.idle()
                 self.safety_module.idle()
-            except CanLinkError:
-                log.exception("could not idle the arm")
+            except CanLinkError as exc:
+                self._warn_once("idle", f"could not idle the arm: {exc}")
             self._safety = bt.SafetyMode.IDLE
             self.watchdog.reset()
 

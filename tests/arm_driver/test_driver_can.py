@@ -212,3 +212,27 @@ def test_a_world_reset_under_the_pucks_is_followed_without_a_jerk(sim_bus: SimBu
         assert driver.wait_active(2.0)
         time.sleep(0.3)
         assert np.abs(sim_bus.arm.joint_positions() - moved).max() < 0.02
+
+
+def test_when_the_can_server_goes_away_the_arm_reads_disconnected(sim_bus: SimBus) -> None:
+    updates = Updates()
+    with ArmDriver(sim_bus.settings, gravity=fake_gravity, on_update=updates) as driver:
+        assert driver.wait_active(2.0) and driver.loop is not None
+        q0 = driver.loop.state().positions
+        driver.loop.heartbeat()
+        driver.loop.run_trajectory(
+            "gone",
+            plan(
+                np.array([0.0, 2.0]),
+                np.stack([q0, q0 + 0.1]),
+                params.WAM_MAX_VELOCITY,
+                params.WAM_MAX_ACCELERATION,
+            ),
+        )
+        sim_bus.server.stop()
+        final = updates.final("gone", 2.0)
+        assert final.state == "aborted" and "CAN position replies stopped" in final.reason
+        deadline = time.monotonic() + 2.0
+        while driver.loop.state().mode != "disconnected" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert driver.loop.state().mode == "disconnected"
