@@ -103,7 +103,7 @@ def _value(v: Any) -> str:
             return f"{{{len(v)} entries}}"
         return "{" + ", ".join(f"{k}: {_value(x)}" for k, x in v.items()) + "}"
     if isinstance(v, float):
-        return f"{v:.6g}"
+        return f"{v:.3f}" if abs(v) >= 1e5 else f"{v:.6g}"  # stamps keep their milliseconds
     if isinstance(v, str):
         return repr(v if len(v) <= 60 else v[:57] + "...")
     return repr(v)
