@@ -27,7 +27,7 @@ def test_describe_names_key_schema_and_fields_with_arrays_by_dtype_and_shape() -
     assert line.startswith("stair/wam1/perception/cloud  stair.PointCloud/1  ")
     assert "points=<f4[1000, 3]" in line and "seq=7" in line and "sensor='tof'" in line
     state = ArmState(
-        stamp=1.0,
+        stamp=1797167270.6063,
         seq=1,
         positions=np.arange(7.0),
         velocities=np.zeros(7),
@@ -37,6 +37,7 @@ def test_describe_names_key_schema_and_fields_with_arrays_by_dtype_and_shape() -
     )
     line = watch.describe("k", "", encode(state))
     assert "positions=<f8[7] [0., 1., 2., 3., 4., 5., 6.]" in line and "mode='hold'" in line
+    assert "stamp=1797167270.606 " in line  # a Unix time keeps its milliseconds
 
 
 def test_describe_reports_undecodable_payloads() -> None:
