@@ -139,7 +139,7 @@ def running_sim(q0: np.ndarray, zeroed: bool = True) -> Iterator[SimBus]:
             can_port=port,
             wake_time=0.05,
             heartbeat_timeout=0.3,
-            missed_cycles_to_hold=50,
-            max_stall=1.0,
+            missed_cycles_to_hold=1_000_000,  # the deadline watchdog has its own unit tests
+            max_stall=10.0,
         )
         yield SimBus(arm, pucks, server, settings)

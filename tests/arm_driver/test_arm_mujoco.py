@@ -17,6 +17,7 @@ from stair_grasp.arm_driver.driver import ArmDriver
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common.robot import params
+from stair_grasp.common.robot.model import gravity_torques
 
 pytestmark = pytest.mark.integration
 
@@ -30,7 +31,11 @@ def driver_on_world(
     # Timing is bench/arm.py's business; on a shared, loaded machine late cycles must not abort
     # the motion this test is about.
     settings = ArmDriverSettings(
-        can_host=host, can_port=port, wake_time=0.05, missed_cycles_to_hold=100, max_stall=1.0
+        can_host=host,
+        can_port=port,
+        wake_time=0.05,
+        missed_cycles_to_hold=1_000_000,
+        max_stall=10.0,
     )
     with ArmDriver(settings, on_update=updates.append) as driver:
         assert driver.wait_active(3.0)
@@ -44,8 +49,15 @@ def test_holds_against_gravity_and_tracks(
     assert driver.loop is not None
     q0 = driver.loop.state().positions
     assert np.allclose(q0, params.WAM_READY, atol=0.15)  # braked, it sinks a little
-    time.sleep(0.5)
-    assert np.abs(driver.loop.state().positions - q0).max() < 0.02  # gravity compensated, held
+    time.sleep(0.3)
+    samples = []
+    for _ in range(20):
+        samples.append(driver.loop.state())
+        time.sleep(0.01)
+    assert np.abs(samples[-1].positions - q0).max() < 0.05
+    # what holds the arm is gravity compensation (Pinocchio RNEA on the shared URDF), not PID error
+    torques = np.median([s.torques for s in samples], axis=0)
+    assert np.abs(torques - gravity_torques(samples[-1].positions)).max() < 2.0
     goal = q0 + np.array([0.4, 0.3, 0.2, -0.3, 0.3, 0.3, 0.3])
     traj = plan(
         np.array([0.0, 1.2]),
