@@ -1,4 +1,4 @@
-"""Sensor inputs: the latest frame and camera info of each sensor, checked, aligned in time.
+"""Sensor inputs: recent frames and camera info of each sensor, checked, aligned in time.
 
 Frames come from the bus (`subscribe_sensors`), from a recorded directory (recording.py) or from
 tests; all go into a FrameStore. `FrameStore.take()` returns the frames that can be fused now and
@@ -13,7 +13,8 @@ import functools
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -71,22 +72,27 @@ def check_frame(info: CameraInfo, frame: Frame) -> None:
 class _Slot:
     info: CameraInfo | None = None
     info_time: float = -np.inf
-    frame: Frame | None = None
-    frame_time: float = -np.inf
+    frame_time: float = -np.inf  # arrival of the latest frame, good or bad
     error: str = ""  # why the latest frame was refused
+    unchecked: Frame | None = None  # the latest frame, come before any camera info
+    frames: deque[Frame] = field(default_factory=deque)  # recent good frames, oldest first
 
 
 class FrameStore:
-    """Thread-safe latest frame and camera info per sensor; `wait()` wakes on each new frame.
+    """Thread-safe recent frames and camera info per sensor; `wait()` wakes on each new frame.
 
     Times of arrival are the local monotonic clock (a sensor has stopped when nothing arrives);
-    alignment compares the frames' own stamps, which the sensors take from one clock.
+    alignment compares the frames' own stamps, which the sensors take from one clock. Each sensor
+    keeps its last `history` good frames, so a slow sensor's frame can still meet the frame of a
+    fast one taken at the same moment.
     """
 
-    def __init__(self, settings: PerceptionSettings, health: HealthCounters) -> None:
+    def __init__(
+        self, settings: PerceptionSettings, health: HealthCounters, history: int = 8
+    ) -> None:
         self.settings = settings
         self.health = health
-        self._slots = {name: _Slot() for name in settings.sensor_names}
+        self._slots = {name: _Slot(frames=deque(maxlen=history)) for name in settings.sensor_names}
         self._lock = threading.Lock()
         self._new = threading.Event()
         self._logged: set[tuple[str, str]] = set()
@@ -103,8 +109,11 @@ class FrameStore:
             return
         with self._lock:
             slot = self._slots[sensor]
-            slot.frame, slot.frame_time = frame, time.monotonic() if now is None else now
-            slot.error = ""
+            slot.frame_time, slot.error, slot.unchecked = (
+                time.monotonic() if now is None else now,
+                "",
+                frame,
+            )
             if slot.info is not None:
                 self._check(sensor, slot)
         self._new.set()
@@ -116,52 +125,75 @@ class FrameStore:
         return got
 
     def _check(self, sensor: str, slot: _Slot) -> None:
-        """Check the slot's frame against its info; a bad frame is counted, logged and dropped."""
-        assert slot.info is not None and slot.frame is not None
+        """Check the slot's unchecked frame against its info: keep it, or count, log, drop it."""
+        assert slot.info is not None and slot.unchecked is not None
+        frame, slot.unchecked = slot.unchecked, None
         try:
-            check_frame(slot.info, slot.frame)
+            check_frame(slot.info, frame)
         except FrameError as exc:
             reason = str(exc)
-            slot.frame, slot.error = None, reason
+            slot.error = reason
             self.health.count(f"bad_frames/{sensor}")
             if (sensor, reason) not in self._logged:
                 self._logged.add((sensor, reason))
                 log.warning("skipping a bad %s frame: %s", sensor, reason)
+            return
+        slot.frames.append(frame)
+
+    def _state(self, slot: _Slot, now: float) -> str:
+        """Why a sensor cannot be fused now ("" when it can)."""
+        s = self.settings
+        if slot.frame_time == -np.inf:
+            return "no frames received"
+        if now - slot.frame_time > s.sensor_timeout:
+            return f"stopped: no frame for {now - slot.frame_time:.1f} s"
+        if slot.error:
+            return f"bad frame: {slot.error}"
+        if slot.info is None:
+            return "no camera info received"
+        if now - slot.info_time > s.info_timeout:
+            return f"stale extrinsic: camera info {now - slot.info_time:.1f} s old"
+        return "" if slot.frames else "no good frame yet"
 
     def take(self, now: float | None = None) -> tuple[dict[str, SensorFrame], dict[str, str]]:
-        """The frames to fuse now, and the reason each other sensor is missing."""
+        """The frames to fuse now, and the reason each other sensor is missing.
+
+        Of the usable sensors' latest frames, the reference is the one that most other sensors
+        have a frame within `sync_tolerance` of (the newest among equals); each sensor gives
+        its frame nearest in stamp to the reference.
+        """
         now = time.monotonic() if now is None else now
-        s = self.settings
-        ready: dict[str, SensorFrame] = {}
         missing: dict[str, str] = {}
+        usable: dict[str, tuple[CameraInfo, list[Frame]]] = {}
         with self._lock:
             for sensor, slot in self._slots.items():
-                if slot.frame is not None and slot.info is not None:
+                if slot.unchecked is not None and slot.info is not None:
                     self._check(sensor, slot)  # a frame may have come before its info
-            slots = {k: _Slot(**vars(v)) for k, v in self._slots.items()}
-        for sensor, slot in slots.items():
-            if now - slot.frame_time > s.sensor_timeout:
-                never = slot.frame_time == -np.inf
-                missing[sensor] = (
-                    "no frames received"
-                    if never
-                    else f"stopped: no frame for {now - slot.frame_time:.1f} s"
-                )
-            elif slot.frame is None:
-                missing[sensor] = f"bad frame: {slot.error}"
-            elif slot.info is None:
-                missing[sensor] = "no camera info received"
-            elif now - slot.info_time > s.info_timeout:
-                missing[sensor] = f"stale extrinsic: camera info {now - slot.info_time:.1f} s old"
-            else:
-                ready[sensor] = SensorFrame(sensor, slot.info, slot.frame)
-        if ready:
-            newest = max(f.frame.stamp for f in ready.values())
-            for sensor, f in list(ready.items()):
-                lag = newest - f.frame.stamp
-                if lag > s.sync_tolerance:
-                    missing[sensor] = f"out of sync: {lag:.2f} s behind the newest frame"
-                    del ready[sensor]
+                why = self._state(slot, now)
+                if why:
+                    missing[sensor] = why
+                else:
+                    assert slot.info is not None
+                    usable[sensor] = (slot.info, list(slot.frames))
+        if not usable:
+            return {}, missing
+        best: dict[str, Frame] = {}
+        best_key = (-1, -np.inf)
+        for _, frames in usable.values():
+            ref = frames[-1].stamp
+            chosen = {}
+            for sensor, (_, history) in usable.items():
+                gaps = [abs(f.stamp - ref) for f in history]
+                nearest = int(np.argmin(gaps))
+                if gaps[nearest] <= self.settings.sync_tolerance:
+                    chosen[sensor] = history[nearest]
+            if (len(chosen), ref) > best_key:
+                best, best_key = chosen, (len(chosen), ref)
+        ready = {k: SensorFrame(k, usable[k][0], f) for k, f in best.items()}
+        for sensor in usable.keys() - ready.keys():
+            newest = usable[sensor][1][-1].stamp
+            lag = abs(best_key[1] - newest)
+            missing[sensor] = f"out of sync: {lag:.2f} s from the frames fused"
         return ready, missing
 
 

@@ -46,6 +46,7 @@ class PerceptionService:
         self.pipeline = Pipeline(settings)
         self._recorder = Recorder(record) if record is not None else None
         self._recorded: dict[str, object] = {}
+        self._last: dict[str, object] = {}  # the frames of the last scene
         self._scene_pub = self.bus.publisher(keys.PERCEPTION_SCENE, Scene, large=True)
         self._cloud_pub = self.bus.publisher(keys.PERCEPTION_CLOUD, PointCloud, large=True)
         self._seq = 0
@@ -69,8 +70,9 @@ class PerceptionService:
                 health.set_missing(sensor, missing[sensor])
             else:
                 health.clear_missing(sensor)
-        if not frames:
+        if not frames or self._already_fused(frames):
             return None
+        self._last = {k: f.frame for k, f in frames.items()}
         self._record(frames)
         t0 = time.perf_counter()
         try:
@@ -112,6 +114,11 @@ class PerceptionService:
         while not stop.is_set():
             self.publish(bundle_to_scene(bundle, self.settings, time.time(), self._seq + 1))
             stop.wait(period)
+
+    def _already_fused(self, frames: dict[str, SensorFrame]) -> bool:
+        """Whether these are exactly the frames of the last scene (nothing new to publish)."""
+        last = self._last
+        return frames.keys() == last.keys() and all(f.frame is last[k] for k, f in frames.items())
 
     def _record(self, frames: dict[str, SensorFrame]) -> None:
         if self._recorder is None:

@@ -24,7 +24,7 @@ class PerceptionSettings:
 
     sensors: str = "tof,stereo"  # the sensors a full scene has (reported when missing)
     # --- timing
-    sync_tolerance: float = 0.25  # frames fused together lie this close in stamp
+    sync_tolerance: float = 0.15  # frames fused together lie this close in stamp
     sensor_timeout: float = 1.0  # a sensor with no frame for this long has stopped
     info_timeout: float = 10.0  # camera info (the extrinsic) older than this is stale
     max_rate: float = 15.0  # scenes per second at most

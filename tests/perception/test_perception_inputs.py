@@ -138,3 +138,18 @@ def test_settings_from_toml_and_environment(tmp_path) -> None:
     toml.write_text("colour = 'red'\n")
     with pytest.raises(SettingsError):
         PerceptionSettings.load({"STAIR_PERCEPTION_CONFIG": str(toml)})
+
+
+def test_a_late_slow_frame_meets_the_fast_frame_of_its_moment(store) -> None:
+    store.put_info("tof", _info("tof", 176, 144), 100.0)
+    store.put_info("stereo", _info("stereo", 64, 48, baseline=0.12), 100.0)
+    tofs = [_tof(10.0 + 0.1 * i) for i in range(6)]
+    for i, f in enumerate(tofs):
+        store.put_frame("tof", f, 100.0 + 0.1 * i)
+    store.put_frame("stereo", _pair(10.02), 100.6)  # rendered at 10.02, arrived 0.58 s later
+    ready, missing = store.take(now=100.6)
+    assert set(ready) == {"tof", "stereo"} and missing == {}
+    assert ready["tof"].frame is tofs[0]  # the ToF frame of the pair's moment, not the newest
+    store.put_frame("stereo", _pair(10.51), 100.65)  # a fresh pair: the newest ToF again
+    ready, _ = store.take(now=100.7)
+    assert ready["tof"].frame is tofs[-1]
