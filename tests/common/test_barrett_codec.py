@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stair_grasp.common import barrett as bt
@@ -105,23 +105,27 @@ def test_frame_validates_itself() -> None:
         bt.Frame(1, bytes(9))
 
 
+@settings(deadline=None)  # a loaded shared machine must not fail a pure test
 @given(st.integers(bt.POSITION_MIN, bt.POSITION_MAX), st.integers(bt.POSITION_MIN, bt.POSITION_MAX))
 def test_positions_round_trip(a: int, b: int) -> None:
     assert bt.decode_positions(bt.encode_positions(a)) == (a, None)
     assert bt.decode_positions(bt.encode_positions(a, b)) == (a, b)
 
 
+@settings(deadline=None)  # a loaded shared machine must not fail a pure test
 @given(st.lists(st.integers(bt.TORQUE_MIN, bt.TORQUE_MAX), min_size=4, max_size=4))
 def test_torques_round_trip(values: list[int]) -> None:
     assert bt.decode_packed_torques(bt.encode_packed_torques(values))[1] == tuple(values)
 
 
+@settings(deadline=None)  # a loaded shared machine must not fail a pure test
 @given(st.integers(0, 127), st.integers(bt.INT32_MIN, bt.INT32_MAX))
 def test_set_and_reply_round_trip(prop: int, value: int) -> None:
     assert bt.decode_request(bt.encode_set(prop, value)) == bt.SetRequest(prop, value)
     assert bt.decode_reply(bt.encode_reply(prop, value)) == (prop, value)
 
 
+@settings(deadline=None)  # a loaded shared machine must not fail a pure test
 @given(st.integers(0, 31), st.integers(0, 31))
 def test_feedback_ids_round_trip(puck: int, group: int) -> None:
     fid = bt.feedback_id(puck, group)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from stair_grasp.common import barrett_pendant as pd
@@ -26,6 +26,7 @@ def test_pendant_state_bits_follow_libbarrett() -> None:
         pd.encode_pendant(pd.PendantState(levels={"speed": "fault"}))
 
 
+@settings(deadline=None)  # a loaded shared machine must not fail a pure test
 @given(
     st.lists(st.sampled_from(pd.PENDANT_LEVELS), min_size=5, max_size=5),
     st.sampled_from(list(pd.PendantButton)),
