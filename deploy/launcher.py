@@ -32,6 +32,7 @@ PROFILES = Path(__file__).parent / "profiles"
 ROUTER_MODULE = "stair_grasp.deploy.cli"
 STOP_GRACE = 8.0
 BACKOFF_MAX = 10.0
+STABLE_AFTER = 60.0  # a service that ran this long before dying starts its restart count afresh
 PR_SET_PDEATHSIG = 1
 
 
@@ -104,6 +105,7 @@ class Child:
         self.proc: subprocess.Popen[bytes] | None = None
         self.deaths = 0
         self.restart_at: float | None = None
+        self.started_at = 0.0
         self._out = out
         self._log_path = log_dir / f"{spec.name}.log"
         self._reader: threading.Thread | None = None
@@ -120,6 +122,7 @@ class Child:
             preexec_fn=_die_with_parent,
         )
         self.restart_at = None
+        self.started_at = time.monotonic()
         self._reader = threading.Thread(target=self._pump, args=(self.proc.stdout,), daemon=True)
         self._reader.start()
 
@@ -165,7 +168,7 @@ class Output:
         self.width = 13
 
     def line(self, name: str, text: str) -> None:
-        with self._lock:
+        with self._lock, contextlib.suppress(OSError, ValueError):  # a closed terminal or pipe
             self._stream.write(f"{name:>{self.width}} | {text}\n")
             self._stream.flush()
 
@@ -337,6 +340,8 @@ class Launcher:
             code = child.exited()
             if code is None:
                 continue
+            if now - child.started_at > STABLE_AFTER:
+                child.deaths = 0
             child.deaths += 1
             name = child.spec.name
             if child.deaths > child.spec.restarts:

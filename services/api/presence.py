@@ -12,11 +12,15 @@ log = logging.getLogger(__name__)
 
 
 class Presence:
-    """Polls `bus.alive()` every `period` seconds; `alive` is the last answer."""
+    """Polls `bus.alive()` every `period` seconds; `alive` is the last answer.
 
-    def __init__(self, bus: Bus, period: float = 0.2) -> None:
+    Each of `watched` that is not on the bus is marked missing in the bus's health.
+    """
+
+    def __init__(self, bus: Bus, period: float = 0.2, watched: Iterable[str] = ()) -> None:
         self._bus = bus
         self._period = period
+        self._watched = tuple(watched)
         self._alive: frozenset[str] = frozenset()
         self._fresh = threading.Event()
         self._stop = threading.Event()
@@ -38,6 +42,11 @@ class Presence:
             try:
                 self._alive = frozenset(self._bus.alive(timeout=0.5))
                 self._fresh.set()
+                for name in self._watched:
+                    if name in self._alive:
+                        self._bus.health.clear_missing(name)
+                    else:
+                        self._bus.health.set_missing(name, "not on the bus")
             except Exception:  # a closing session: stop quietly
                 log.debug("liveliness query failed", exc_info=True)
             self._stop.wait(self._period)

@@ -51,7 +51,7 @@ def serve(settings: ApiSettings, bus_config: BusConfig | None = None) -> int:
         bus = Bus(SERVICE, bus_config)
     except zenoh.ZError as exc:
         raise ApiError(f"cannot reach the bus ({exc}); is the router running?") from None
-    presence = Presence(bus)
+    presence = Presence(bus, watched=settings.required_services)
     events = JobEvents()
     executive = Executive(bus, store, events, presence, settings.executive)
     parts = ApiParts(store, executive, events, presence, token, settings.required_services)

@@ -257,6 +257,7 @@ class Rig:
     executive: Executive
     presence: Presence
     published: list[GraspJob]
+    bus: Bus
 
     def submit(self, after: str = "place") -> str:
         job, _ = self.store.create({"after": after, "planner": "prm", "scene": "latest"})
@@ -285,12 +286,12 @@ def running_rig(data_dir: Path) -> Iterator[Rig]:
     published: list[GraspJob] = []
     bus.subscribe(keys.EXECUTIVE_JOB, GraspJob, published.append, queue_size=256)
     store = JobStore(data_dir / "jobs.sqlite3")
-    presence = Presence(bus, period=0.05)
+    presence = Presence(bus, period=0.05, watched=NEEDS)
     executive = Executive(bus, store, JobEvents(), presence, SETTINGS)
     executive.start()
     try:
         assert wait_until(lambda: not presence.missing(NEEDS), 3)
-        yield Rig(cell, store, executive, presence, published)
+        yield Rig(cell, store, executive, presence, published, bus)
     finally:
         executive.close()
         presence.close()

@@ -27,6 +27,9 @@ def test_a_missing_service_aborts_at_once(rig: Rig) -> None:
     assert job.status == "aborted"
     assert "no grasp_planner on the bus" in job.reason
     assert rig.cell.commands == []
+    rig.bus.health.state = "ok"
+    health = rig.bus.health.snapshot()  # what `stair-grasp status` shows for the api
+    assert health.missing == ["grasp_planner: not on the bus"] and health.state == "degraded"
 
 
 def test_perception_dying_mid_job_aborts_with_its_name(rig: Rig) -> None:
