@@ -237,7 +237,7 @@ class Executive:
         request, started = job.request, time.monotonic()
         guard.check()  # every service it needs is on the bus, or abort at once
 
-        # 1. perceive: a scene perception publishes after the job was accepted
+        # 1. perceive: a scene perception publishes after the job started
         with self._stage(guard, job.id, "perceive"):
             scene = guard.wait(
                 lambda: self._scenes.newer_than(started),
