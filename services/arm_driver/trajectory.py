@@ -1,10 +1,12 @@
 """Time-parameterised joint trajectories: quintic segments through waypoints, within limits.
 
-Each segment between two waypoints is a quintic with the waypoints' positions and velocities and
-zero acceleration at both ends (so acceleration is continuous). A waypoint's velocity is the mean
-of its two neighbouring slopes, or zero where they differ in sign (no overshoot) and at both ends.
-If the requested timing would exceed the velocity or acceleration limits, the whole trajectory is
-slowed uniformly (time scaled by s: velocities / s, accelerations / s²) until it fits.
+Each segment between two waypoints is the quintic with the waypoints' positions, velocities and
+accelerations at its ends, so position, velocity and acceleration are continuous. A waypoint's
+velocity is the mean of its two neighbouring slopes, or zero where they differ in sign (no
+overshoot); its acceleration is the central difference of those velocities; both are zero at the
+ends (the arm starts and stops at rest). If the requested timing would exceed the velocity or
+acceleration limits, the whole trajectory is slowed uniformly (time scaled by s: velocities / s,
+accelerations / s²) until it fits.
 """
 
 from __future__ import annotations
@@ -20,11 +22,12 @@ _CHECK_SAMPLES = 24  # per segment, for the limit checks
 
 @dataclass(frozen=True)
 class Trajectory:
-    """Knot times (T,), positions (T, n) and velocities (T, n) of a piecewise quintic."""
+    """Knot times (T,), positions, velocities and accelerations (T, n) of a piecewise quintic."""
 
     times: np.ndarray
     positions: np.ndarray
     velocities: np.ndarray
+    accelerations: np.ndarray
     scale: float = 1.0  # how much slower than requested it runs
 
     @property
@@ -35,48 +38,35 @@ class Trajectory:
         """(position, velocity, acceleration), each (n,), at time t (clamped to the ends)."""
         t = min(max(float(t), 0.0), self.duration)
         k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2))
-        h = float(self.times[k + 1] - self.times[k])
-        s = (t - float(self.times[k])) / h
-        p0, p1 = self.positions[k], self.positions[k + 1]
-        v0, v1 = self.velocities[k], self.velocities[k + 1]
-        return _quintic(p0, p1, v0, v1, h, np.array([s]))
+        s = (t - float(self.times[k])) / float(self.times[k + 1] - self.times[k])
+        pos, vel, acc = self._segment(k, np.array([s]))
+        return pos[0], vel[0], acc[0]
 
     def dense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Samples of every segment: positions, velocities, accelerations, each (N, n)."""
         s = np.linspace(0.0, 1.0, _CHECK_SAMPLES)
-        parts = [
-            _quintic(
-                self.positions[k], self.positions[k + 1], self.velocities[k],
-                self.velocities[k + 1], float(self.times[k + 1] - self.times[k]), s, batch=True,
-            )
-            for k in range(len(self.times) - 1)
-        ]  # fmt: skip
-        return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))  # type: ignore[return-value]
-
-
-def _quintic(
-    p0: np.ndarray, p1: np.ndarray, v0: np.ndarray, v1: np.ndarray, h: float, s: np.ndarray,
-    batch: bool = False,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-    """The quintic Hermite segment (zero end accelerations) at normalised times s in [0, 1]."""
-    s = s[:, None]
-    s2, s3, s4, s5 = s**2, s**3, s**4, s**5
-    h3 = 10 * s3 - 15 * s4 + 6 * s5  # blends p0 -> p1
-    b0 = s - 6 * s3 + 8 * s4 - 3 * s5  # carries v0
-    b1 = -4 * s3 + 7 * s4 - 3 * s5  # carries v1
-    dh3 = 30 * s2 - 60 * s3 + 30 * s4
-    db0 = 1 - 18 * s2 + 32 * s3 - 15 * s4
-    db1 = -12 * s2 + 28 * s3 - 15 * s4
-    ddh3 = 60 * s - 180 * s2 + 120 * s3
-    ddb0 = -36 * s + 96 * s2 - 60 * s3
-    ddb1 = -24 * s + 84 * s2 - 60 * s3
-    dp = p1 - p0
-    pos = p0 + h3 * dp + h * (b0 * v0 + b1 * v1)
-    vel = dh3 * dp / h + db0 * v0 + db1 * v1
-    acc = ddh3 * dp / h**2 + (ddb0 * v0 + ddb1 * v1) / h
-    if batch:
+        parts = [self._segment(k, s) for k in range(len(self.times) - 1)]
+        pos, vel, acc = (np.concatenate([p[i] for p in parts]) for i in range(3))
         return pos, vel, acc
-    return pos[0], vel[0], acc[0]
+
+    def _segment(self, k: int, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Segment k at normalised times s (m,) in [0, 1]: position, velocity, acceleration."""
+        h = float(self.times[k + 1] - self.times[k])
+        p0, p1 = self.positions[k], self.positions[k + 1]
+        v0, v1 = self.velocities[k] * h, self.velocities[k + 1] * h  # per unit of s
+        a0, a1 = self.accelerations[k] * h**2, self.accelerations[k + 1] * h**2
+        # the quintic in s with these end values, as coefficients c0..c5 per joint
+        d = p1 - p0 - v0 - a0 / 2
+        dv = v1 - v0 - a0
+        da = a1 - a0
+        c3 = 10 * d - 4 * dv + da / 2
+        c4 = -15 * d + 7 * dv - da
+        c5 = 6 * d - 3 * dv + da / 2
+        s = s[:, None]
+        pos = p0 + s * (v0 + s * (a0 / 2 + s * (c3 + s * (c4 + s * c5))))
+        vel = v0 + s * (a0 + s * (3 * c3 + s * (4 * c4 + s * 5 * c5)))
+        acc = a0 + s * (6 * c3 + s * (12 * c4 + s * 20 * c5))
+        return pos, vel / h, acc / h**2
 
 
 def knot_velocities(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -86,6 +76,13 @@ def knot_velocities(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
     left, right = slopes[:-1], slopes[1:]
     v[1:-1] = np.where(left * right > 0, 0.5 * (left + right), 0.0)
     return v
+
+
+def knot_accelerations(times: np.ndarray, velocities: np.ndarray) -> np.ndarray:
+    """Accelerations at the knots: central differences of the knot velocities, 0 at the ends."""
+    a = np.zeros_like(velocities)
+    a[1:-1] = (velocities[2:] - velocities[:-2]) / (times[2:] - times[:-2])[:, None]
+    return a
 
 
 def plan(
@@ -101,14 +98,16 @@ def plan(
         raise TrajectoryError("trajectory has non-finite values")
     if times[0] != 0.0 or (np.diff(times) <= 0).any():
         raise TrajectoryError("times must start at 0 and strictly increase")
-    trajectory = Trajectory(times, positions, knot_velocities(times, positions))
+    velocities = knot_velocities(times, positions)
+    accelerations = knot_accelerations(times, velocities)
+    trajectory = Trajectory(times, positions, velocities, accelerations)
     _, vel, acc = trajectory.dense()
     v_ratio = float(np.max(np.abs(vel) / max_velocity))
     a_ratio = float(np.max(np.abs(acc) / max_acceleration))
     scale = max(1.0, v_ratio, np.sqrt(a_ratio)) * (1.0 + 1e-9)
     if scale <= 1.0 + 1e-9:
         return trajectory
-    return Trajectory(times * scale, positions, trajectory.velocities / scale, scale)
+    return Trajectory(times * scale, positions, velocities / scale, accelerations / scale**2, scale)
 
 
 def minimum_time(

@@ -26,6 +26,21 @@ def test_passes_through_waypoints_with_zero_end_velocity() -> None:
     assert np.allclose(traj.sample(99.0)[0], pos[-1])  # clamped past the end
 
 
+def test_dense_samples_of_a_trapezoid_within_limits_are_not_slowed() -> None:
+    """What the planner sends: a trapezoid (at half the acceleration limit) sampled every 20 ms."""
+    a, v, dt = 1.0, 0.8, 0.02  # joint 0: ramp at a, cruise at v, ramp down
+    t = np.arange(0.0, 3.0 + dt / 2, dt)
+    ramp = v / a
+    speed = np.minimum.reduce([a * t, np.full_like(t, v), a * (t[-1] - t)])
+    q0 = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * dt)])
+    pos = np.stack([q0, -0.5 * q0], axis=1)
+    traj = plan(t, pos, VMAX, AMAX)
+    assert traj.scale == 1.0
+    mid = float(t[len(t) // 2])
+    assert traj.sample(mid)[1][0] == pytest.approx(v, abs=0.01)
+    assert traj.sample(ramp / 2)[2][0] == pytest.approx(a, abs=0.15)
+
+
 def test_knot_velocity_is_zero_where_the_slope_changes_sign() -> None:
     v = knot_velocities(np.array([0.0, 1.0, 2.0]), np.array([[0.0], [1.0], [0.0]]))
     assert np.allclose(v, 0)
