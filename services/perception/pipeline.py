@@ -25,7 +25,7 @@ from stair_grasp.perception.inputs import SensorFrame
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.perception.stereo import StereoMatcher
 from stair_grasp.perception.tof import amplitude_image, filter_tof_depth
-from stair_grasp.schemas import CameraView, DepthImage, Scene
+from stair_grasp.schemas import CameraInfo, CameraView, DepthImage, Scene
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +38,15 @@ class SensorCloud:
     points: np.ndarray  # (N, 3) float64, base
     view: CameraView  # depth: the sensor's own depth, 0 where missing
     viewpoint: np.ndarray  # (3,) camera origin in base
+
+
+def _same_camera(a: CameraInfo, b: CameraInfo) -> bool:
+    """Whether two camera infos describe the same camera (their stamps aside)."""
+    return a is b or (
+        np.array_equal(a.K, b.K)
+        and np.array_equal(a.T_base_cam, b.T_base_cam)
+        and a.baseline == b.baseline
+    )
 
 
 class Timings(dict[str, float]):
@@ -61,9 +70,13 @@ class Pipeline:
         self._cache: dict[str, tuple[SensorFrame, SensorCloud]] = {}
 
     def sensor_cloud(self, f: SensorFrame, timings: Timings | None = None) -> SensorCloud:
-        """The cleaned cloud of one frame (computed once per frame and camera info)."""
+        """The cleaned cloud of one frame (computed once per frame and camera)."""
         cached = self._cache.get(f.sensor)
-        if cached is not None and cached[0].frame is f.frame and cached[0].info is f.info:
+        if (
+            cached is not None
+            and cached[0].frame is f.frame
+            and _same_camera(cached[0].info, f.info)
+        ):
             return cached[1]
         s, info, frame = self.settings, f.info, f.frame
         timings = Timings() if timings is None else timings

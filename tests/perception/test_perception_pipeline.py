@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -98,3 +100,24 @@ def test_timings_name_every_stage(fused) -> None:
     stages = {f"{s}.{step}" for s in ("tof", "stereo") for step in ("depth", "points", "outliers")}
     assert stages | {"merge", "plane", "register"} <= set(timings)
     assert all(t >= 0 for t in timings.values())
+
+
+def test_each_frame_is_processed_once_per_camera_pose(sim) -> None:
+    pipeline = Pipeline(PerceptionSettings())
+    pipeline.run(sim.frames, [])
+    restamped = {
+        k: dataclasses.replace(f, info=dataclasses.replace(f.info, stamp=f.info.stamp + 1.0))
+        for k, f in sim.frames.items()
+    }
+    _, timings = pipeline.run(restamped, [])
+    assert "stereo.depth" not in timings and "tof.depth" not in timings  # cached
+    T = sim.frames["tof"].info.T_base_cam.copy()
+    T[2, 3] += 0.01  # the mast moved: the ToF points move with it
+    moved = dict(
+        restamped,
+        tof=dataclasses.replace(
+            sim.frames["tof"], info=dataclasses.replace(sim.frames["tof"].info, T_base_cam=T)
+        ),
+    )
+    _, timings = pipeline.run(moved, [])
+    assert "tof.depth" in timings and "stereo.depth" not in timings
