@@ -37,9 +37,16 @@ def cmd_up(args: argparse.Namespace) -> int:
         http_host=args.host,
     )
     stop = threading.Event()
+    launcher = Launcher(options)
+
+    def on_signal(*_: object) -> None:
+        if stop.is_set():
+            launcher.hurry.set()  # a second Ctrl-C: no more waiting for services to stop
+        stop.set()
+
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    return Launcher(options).run(stop)
+        signal.signal(sig, on_signal)
+    return launcher.run(stop)
 
 
 def cmd_router(args: argparse.Namespace) -> int:

@@ -137,17 +137,21 @@ class Child:
         """The exit code if the process has ended, else None."""
         return None if self.proc is None else self.proc.poll()
 
-    def stop(self, grace: float = STOP_GRACE) -> None:
-        """SIGTERM the group, SIGKILL what is left after `grace`, then reap."""
+    def stop(self, hurry: threading.Event, grace: float = STOP_GRACE) -> None:
+        """SIGTERM the group, SIGKILL what is left after `grace` (or once `hurry`), then reap."""
         if self.proc is None:
             return
         pgid = self.proc.pid  # its own session: the group id is its pid
         if self.proc.poll() is None:
             _signal_group(pgid, signal.SIGTERM)
-            try:
-                self.proc.wait(timeout=grace)
-            except subprocess.TimeoutExpired:
-                self._out.line("up", f"{self.spec.name} did not stop in {grace:.0f} s: killing it")
+            deadline = time.monotonic() + grace
+            while self.proc.poll() is None and not hurry.is_set():
+                if time.monotonic() > deadline:
+                    self._out.line(
+                        "up", f"{self.spec.name} did not stop in {grace:.0f} s: killing it"
+                    )
+                    break
+                time.sleep(0.02)
         _signal_group(pgid, signal.SIGKILL)  # also whatever it left behind in its group
         self.proc.wait()
         if self._reader is not None:
@@ -208,6 +212,7 @@ class Launcher:
         self.children: list[Child] = []
         self.skipped: list[str] = []
         self.failed: str | None = None
+        self.hurry = threading.Event()  # a second Ctrl-C: kill what is still stopping
         self._session: Any = None
 
     def say(self, text: str) -> None:
@@ -362,5 +367,5 @@ class Launcher:
         for child in reversed(self.children):
             if child.proc is not None and child.proc.poll() is None:
                 self.say(f"stopping {child.spec.name}")
-            child.stop()
+            child.stop(self.hurry)
         self.children.clear()

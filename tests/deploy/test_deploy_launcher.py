@@ -237,3 +237,26 @@ wait_alive = true
     assert up.proc.wait(timeout=20) == 1
     assert time.monotonic() - t0 < 10
     assert up.wait_for("module stair_test_no_such_module is not installed", 1), up.output
+
+
+def test_a_second_ctrl_c_kills_what_will_not_stop(tmp_path: Path) -> None:
+    profile = _profile(
+        tmp_path,
+        """
+[services.stubborn]
+module = "stair_test_stubborn"
+""",
+    )
+    up = Up(profile, tmp_path / "data")
+    assert up.wait_for("running (test)", 20) and up.wait_for("stubborn up", 10), up.output
+    procs = descendants(up.proc.pid)
+    up.proc.send_signal(signal.SIGINT)
+    assert up.wait_for("stopping stubborn", 5)
+    time.sleep(0.3)
+    assert up.proc.poll() is None  # still waiting for it
+    t0 = time.monotonic()
+    up.proc.send_signal(signal.SIGINT)
+    assert up.proc.wait(timeout=5) == 0
+    assert time.monotonic() - t0 < 2.0
+    time.sleep(0.2)
+    assert [p for p in procs if alive(p)] == []
