@@ -92,10 +92,10 @@ class ArmDriver:
     def wait_active(self, timeout: float | None = None) -> bool:
         """Wait until the safety module is ACTIVE and the loop holds the arm."""
         assert self.loop is not None
-        deadline = timeout if timeout is not None else self.settings.activate_timeout
+        limit = timeout if timeout is not None else self.settings.activate_timeout
         return _wait(
             lambda: self.loop is not None and self.loop.state().mode in ("hold", "tracking"),
-            deadline,
+            limit,
         )
 
     def hand_positions(self) -> np.ndarray:
