@@ -7,6 +7,7 @@ import threading
 import time
 from collections.abc import Iterator
 
+import can
 import numpy as np
 import pytest
 from arm_fakes import SimBus, fake_gravity, running_sim
@@ -16,6 +17,7 @@ from stair_grasp.arm_driver.driver import ArmDriver
 from stair_grasp.arm_driver.errors import ArmDriverError, SafetyError, TrajectoryError
 from stair_grasp.arm_driver.hand_control import HandRequest
 from stair_grasp.arm_driver.trajectory import plan
+from stair_grasp.common import barrett as bt
 from stair_grasp.common.barrett_properties import Prop
 from stair_grasp.common.robot import params
 
@@ -236,3 +238,31 @@ def test_when_the_can_server_goes_away_the_arm_reads_disconnected(sim_bus: SimBu
         while driver.loop.state().mode != "disconnected" and time.monotonic() < deadline:
             time.sleep(0.01)
         assert driver.loop.state().mode == "disconnected"
+
+
+def test_a_raw_packed_torque_turns_joint_1_the_way_the_transmission_says(sim_bus: SimBus) -> None:
+    """Puck 1 drives J1 through J2MP[0, 0] = -42: a positive puck torque turns J1 negative."""
+    host, port = sim_bus.server.address
+    with can.Bus(interface="socketcand", channel="can0", host=host, port=port) as bus:
+        for node in (*params.WAM_PUCK_IDS, params.SAFETY_MODULE_ID):
+            frame = bt.set_frame(node, 5, int(bt.Status.READY))  # wake
+            bus.send(
+                can.Message(
+                    arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False
+                )
+            )
+        time.sleep(0.1)
+        torques = bt.Frame(0x401, bt.encode_packed_torques([1000, 0, 0, 0]))
+        msg = can.Message(
+            arbitration_id=torques.arbitration_id, data=torques.data, is_extended_id=False
+        )
+        bus.send(msg)
+        assert sim_bus.pucks.press_activate()
+        q0 = sim_bus.arm.joint_positions()
+        for _ in range(25):
+            bus.send(msg)
+            time.sleep(0.004)
+        moved = sim_bus.arm.joint_positions() - q0
+    expected = params.WAM_J2MP.T @ (np.array([1000, 0, 0, 0, 0, 0, 0]) / params.WAM_IPNM)
+    assert np.allclose(sim_bus.arm.tau, expected)  # -42 * 1000 / 2700 N m on J1 alone
+    assert moved[0] < -0.005  # the fake J1 feels no gravity: only that torque moved it
