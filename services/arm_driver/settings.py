@@ -13,6 +13,9 @@ from typing import Any
 from stair_grasp.arm_driver.errors import SettingsError
 from stair_grasp.common.barrett import SOCKETCAND_PORT
 
+#: Interfaces whose bit rate is not python-can's to set (`ip link` sets SocketCAN's).
+_BITRATE_SET_ELSEWHERE = ("socketcan", "virtual")
+
 
 @dataclass(frozen=True)
 class ArmDriverSettings:
@@ -22,6 +25,9 @@ class ArmDriverSettings:
     can_channel: str = "can0"
     can_host: str = "127.0.0.1"  # socketcand only
     can_port: int = SOCKETCAND_PORT  # socketcand only
+    can_bitrate: int = (
+        1_000_000  # adapters opened by python-can (PEAK, Kvaser...): Barrett's 1 Mbit/s
+    )
     control_rate: float = 500.0
     reply_timeout: float = 0.0015  # for the 7 position replies of one cycle
     property_timeout: float = 0.02  # for one property reply outside the loop
@@ -64,6 +70,8 @@ class ArmDriverSettings:
         kwargs: dict[str, Any] = {"interface": self.can_interface, "channel": self.can_channel}
         if self.can_interface == "socketcand":
             kwargs.update(host=self.can_host, port=self.can_port, tcp_tune=True)
+        elif self.can_interface not in _BITRATE_SET_ELSEWHERE:
+            kwargs["bitrate"] = self.can_bitrate
         return kwargs
 
     @classmethod

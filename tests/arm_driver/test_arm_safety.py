@@ -98,6 +98,14 @@ def test_settings_from_env_and_transport() -> None:
         {"STAIR_ARM_CAN_INTERFACE": "socketcan", "STAIR_ARM_USE_HAND": "no"}
     )
     assert s.can_kwargs() == {"interface": "socketcan", "channel": "can0"}
+    pcan = ArmDriverSettings.from_env(
+        {"STAIR_ARM_CAN_INTERFACE": "pcan", "STAIR_ARM_CAN_CHANNEL": "PCAN_USBBUS1"}
+    )
+    assert pcan.can_kwargs() == {
+        "interface": "pcan",
+        "channel": "PCAN_USBBUS1",
+        "bitrate": 1_000_000,
+    }
     assert not s.use_hand
     d = ArmDriverSettings.from_env({})
     expected = {"interface": "socketcand", "channel": "can0", "host": "127.0.0.1"}
