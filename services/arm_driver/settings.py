@@ -25,9 +25,7 @@ class ArmDriverSettings:
     can_channel: str = "can0"
     can_host: str = "127.0.0.1"  # socketcand only
     can_port: int = SOCKETCAND_PORT  # socketcand only
-    can_bitrate: int = (
-        1_000_000  # adapters opened by python-can (PEAK, Kvaser...): Barrett's 1 Mbit/s
-    )
+    can_bitrate: int = 1_000_000  # Barrett's 1 Mbit/s, for adapters python-can opens (PEAK)
     control_rate: float = 500.0
     reply_timeout: float = 0.0015  # for the 7 position replies of one cycle
     property_timeout: float = 0.02  # for one property reply outside the loop
