@@ -76,49 +76,60 @@ def _new(f: SensorFrame) -> SensorFrame:
     return dataclasses.replace(f, frame=dataclasses.replace(f.frame))
 
 
-def row(name: str, values: list[float]) -> str:
+def row(name: str, values: list[float], cpu: list[float] | None = None) -> str:
     a = 1e3 * np.asarray(values)
-    return f"{name:<12} {np.median(a):8.1f} {np.percentile(a, 90):8.1f} {a.max():8.1f}"
+    out = f"{name:<16} {np.median(a):8.1f} {np.percentile(a, 90):8.1f} {a.max():8.1f}"
+    return out if cpu is None else out + f" {1e3 * np.median(cpu):8.1f}"
+
+
+HEADER = f"{'stage':<16} {'median':>8} {'p90':>8} {'max':>8} {'cpu med':>8}"
 
 
 def bench_stages(frames: list[dict[str, SensorFrame]], cycles: int) -> None:
     pipeline = Pipeline(PerceptionSettings())
-    per_stage: dict[str, list[float]] = {}
-    totals = []
+    wall: dict[str, list[float]] = {}
+    cpu: dict[str, list[float]] = {}
+    totals, total_cpu = [], []
     for i in range(cycles + 1):
         fresh = {k: _new(f) for k, f in frames[i % len(frames)].items()}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         _, timings = pipeline.run(fresh, [])
         if i == 0:
             continue  # warm-up
         totals.append(time.perf_counter() - t0)
+        total_cpu.append(time.process_time() - c0)
         for k, v in timings.items():
-            per_stage.setdefault(k, []).append(v)
-    print(f"\n1. both sensors new every cycle ({cycles} cycles), ms")
-    print(f"{'stage':<12} {'median':>8} {'p90':>8} {'max':>8}")
-    for k, v in per_stage.items():
-        print(row(k, v))
-    print(row("total", totals))
+            wall.setdefault(k, []).append(v)
+            cpu.setdefault(k, []).append(timings.cpu[k])
+    print(f"\n1. both sensors new every cycle ({cycles} cycles), ms (wall; cpu = process CPU)")
+    print(HEADER)
+    for k, v in wall.items():
+        print(row(k, v, cpu[k]))
+    print(row("total", totals, total_cpu))
     print(f"rate if every frame pair were new: {1.0 / np.median(totals):.1f} Hz")
 
 
 def bench_steady(frames: list[dict[str, SensorFrame]], cycles: int) -> None:
     pipeline = Pipeline(PerceptionSettings())
-    totals = []
+    totals, cpu = [], []
     stereo = frames[0]["stereo"]
     for i in range(cycles + 1):
         tof = _new(frames[i % len(frames)]["tof"])
         if i % round(TOF_HZ / STEREO_HZ) == 0:
             stereo = _new(frames[i % len(frames)]["stereo"])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         pipeline.run({"tof": tof, "stereo": stereo}, [])
         if i:
             totals.append(time.perf_counter() - t0)
-    mean = float(np.mean(totals))
+            cpu.append(time.process_time() - c0)
+    mean, mean_cpu = float(np.mean(totals)), float(np.mean(cpu))
     print(f"\n2. ToF {TOF_HZ:.0f} Hz + stereo {STEREO_HZ:.0f} Hz ({cycles} cycles), ms")
-    print(f"{'':<12} {'median':>8} {'p90':>8} {'max':>8}")
-    print(row("cycle", totals))
-    print(f"mean cycle {1e3 * mean:.1f} ms: sustains {1.0 / mean:.1f} Hz on one core")
+    print(HEADER)
+    print(row("cycle", totals, cpu))
+    print(
+        f"mean cycle {1e3 * mean:.1f} ms wall, {1e3 * mean_cpu:.1f} ms CPU: "
+        f"sustains {1.0 / mean:.1f} Hz here, {1.0 / mean_cpu:.1f} Hz per free core"
+    )
 
 
 def free_port() -> int:
@@ -182,7 +193,7 @@ def bench_bus(frames: list[dict[str, SensorFrame]], seconds: float) -> None:
     lat = latencies[3:]  # after the first scenes (connections, caches)
     rate = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else 0.0
     print(f"\n3. over the bus, frames at ToF {TOF_HZ:.0f} Hz + stereo {STEREO_HZ:.0f} Hz, ms")
-    print(f"{'':<12} {'median':>8} {'p90':>8} {'max':>8}")
+    print(f"{'':<16} {'median':>8} {'p90':>8} {'max':>8}")
     if lat:
         print(row("frame->scene", lat))
     print(f"scenes received: {len(arrivals)} in {seconds:.0f} s of frames: {rate:.1f} Hz")
@@ -195,6 +206,8 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=5)
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
+    load = os.getloadavg()[0]
+    print(f"machine: {os.cpu_count()} cores, load average {load:.1f} (wall times grow with it)")
     frames = render_frames(args.seed, 4)
     n = len(frames[0]["tof"].frame.depth.nonzero()[0])
     print(f"scene: clutter seed {args.seed}; ToF 176x144 ({n} valid pixels), stereo 640x480")

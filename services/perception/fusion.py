@@ -42,7 +42,9 @@ def remove_outliers(
     if len(points) <= neighbours:
         return points
     tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
-    dist: np.ndarray = tree.query(points, k=neighbours + 1, distance_upper_bound=radius)[0]
+    dist: np.ndarray = tree.query(
+        points, k=neighbours + 1, distance_upper_bound=radius, workers=-1
+    )[0]
     near = np.all(np.isfinite(dist), axis=1)
     mean = dist[:, 1:].mean(axis=1)
     keep = near.copy()
@@ -76,14 +78,45 @@ def fit_table_plane(
     a, b = ransac.estimator_.coef_
     c = ransac.estimator_.intercept_
     normal = np.array([-a, -b, 1.0])
-    plane = np.append(normal, -c) / np.linalg.norm(normal)
+    return refine_plane(points, np.append(normal, -c) / np.linalg.norm(normal), threshold)
+
+
+def refine_plane(
+    points: np.ndarray, plane: np.ndarray, threshold: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares on the points within `threshold` of `plane` (the normal is their smallest
+    singular vector, kept pointing up); returns the plane and its inlier mask."""
     inliers = np.abs(points @ plane[:3] + plane[3]) <= threshold
-    # least-squares refinement on all inliers: the normal is the smallest singular vector
     support = points[inliers]
-    if len(support) >= 3:
-        centre = support.mean(axis=0)
-        normal = np.linalg.svd(support - centre, full_matrices=False)[2][2]
-        normal = normal if normal[2] > 0 else -normal
-        plane = np.append(normal, -normal @ centre)
-        inliers = np.abs(points @ plane[:3] + plane[3]) <= threshold
-    return plane, inliers
+    if len(support) < 3:
+        return plane, inliers
+    centre = support.mean(axis=0)
+    normal = np.linalg.svd(support - centre, full_matrices=False)[2][2]
+    normal = normal if normal[2] > 0 else -normal
+    refined = np.append(normal, -normal @ centre)
+    return refined, np.abs(points @ refined[:3] + refined[3]) <= threshold
+
+
+class TableTracker:
+    """The table plane from frame to frame: RANSAC once, then least squares from the last plane
+    while it keeps its support (at least `keep` of the share of points it had when found)."""
+
+    def __init__(self, threshold: float, trials: int, sample: int, seed: int, keep: float = 0.8):
+        self.threshold = threshold
+        self.trials, self.sample, self.seed = trials, sample, seed
+        self.keep = keep
+        self._plane: np.ndarray | None = None
+        self._support = 0.0
+
+    def update(self, points: np.ndarray) -> np.ndarray:
+        """The plane of this cloud; PerceptionError if it has none."""
+        if self._plane is not None and len(points):
+            plane, inliers = refine_plane(points, self._plane, self.threshold)
+            if inliers.mean() >= self.keep * self._support:
+                self._plane = plane
+                return plane
+        plane, inliers = fit_table_plane(
+            points, self.threshold, self.trials, self.sample, self.seed
+        )
+        self._plane, self._support = plane, float(inliers.mean())
+        return plane

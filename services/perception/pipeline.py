@@ -3,9 +3,9 @@
 Per sensor (cached per frame, so a slower sensor's last frame is not recomputed): depth in its
 camera frame (ToF: filtered depth; stereo: SGBM), points through the extrinsic into `base`, the
 workspace crop, voxel down-sampling and statistical outlier removal (each sensor's outliers
-against its own density). Then the union on the voxel grid, the table plane by RANSAC, and per
-camera a depth image registered to its image (its own depth, filled where it has none with the
-fused cloud seen from that camera).
+against its own density). Then the union on the voxel grid, the table plane (RANSAC, then
+tracked by least squares while it holds), and per camera a depth image registered to its image
+(its own depth, filled where it has none with the fused cloud seen from that camera).
 """
 
 from __future__ import annotations
@@ -50,15 +50,21 @@ def _same_camera(a: CameraInfo, b: CameraInfo) -> bool:
 
 
 class Timings(dict[str, float]):
-    """Seconds per stage of one run."""
+    """Wall-clock seconds per stage of one run; `cpu` holds the process CPU seconds of each
+    (what the stage costs whatever else the machine runs)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.cpu: dict[str, float] = {}
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             yield
         finally:
             self[name] = self.get(name, 0.0) + time.perf_counter() - t0
+            self.cpu[name] = self.cpu.get(name, 0.0) + time.process_time() - c0
 
 
 class Pipeline:
@@ -68,6 +74,9 @@ class Pipeline:
         self.settings = settings
         self._stereo = StereoMatcher(settings)
         self._cache: dict[str, tuple[SensorFrame, SensorCloud]] = {}
+        self._table = fusion.TableTracker(
+            settings.plane_threshold, settings.plane_trials, settings.plane_sample, settings.seed
+        )
 
     def sensor_cloud(self, f: SensorFrame, timings: Timings | None = None) -> SensorCloud:
         """The cleaned cloud of one frame (computed once per frame and camera)."""
@@ -114,9 +123,7 @@ class Pipeline:
             points = fusion.voxel_downsample(merged, s.voxel_size)
         with timings.stage("plane"):
             try:
-                plane, _ = fusion.fit_table_plane(
-                    points, s.plane_threshold, s.plane_trials, s.plane_sample, s.seed
-                )
+                plane = self._table.update(points)
             except PerceptionError as exc:
                 log.debug("no table plane in this scene: %s", exc)
                 plane = None

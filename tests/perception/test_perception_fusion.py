@@ -104,3 +104,19 @@ def test_tof_filter_drops_weak_returns_and_non_finite_depth() -> None:
     assert np.all(out[10:20, 10:20] == 0) and out[30, 30] == 0 and out[50, 50] == 0
     assert (out > 0).mean() > 0.95
     assert np.all(np.isfinite(out))
+
+
+def test_the_table_tracker_follows_the_plane_and_refits_when_it_is_gone() -> None:
+    rng = np.random.default_rng(2)
+
+    def table(z: float, n: int = 3000) -> np.ndarray:
+        xy = rng.uniform([0.3, -0.5], [1.0, 0.5], (n, 2))
+        return np.column_stack([xy, np.full(n, z) + rng.normal(0, 0.001, n)])
+
+    tracker = fusion.TableTracker(0.006, 50, 1000, 0)
+    first = tracker.update(table(-0.10))
+    assert -first[3] == pytest.approx(-0.10, abs=0.001)
+    assert -tracker.update(table(-0.098))[3] == pytest.approx(-0.098, abs=0.001)  # tracked
+    assert -tracker.update(table(0.05))[3] == pytest.approx(0.05, abs=0.001)  # lost: RANSAC
+    with pytest.raises(PerceptionError):
+        fusion.TableTracker(0.006, 50, 1000, 0).update(np.zeros((2, 3)))
