@@ -8,8 +8,13 @@ patch's pixel is a good grasp point. The registered depth turns kept pixels into
 
 Training data come from simulated views whose pixels are labelled by lift tests: the caller
 passes `lift(point) -> bool` (the trainer wraps the simulator's lift tester), so this module
-needs no simulator. The fitted model is stored with skops (no pickle) and loaded only with the
-types a scikit-learn pipeline of this form holds.
+needs no simulator (`simulated_training_set` drives it, importing it only when called). The
+fitted model is stored with skops (no pickle) and loaded only with scikit-learn/numpy types.
+
+The packaged point_classifier.skops is `fit(*simulated_training_set(40, 160, 0))`: 6400 pixels of
+40 scenes, 3.8 % of them lifted. Fitted on the first 30 scenes, on the last 10 it has a ROC AUC
+of 0.78 and 15 % of its top 5 % of pixels lift (4.6 % of all): a weak but real signal, so the
+pipeline takes at most half its grasp points from images and samples the rest from the cloud.
 """
 
 from __future__ import annotations
