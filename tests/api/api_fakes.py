@@ -46,6 +46,7 @@ from stair_grasp.schemas import (
 
 CLOSED = float(params.PROXIMAL_RANGE[1])
 SEGMENTS = ("pre_grasp", "approach", "lift", "place", "retreat", "return")
+STEP = np.array([0.02, 0.0, 0.0, 0.02, 0.0, 0.0, 0.0])  # rad, each segment's motion
 
 
 def free_port() -> int:
@@ -80,31 +81,38 @@ def object_cloud() -> np.ndarray:
 class FakeCell:
     """What the executive talks to. Set attributes (see reset) to choose each fake's answer."""
 
-    def __init__(self, config: BusConfig) -> None:
+    def __init__(self, config: BusConfig, driver: bool = True) -> None:
+        """With `driver` False, a real arm driver answers; the lift is then seen on arm/status."""
         self.config = config
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self.reset()
         self.perception = Bus("perception", self.config)
         self.planner = Bus("grasp_planner", self.config)
-        self.driver = Bus("arm_driver", self.config)
         self._scene_pub = self.perception.publisher(keys.PERCEPTION_SCENE, Scene, large=True)
         self.planner.serve(keys.PLANNER_PLAN, PlanRequest, self._plan)
         self.planner.serve(keys.PLANNER_MOTION, MotionRequest, self._motion)
-        self._state_pub = self.driver.publisher(keys.ARM_STATE, ArmState)
-        self._status_pub = self.driver.publisher(keys.ARM_STATUS, CommandStatus)
-        self.driver.serve(keys.ARM_TRAJECTORY, JointTrajectory, self._trajectory)
-        self.driver.serve(keys.ARM_HAND, HandCommand, self._hand)
-        self.driver.subscribe(keys.ARM_CANCEL, Cancel, self._cancel)
-        self.driver.subscribe(
-            keys.EXECUTIVE_HEARTBEAT,
-            Heartbeat,
-            lambda _m: self.beats.append(time.monotonic()),
-            queue_size=256,
-        )
+        loops = [(self._publish_scene, 0.05)]
+        self.buses = [self.perception, self.planner]
+        if driver:
+            self.driver = Bus("arm_driver", self.config)
+            self.buses.append(self.driver)
+            self._state_pub = self.driver.publisher(keys.ARM_STATE, ArmState)
+            self._status_pub = self.driver.publisher(keys.ARM_STATUS, CommandStatus)
+            self.driver.serve(keys.ARM_TRAJECTORY, JointTrajectory, self._trajectory)
+            self.driver.serve(keys.ARM_HAND, HandCommand, self._hand)
+            self.driver.subscribe(keys.ARM_CANCEL, Cancel, self._cancel)
+            self.driver.subscribe(
+                keys.EXECUTIVE_HEARTBEAT,
+                Heartbeat,
+                lambda _m: self.beats.append(time.monotonic()),
+                queue_size=256,
+            )
+            loops.append((self._publish_state, 0.02))
+        else:
+            self.perception.subscribe(keys.ARM_STATUS, CommandStatus, self._seen, queue_size=64)
         self._threads = [
-            threading.Thread(target=self._loop, args=(f, p), daemon=True)
-            for f, p in ((self._publish_scene, 0.05), (self._publish_state, 0.02))
+            threading.Thread(target=self._loop, args=(f, p), daemon=True) for f, p in loops
         ]
         for t in self._threads:
             t.start()
@@ -121,7 +129,9 @@ class FakeCell:
         self.commands: list[str] = []  # command ids, in the order received
         self.cancels: list[Cancel] = []
         self.beats: list[float] = []  # heartbeat arrival times
+        self.statuses: list[CommandStatus] = []  # arm/status seen (with a real driver)
         self.hand = np.zeros(4)
+        self.start = np.zeros(7)  # the arm's start in the last MotionRequest
         self.on_table = True
         self._canceled: set[str] = set()
 
@@ -129,16 +139,12 @@ class FakeCell:
         self._stop.set()
         for t in self._threads:
             t.join()
-        for bus in (self.perception, self.planner, self.driver):
+        for bus in self.buses:
             bus.close()
 
     def kill(self, service: str) -> None:
         """Take one fake off the bus (its liveliness token goes)."""
-        bus = {
-            "perception": self.perception,
-            "grasp_planner": self.planner,
-            "arm_driver": self.driver,
-        }[service]
+        bus = {"perception": self.perception, "grasp_planner": self.planner}[service]
         if service == "perception":
             self.publish_scenes = False
         bus.close()
@@ -148,6 +154,12 @@ class FakeCell:
     def _loop(self, fn, period: float) -> None:  # type: ignore[no-untyped-def]
         while not self._stop.wait(period):
             fn()
+
+    def _seen(self, status: CommandStatus) -> None:
+        """Record the real driver's statuses; once it finishes the lift, the object is gone."""
+        self.statuses.append(status)
+        if status.id.endswith("-lift") and status.state == "succeeded" and self.object_lifts:
+            self.on_table = False
 
     def _publish_scene(self) -> None:
         if not self.publish_scenes:
@@ -174,14 +186,13 @@ class FakeCell:
             return MotionPlan(
                 request_id=req.request_id, rejections=rejections, reason="no IK for any grasp"
             )
-        segments = [
-            TrajectorySegment(
-                name=name,
-                times=np.array([0.0, self.segment_time.get(name, 0.05)]),
-                positions=np.stack([req.start, req.start]),
-            )
-            for name in SEGMENTS
-        ]
+        self.start = np.asarray(req.start, dtype=float)
+        segments, q = [], self.start
+        for name, sign in zip(SEGMENTS, (1, 1, 1, -1, -1, -1), strict=True):
+            end = q + sign * STEP  # small chained motions out and back
+            times = np.array([0.0, self.segment_time.get(name, 0.05)])
+            segments.append(TrajectorySegment(name=name, times=times, positions=np.stack([q, end])))
+            q = end
         return MotionPlan(
             request_id=req.request_id, grasp=req.grasps[0], segments=segments, rejections=rejections
         )
