@@ -11,7 +11,7 @@ import pytest
 
 from stair_grasp.perception import cli
 from stair_grasp.perception.bundle import read_bundle, write_bundle
-from stair_grasp.perception.capture import perceive_recording, scene_to_bundle
+from stair_grasp.perception.capture import bundle_to_scene, perceive_recording, scene_to_bundle
 from stair_grasp.perception.errors import RecordingError
 from stair_grasp.perception.pipeline import Pipeline
 from stair_grasp.perception.recording import Recorder, read_recording, replay
@@ -45,13 +45,16 @@ def test_a_recorded_directory_replays_to_the_same_cloud(sim, live, recording) ->
     np.testing.assert_array_equal(offline.points, live.points)
 
 
-def test_a_captured_bundle_reads_back_as_the_scene(live, tmp_path) -> None:
+def test_a_captured_bundle_replays_to_the_same_scene(live, tmp_path) -> None:
     path = write_bundle(tmp_path / "scene.npz", scene_to_bundle(live))
-    b = read_bundle(path)
-    np.testing.assert_array_equal(b.points, live.points)
-    np.testing.assert_array_equal(b.viewpoints, live.viewpoints)
-    assert [c.name for c in b.cameras] == [c.name for c in live.cameras]
-    for got, want in zip(b.cameras, live.cameras, strict=True):
+    again = bundle_to_scene(read_bundle(path), PerceptionSettings(), stamp=1.0)
+    np.testing.assert_array_equal(again.points, live.points)
+    np.testing.assert_array_equal(again.viewpoints, live.viewpoints)
+    np.testing.assert_allclose(again.table_plane, live.table_plane, atol=1e-4)
+    assert [c.name for c in again.cameras] == [c.name for c in live.cameras]
+    for got, want in zip(again.cameras, live.cameras, strict=True):
+        np.testing.assert_array_equal(got.K, want.K)
+        np.testing.assert_array_equal(got.T_base_cam, want.T_base_cam)
         np.testing.assert_array_equal(got.depth, want.depth)
         np.testing.assert_array_equal(got.image, want.image)
 

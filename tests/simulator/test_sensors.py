@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
 
@@ -35,8 +36,17 @@ def box_world() -> tuple[mujoco.MjModel, mujoco.MjData]:
     return _model((PlacedObject(box, (0.58, 0.0, z), (0.0, 0.0, 0.0, 1.0)),))
 
 
+def _ray_geoms(model, data, info) -> np.ndarray:
+    """The geom id each pixel's ray hits first (-1: none)."""
+    return _ray_cast(model, data, info.K, info.T_base_cam, info.height, info.width)[1]
+
+
 def _ray_depth(model, data, K, T, h, w):
     """True z-depth of each pixel by MuJoCo ray casting (0 where the ray hits nothing)."""
+    return _ray_cast(model, data, K, T, h, w)[0]
+
+
+def _ray_cast(model, data, K, T, h, w):
     u, v = np.meshgrid(np.arange(w), np.arange(h))
     rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(u.shape)], -1)
     rays = rays.reshape(-1, 3)
@@ -45,7 +55,8 @@ def _ray_depth(model, data, K, T, h, w):
     geom, dist = np.zeros(len(dirs), np.int32), np.zeros(len(dirs))
     origin = T[:3, 3].copy()
     mujoco.mj_multiRay(model, data, origin, dirs.ravel(), None, 1, -1, geom, dist, None, h * w, 9.0)
-    return np.where(dist > 0, dist / norm, 0.0).reshape(h, w)
+    depth = np.where(dist > 0, dist / norm, 0.0).reshape(h, w)
+    return depth, np.where(dist > 0, geom, -1).reshape(h, w)
 
 
 def test_look_at_gives_an_opencv_frame() -> None:
@@ -78,9 +89,7 @@ def test_default_rig_sees_the_workspace_from_the_mast(box_world) -> None:
         rig.close()
 
 
-def test_tof_depth_follows_the_true_geometry_and_amplitude_falls_on_dark_surfaces(
-    box_world,
-) -> None:
+def test_tof_depth_follows_the_true_geometry(box_world) -> None:
     model, data = box_world
     cam = ToFCamera(model, look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT))
     try:
@@ -105,6 +114,34 @@ def _table_top_pixels(model, data, info, x_min: float = 0.0) -> np.ndarray:
     cam = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1)
     base = cam @ T[:3, :3].T + T[:3, 3]
     return (z > 0) & (np.abs(base[..., 2] - physics.TABLE_TOP_Z) < 1e-3) & (base[..., 0] > x_min)
+
+
+def test_tof_loses_dark_surfaces() -> None:
+    base = make_object("block", np.random.default_rng(4), name="light")
+    z = physics.TABLE_TOP_Z + 0.0005 - float(base.bounds(None)[0, 2])
+    light = replace(base, rgba=(0.9, 0.9, 0.9, 1.0))
+    dark = replace(base, name="dark", rgba=(0.03, 0.03, 0.03, 1.0))
+    model, data = _model(
+        (
+            PlacedObject(light, (0.58, -0.12, z), (0.0, 0.0, 0.0, 1.0)),
+            PlacedObject(dark, (0.58, 0.12, z), (0.0, 0.0, 0.0, 1.0)),
+        )
+    )
+    cam = ToFCamera(model, look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT))
+    try:
+        frame, info = cam.capture(data), cam.info()
+    finally:
+        cam.close()
+    seen = {}
+    for name in ("light", "dark"):
+        ids = [i for i in range(model.ngeom) if model.geom(i).name.startswith(f"obj_{name}_g")]
+        mask = np.isin(_ray_geoms(model, data, info), ids)
+        assert mask.sum() > 50
+        seen[name] = (frame.depth[mask] > 0).mean()
+        amplitude = np.median(frame.amplitude[mask])
+        seen[f"{name} amplitude"] = amplitude
+    assert seen["light"] > 0.9 and seen["dark"] < 0.2
+    assert seen["light amplitude"] > 5 * seen["dark amplitude"]
 
 
 def test_tof_has_holes_at_grazing_angles() -> None:
