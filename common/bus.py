@@ -288,7 +288,7 @@ class Bus:
 
         thread = threading.Thread(target=loop, name=f"health:{self.service}", daemon=True)
         thread.start()
-        self._closing.insert(0, stop.set)
+        self._closing.append(stop.set)  # undone first: the loop stops before its publisher
 
     def close(self) -> None:
         """Undeclare everything (liveliness last) and close the session."""
