@@ -198,8 +198,9 @@ def simulated_training_set(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Training data from the simulator (an offline tool: it imports the simulator when called).
 
-    Scenes: single objects, every third one clutter (seeds from `seed`). View: the mast ToF
-    camera, its amplitude as the 8-bit image (as perception makes it). A pixel is good when one
+    Scenes: single objects, every third one clutter (seeds from `seed`), textured, in the
+    simulator's world (the robot in view). View: the mast ToF camera, its amplitude as the 8-bit
+    image (as perception makes it). A pixel is good when one
     of the grasps `_lift_grasps` tries at its point lifts an object in the lift tester.
     """
     from stair_grasp.simulator import scenes
@@ -208,7 +209,7 @@ def simulated_training_set(
     feats, labels = [], []
     for k in range(n_scenes):
         make = scenes.clutter_scene if k % 3 == 2 else scenes.single_object_scene
-        X, y = _scene_examples(make(seed + k), per_view, rng)
+        X, y = _scene_examples(make(seed + k), per_view, rng, seed + k)
         feats.append(X)
         labels.append(y)
         log.info("scene %d: %d pixels, %.2f lifted", k, len(y), y.mean())
@@ -216,21 +217,23 @@ def simulated_training_set(
 
 
 def _scene_examples(
-    scene: Any, per_view: int, rng: np.random.Generator
+    scene: Any, per_view: int, rng: np.random.Generator, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One simulator scene's ToF view, its pixels labelled by lift tests."""
+    """One simulator scene's ToF view (textures and sensor noise from `seed`), its pixels
+    labelled by lift tests."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
-    from stair_grasp.simulator import lift, physics, scenes, sensors
+    from stair_grasp.simulator import lift, sensors, textures
+    from stair_grasp.simulator.world import World
 
-    model = physics.compile_spec(scenes.build_spec(scene))
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
+    # The world the service sees: the robot in view, the objects and table textured.
+    world = World(scene, prepare=lambda spec, sc: textures.apply_textures(spec, sc, seed))
+    mujoco.mj_forward(world.model, world.data)
     pose = sensors.look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT)
-    camera = sensors.ToFCamera(model, pose)
+    camera = sensors.ToFCamera(world.model, pose, sensors.ToFSettings(seed=seed))
     try:
-        frame, info = camera.capture(data), camera.info()
+        frame, info = camera.capture(world.data), camera.info()
     finally:
         camera.close()
     image = _amplitude_image(frame.amplitude, frame.depth)
