@@ -238,7 +238,8 @@ class ToFCamera:
         i = self.settings.intrinsics
         self._render = _PinholeRenderer(model, i)
         self._rays = _rays(i.K, i.width, i.height)
-        self._unit = self._rays / np.linalg.norm(self._rays, axis=-1, keepdims=True)
+        self._ray_length = np.linalg.norm(self._rays, axis=-1)  # range per unit z-depth
+        self._unit = self._rays / self._ray_length[..., None]
         rgba = model.geom_rgba[:, :3]
         self._albedo = (rgba @ np.array([0.3, 0.59, 0.11])).astype(float)
         self._rng = np.random.default_rng(self.settings.seed)
@@ -270,7 +271,7 @@ class ToFCamera:
         normal = np.cross(_tangent(points, axis=1), _tangent(points, axis=0))
         normal /= np.linalg.norm(normal, axis=-1, keepdims=True) + 1e-12
         cos = np.abs(np.sum(normal * self._unit, axis=-1))
-        rng_dist = np.linalg.norm(points, axis=-1)
+        rng_dist = z * self._ray_length
         albedo = np.where(hit, self._albedo[np.maximum(geom, 0)], 0.0)
         amplitude = s.amplitude_scale * albedo * cos / np.maximum(rng_dist, 0.05) ** 2
         amplitude += rng.normal(0.0, s.amplitude_noise, amplitude.shape)
@@ -279,14 +280,17 @@ class ToFCamera:
         sigma = s.depth_noise * np.sqrt(s.reference_amplitude / np.maximum(amplitude, 1e-3))
         z = z + rng.normal(0.0, 1.0, z.shape) * np.minimum(sigma, s.max_depth_noise)
         # flying pixels: across a depth edge a pixel sees both surfaces and reports a mixture
-        near, far = minimum_filter(z, 3), maximum_filter(z, 3)
-        edge = (far - near > s.edge_jump) & (rng.random(z.shape) < s.flying_fraction)
+        # (of surfaces only: where no light comes back nothing mixes in)
+        near = np.where(hit, minimum_filter(np.where(hit, z, np.inf), 3), z)
+        far = np.where(hit, maximum_filter(np.where(hit, z, -np.inf), 3), z)
+        edge = hit & (far - near > s.edge_jump) & (rng.random(z.shape) < s.flying_fraction)
         z = np.where(edge, near + rng.random(z.shape) * (far - near), z)
+        reported = z * self._ray_length  # the range the pixel reports
         valid = (
             hit
             & (amplitude >= s.min_amplitude)
-            & (s.min_range < rng_dist)
-            & (rng_dist < s.max_range)
+            & (s.min_range < reported)
+            & (reported < s.max_range)
         )
         depth = np.where(valid, z, 0.0).astype(np.float32)
         self._seq += 1
