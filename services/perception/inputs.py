@@ -206,5 +206,5 @@ def subscribe_sensors(bus: Bus, store: FrameStore) -> None:
         frame_topic, frame_type, info_topic = SENSOR_TOPICS[sensor]
         bus.subscribe(info_topic, CameraInfo, functools.partial(store.put_info, sensor))
         bus.subscribe(
-            frame_topic, frame_type, functools.partial(store.put_frame, sensor), queue_size=2
+            frame_topic, frame_type, functools.partial(store.put_frame, sensor), latest=True
         )
