@@ -111,7 +111,10 @@ def test_every_classifier_training_compares_saves_and_loads(tmp_path: Path) -> N
     from stair_grasp.grasp_planner import training
 
     X, y = _data(80)
+    small = {"forest": {"n_estimators": 5}, "boosting": {"max_iter": 5}}  # same types, quicker
     for name in training.CLASSIFIERS:
-        model = GraspClassifier(training.make_classifier(name).fit(X, y))
+        pipeline = training.make_classifier(name)
+        pipeline[-1].set_params(**small.get(name, {}))
+        model = GraspClassifier(pipeline.fit(X, y))
         loaded = GraspClassifier.load(model.save(tmp_path / f"{name}.skops"))
         np.testing.assert_allclose(loaded.predict_proba(X), model.predict_proba(X))
