@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from stair_grasp.common.barrett import SOCKETCAND_PORT
 from stair_grasp.common.bus import BusConfig
 from stair_grasp.deploy import runtime, watch
 from stair_grasp.schemas import keys
@@ -213,7 +214,21 @@ class Launcher:
         self.skipped: list[str] = []
         self.failed: str | None = None
         self.hurry = threading.Event()  # a second Ctrl-C: kill what is still stopping
+        self.can_port = self._pick_can_port()
         self._session: Any = None
+
+    def _pick_can_port(self) -> int | None:
+        """The simulator's virtual CAN (socketcand) port: the default if free, else a free one,
+        so two simulated instances never collide; None without a simulator in the profile."""
+        if "simulator" not in {s.name for s in self.options.profile.services}:
+            return None
+        if "STAIR_SIM_CAN_PORT" in os.environ:
+            return int(os.environ["STAIR_SIM_CAN_PORT"])
+        if _port_free(SOCKETCAND_PORT):
+            return SOCKETCAND_PORT
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return int(s.getsockname()[1])
 
     def say(self, text: str) -> None:
         self.out.line("up", text)
@@ -221,7 +236,16 @@ class Launcher:
     def _env(self) -> dict[str, str]:
         o = self.options
         needed = [s.name for s in o.profile.services if s.name in keys.SERVICES and s.name != "api"]
+        can = (
+            {}
+            if self.can_port is None
+            else {
+                "STAIR_SIM_CAN_PORT": str(self.can_port),
+                "STAIR_ARM_CAN_PORT": str(self.can_port),
+            }
+        )
         return {
+            **can,
             **os.environ,
             **self.bus.env(),
             "PYTHONUNBUFFERED": "1",
@@ -273,6 +297,7 @@ class Launcher:
                     bus_port=o.bus_port,
                     http_host=o.http_host,
                     http_port=o.http_port,
+                    can_port=self.can_port,
                     services=[s.name for s in o.profile.services],
                     skipped=self.skipped,
                 ),

@@ -29,6 +29,7 @@ class Runtime:
     bus_port: int = DEFAULT_BUS_PORT
     http_host: str = "127.0.0.1"
     http_port: int = DEFAULT_HTTP_PORT
+    can_port: int | None = None  # the simulator's virtual CAN (socketcand), if simulated
     started: float = field(default_factory=time.time)
     services: list[str] = field(default_factory=list)  # the profile's, in start order
     skipped: list[str] = field(default_factory=list)  # services whose modules are missing

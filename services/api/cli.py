@@ -1,4 +1,4 @@
-"""`stair-grasp grasp` and `stair-grasp cancel`: the HTTP API from the command line.
+"""`stair-grasp grasp`, `cancel` and `demo`: the HTTP API from the command line.
 
 Only argparse at import time; the HTTP client is imported when a command runs.
 """
@@ -85,8 +85,40 @@ def cmd_cancel(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    import httpx
+
+    from stair_grasp.api.demo import run_demo, table
+    from stair_grasp.api.errors import SettingsError
+    from stair_grasp.common.bus import BusError
+    from stair_grasp.deploy import runtime
+
+    if runtime.running(runtime.data_dir(args)) is None:
+        print(
+            "stair-grasp demo: no running instance here; start `stair-grasp up` first",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        url, headers = _connect(args)
+        runs = run_demo(
+            runtime.bus_config(args),
+            url,
+            headers["Authorization"].removeprefix("Bearer "),
+            scenes=args.scenes,
+            seed=args.seed,
+            kind=args.kind,
+            after=args.after,
+        )
+    except (SettingsError, BusError, httpx.HTTPError, TimeoutError) as exc:
+        print(f"stair-grasp demo: {exc}", file=sys.stderr)
+        return 1
+    print(table(runs))
+    return 0 if all(run.job["status"] == "succeeded" for run in runs) else 1
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add `grasp` and `cancel` to the stair-grasp command."""
+    """Add `grasp`, `cancel` and `demo` to the stair-grasp command."""
     g = subparsers.add_parser("grasp", help="start a grasp job and follow it to its end")
     g.add_argument("--after", choices=("place", "hold"), default="place")
     g.add_argument("--planner", choices=("prm", "rrtconnect"), default="prm")
@@ -97,3 +129,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     c.add_argument("job_id")
     _client_args(c)
     c.set_defaults(func=cmd_cancel)
+    d = subparsers.add_parser("demo", help="grasp in fresh simulated scenes (needs `up`)")
+    d.add_argument("--scenes", type=int, default=3)
+    d.add_argument("--seed", type=int, default=0, help="first scene's seed")
+    d.add_argument("--kind", choices=("single", "clutter"), default="single")
+    d.add_argument("--after", choices=("place", "hold"), default="place")
+    _client_args(d)
+    d.set_defaults(func=cmd_demo)

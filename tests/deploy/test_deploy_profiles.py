@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import io
+import socket
 from pathlib import Path
 
 import pytest
 
-from stair_grasp.deploy.launcher import LaunchError, load_profile, module_present
+from stair_grasp.common.barrett import SOCKETCAND_PORT
+from stair_grasp.deploy.launcher import (
+    Launcher,
+    LaunchError,
+    LaunchOptions,
+    load_profile,
+    module_present,
+)
 
 
 def test_sim_profile_starts_every_service_with_the_api_last() -> None:
@@ -43,3 +52,23 @@ def test_module_present() -> None:
     assert module_present("stair_grasp.api")
     assert not module_present("stair_grasp.no_such_service")
     assert not module_present("stair_grasp.common")  # a package with no __main__
+
+
+def test_a_simulated_instance_gets_a_virtual_can_port_no_other_holds(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("STAIR_SIM_CAN_PORT", raising=False)
+    monkeypatch.delenv("STAIR_ARM_CAN_PORT", raising=False)
+    options = LaunchOptions(load_profile("sim"), tmp_path, bus_port=17000, http_port=18000)
+    with socket.socket() as taken:
+        try:
+            taken.bind(("127.0.0.1", SOCKETCAND_PORT))
+            taken.listen()
+        except OSError:
+            pass  # someone else holds it already: the same situation
+        launcher = Launcher(options, io.StringIO())
+    assert launcher.can_port is not None and launcher.can_port != SOCKETCAND_PORT
+    env = launcher._env()
+    assert env["STAIR_SIM_CAN_PORT"] == env["STAIR_ARM_CAN_PORT"] == str(launcher.can_port)
+    robot = Launcher(LaunchOptions(load_profile("robot"), tmp_path, 17000, 18000), io.StringIO())
+    assert robot.can_port is None and "STAIR_SIM_CAN_PORT" not in robot._env()

@@ -1,0 +1,75 @@
+"""`stair-grasp demo`: grasp objects in fresh simulated scenes, one job each, and print a table.
+
+Against a running `stair-grasp up` (the sim profile): for each scene it asks the simulator for
+a new layout (`sim/reset`), waits for perception to see it, submits POST /grasp and follows the
+job to its end. Nothing is judged here beyond what the executive reports.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import httpx
+
+from stair_grasp.common.bus import Bus, BusConfig, BusError
+from stair_grasp.schemas import SimReset, SimStatus, keys
+
+SETTLE = 1.5  # s for perception to publish a scene of the new layout
+
+
+@dataclass(frozen=True)
+class DemoRun:
+    seed: int
+    objects: list[str]
+    job: dict[str, Any]
+
+
+def run_demo(
+    bus_config: BusConfig,
+    url: str,
+    token: str,
+    *,
+    scenes: int,
+    seed: int,
+    kind: str,
+    after: str,
+    job_timeout: float = 180.0,
+) -> list[DemoRun]:
+    """Lay out `scenes` scenes from `seed` on, grasp in each; the finished jobs."""
+    runs = []
+    headers = {"Authorization": f"Bearer {token}"}
+    with Bus("demo", bus_config) as bus, httpx.Client(base_url=url, headers=headers) as http:
+        for s in range(seed, seed + scenes):
+            status = bus.request(keys.SIM_RESET, SimReset(kind=kind, seed=s), SimStatus, 60.0)
+            if not status.ok:
+                raise BusError(f"the simulator refused scene {s}: {status.reason}")
+            time.sleep(SETTLE)
+            r = http.post("/grasp", json={"after": after})
+            r.raise_for_status()
+            location, deadline = r.headers["location"], time.monotonic() + job_timeout
+            job = r.json()
+            while job["status"] not in ("succeeded", "canceled", "aborted"):
+                if time.monotonic() > deadline:
+                    http.post(f"{location}/cancel")
+                    raise TimeoutError(f"job {job['id']} did not finish in {job_timeout:.0f} s")
+                time.sleep(0.2)
+                job = http.get(location).json()
+            runs.append(DemoRun(seed=s, objects=status.objects, job=job))
+    return runs
+
+
+def table(runs: list[DemoRun]) -> str:
+    """The runs as lines a person reads, then the success count."""
+    lines = [f"{'seed':>5}  {'objects':<24} {'status':<10} {'stage':<8} seconds  reason"]
+    for run in runs:
+        job = run.job
+        seconds = sum(job["timings"].values())
+        lines.append(
+            f"{run.seed:>5}  {', '.join(run.objects)[:24]:<24} {job['status']:<10} "
+            f"{job['stage'] or '-':<8} {seconds:7.1f}  {job['reason']}"
+        )
+    ok = sum(run.job["status"] == "succeeded" for run in runs)
+    lines.append(f"{ok} of {len(runs)} grasps succeeded")
+    return "\n".join(lines)
