@@ -84,6 +84,8 @@ class MotionSettings:
     hand_table_padding: float = 0.005
     prm_neighbors: int = 6
     max_standoff: float = 0.15
+    goal_stride: int = 3
+    max_goals: int = 4
     line_step: float = 0.01
     max_joint_step: float = 0.2
     lift_clearance_radius: float = 0.12
@@ -143,8 +145,9 @@ class _FreeSpace:
         return ss
 
     def solve(
-        self, planner: str, start: np.ndarray, goal: np.ndarray, timeout: float
+        self, planner: str, start: np.ndarray, goals: np.ndarray, timeout: float
     ) -> tuple[np.ndarray | None, QueryTime]:
+        """A simplified path (K, 7) from start (7,) to one of the goals (G, 7), or None."""
         if planner == "prm":
             ss = self.prm
             if self.prm_used:
@@ -153,10 +156,16 @@ class _FreeSpace:
         else:
             ss = self._setup()
             ss.setPlanner(og.RRTConnect(ss.getSpaceInformation()))
-        a, b = self.space.allocState(), self.space.allocState()
+        a = self.space.allocState()
         a[0:7] = [float(v) for v in start]
-        b[0:7] = [float(v) for v in goal]
-        ss.setStartAndGoalStates(a, b)
+        goal_set = ob.GoalStates(ss.getSpaceInformation())
+        for g in goals:
+            b = self.space.allocState()
+            b[0:7] = [float(v) for v in g]
+            goal_set.addState(b)
+        ss.setStartState(a)
+        ss.setGoal(goal_set)
+        ss.getProblemDefinition().clearSolutionPaths()  # the last query's, on a kept setup
         t0 = time.perf_counter()
         ss.solve(float(timeout))
         solved = bool(ss.haveExactSolutionPath())
@@ -172,7 +181,8 @@ class _FreeSpace:
         simplifier.reduceVertices(solution)
         simplifier.ropeShortcutPath(solution)
         path = np.array([s[0:7] for s in solution.getStates()], dtype=float)
-        path[0], path[-1] = start, goal
+        path[0] = start
+        path[-1] = goals[int(np.argmin(np.linalg.norm(goals - path[-1], axis=1)))]
         return path, query
 
 
@@ -373,7 +383,8 @@ class MotionPlanner:
         if not free.checker.is_valid(start):
             raise GraspRejectedError(f"the start {free.checker.why_invalid(start)}")
 
-        # The approach line, from the grasp backwards; the stand-off is its first clear pose.
+        # The approach line, from the grasp backwards as far as max_standoff; the transit may end
+        # on any of its clear poses from APPROACH_DISTANCE back (a PRM finds an open one easier).
         n_min = int(np.ceil(params.APPROACH_DISTANCE / cfg.line_step))
         offsets = np.arange(0, int(np.ceil(cfg.max_standoff / cfg.line_step)) + 1) * cfg.line_step
         back, reached = self._follow(_shifted(T, -offsets, T[:3, 2]), q_grasp)
@@ -381,20 +392,25 @@ class MotionPlanner:
             raise GraspRejectedError(
                 f"no IK for pre-grasp ({offsets[reached] * 100:.0f} cm back along the approach)"
             )
-        n_pre = next((k for k in range(n_min, reached) if free.checker.is_valid(back[k])), None)
-        if n_pre is None:
+        clear = self._hand_clear(scene, T, spread, preshape, float(offsets[reached - 1]))
+        if clear < 0.0:
+            raise GraspRejectedError("the hand collides with the scene at the grasp")
+        if clear < offsets[n_min]:
+            raise GraspRejectedError(
+                f"the hand is clear of the scene only {clear * 100:.1f} cm back from the grasp"
+            )
+        n_max = int(np.flatnonzero(offsets[:reached] <= clear + 1e-9)[-1])
+        near = self._near_checker(scene, T, spread, preshape, float(offsets[n_max]))
+        n_line = next(
+            (k for k in range(n_max) if not near.motion_valid(back[k], back[k + 1])), n_max
+        )
+        if n_line < n_min:
+            why = near.why_invalid(back[n_line + 1]) or "collides between two waypoints"
+            raise GraspRejectedError(f"the approach {why}")
+        ends = [k for k in range(n_min, n_line + 1) if free.checker.is_valid(back[k])]
+        if not ends:
             raise GraspRejectedError(f"pre-grasp {free.checker.why_invalid(back[n_min])}")
-        standoff = float(offsets[n_pre])
-        steps = int(np.ceil(standoff / hand_model.SWEEP_STEP)) + 1
-        for offset in np.linspace(0.0, standoff, steps):
-            pose = _shifted(T, np.array([-offset]), T[:3, 2])[0]
-            if scene.hand.collides(pose, spread, preshape):
-                raise GraspRejectedError(
-                    f"the hand meets the scene {offset * 100:.1f} cm before the grasp"
-                )
-        approach = back[: n_pre + 1][::-1]
-        near = self._near_checker(scene, T, spread, preshape, standoff)
-        self._check_line(near, approach, "approach")
+        ends = ends[:: cfg.goal_stride][: cfg.max_goals]
 
         # The lift, straight up.
         lift_offsets = np.linspace(
@@ -407,8 +423,11 @@ class MotionPlanner:
             )
         self._check_line(near, lift, "lift")
 
-        # The transit.
-        path, query = free.solve(planner, start, approach[0], timeout)
+        # The transit. OMPL's PRM adds every goal after the first from a thread of its own,
+        # which cannot call a Python checker while the planner holds the interpreter: it gets
+        # one goal, the farthest back (the most open), RRTConnect all of them.
+        goals = ends if planner == "rrtconnect" else ends[-1:]
+        path, query = free.solve(planner, start, back[goals], timeout)
         self.queries.append(query)
         log.info(
             "%s query %.1f ms, solved %s, %d milestones",
@@ -419,6 +438,8 @@ class MotionPlanner:
         )
         if path is None:
             raise GraspRejectedError(f"{planner.upper()} found no path in {timeout:.1f} s")
+        n_pre = goals[int(np.argmin(np.linalg.norm(back[goals] - path[-1], axis=1)))]
+        approach = back[: n_pre + 1][::-1]
         timed = [
             ("pre_grasp", path),
             ("approach", approach),
@@ -429,6 +450,21 @@ class MotionPlanner:
         ]
         vmax, amax = np.array(cfg.max_velocity), np.array(cfg.max_acceleration)
         return [timing.timed_segment(name, w, vmax, amax, cfg.dt) for name, w in timed]
+
+    @staticmethod
+    def _hand_clear(
+        scene: _Scene, T: np.ndarray, spread: float, preshape: float, farthest: float
+    ) -> float:
+        """How far back along the approach (up to `farthest`) the open hand stays clear of the
+        scene by the hand model's rule: the offset before its first collision (-SWEEP_STEP if it
+        collides at the grasp)."""
+        steps = int(np.ceil(farthest / hand_model.SWEEP_STEP)) + 1
+        last = -hand_model.SWEEP_STEP
+        for offset in np.linspace(0.0, farthest, steps):
+            if scene.hand.collides(_shifted(T, np.array([-offset]), T[:3, 2])[0], spread, preshape):
+                return last
+            last = float(offset)
+        return last
 
     def _near_checker(
         self, scene: _Scene, T: np.ndarray, spread: float, preshape: float, standoff: float

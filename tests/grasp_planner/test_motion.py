@@ -122,7 +122,7 @@ def test_fallback_drops_grasps_and_records_why(planner: MotionPlanner) -> None:
     assert len(plan.rejections) == 2
     assert plan.rejections[0] == "grasp 1: no IK for the grasp pose"
     assert plan.rejections[1].startswith("grasp 2: ")
-    assert "meets the scene" in plan.rejections[1] or "collides" in plan.rejections[1]
+    assert plan.rejections[1] == "grasp 2: the hand collides with the scene at the grasp"
 
 
 def test_no_grasp_planned_gives_a_reason(planner: MotionPlanner) -> None:
@@ -201,15 +201,14 @@ def test_plans_are_messages(planner: MotionPlanner) -> None:
     assert [s.name for s in back.segments] == NAMES
 
 
-def test_a_shelf_over_the_object_blocks_the_pre_grasp() -> None:
+def test_a_shelf_over_the_object_blocks_the_approach() -> None:
     rng = np.random.default_rng(3)
     shelf = np.c_[rng.uniform(0.4, 0.8, 3000), rng.uniform(-0.25, 0.25, 3000), np.full(3000, 0.15)]
     p = MotionPlanner()
     p.set_scene(np.concatenate([tabletop(), shelf]), TABLE, key="shelf")
     plan = p.plan(request(top_grasp()))
     assert plan.grasp is None
-    assert plan.rejections[0].startswith("grasp 1: pre-grasp collides: ")
-    assert "vs scene_hand_cloud" in plan.rejections[0]  # the palm, 5 cm back and more
+    assert plan.rejections[0].startswith("grasp 1: the hand is clear of the scene only ")
 
 
 def test_the_robots_own_points_are_cleared_at_its_joints() -> None:
