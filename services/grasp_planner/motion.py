@@ -6,16 +6,18 @@ along (the executive shapes the hand before the arm moves):
 
 1. the grasp's joints: its own `joints` when given (checked against its palm pose), else the IK
    solution nearest the start;
-2. the approach line: palm poses from the stand-off (at least APPROACH_DISTANCE back along -z of
-   the palm, farther back if the arm is not clear there) to the grasp, IK per pose, each
-   solution the nearest to its neighbour's (J3 kept where it can be; a jump larger than
-   `max_joint_step` breaks the line). The hand's own corridor is tested with the hand model's
-   rule (`HandCollisionChecker`, ~4 mm of penetration allowed); the arm with the padded arm
-   checker against the whole cloud, the hand against the cloud less its corridor and the
-   grasped object (see `_near_checker`), so the object does not block its own grasp;
+2. the approach line: palm poses from the grasp back along -z of the palm as far as
+   `max_standoff`, IK per pose, each solution the nearest to its neighbour's (J3 kept where it
+   can be; a jump larger than `max_joint_step` breaks the line). The hand's own corridor is
+   tested with the hand model's rule (`HandCollisionChecker`, ~4 mm of penetration allowed); the
+   arm with the padded arm checker against the whole cloud, the hand against the cloud less its
+   corridor and the grasped object (see `_near_checker`), so the object does not block its own
+   grasp. The pre-grasp is a pose of this line at least APPROACH_DISTANCE back that is clear
+   for the transit;
 3. the lift: straight up (base +z) by `lift_height`, checked the same way;
-4. the transit, start -> stand-off, planned by PRM (its roadmap kept per scene and hand shape
-   between queries) or RRTConnect against the whole cloud, then simplified;
+4. the transit, start -> pre-grasp, planned by PRM (its roadmap kept per scene and hand shape
+   between queries; its goal the farthest clear pre-grasp, where the space is most open) or
+   RRTConnect (any of several pre-grasps) against the whole cloud, then shortcut;
 5. segments: "pre_grasp" (the transit), "approach", "lift", then, for placing the object back,
    "place" (the lift reversed), "retreat" (the approach reversed) and "return" (the transit
    reversed). Closing and opening the hand are the driver's hand commands, not segments.
