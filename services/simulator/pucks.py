@@ -3,7 +3,13 @@
 `VirtualPucks.handle(frame)` takes one frame from the host and returns the frames the pucks answer;
 `VirtualPucks.tick()` runs what real pucks do on their own (wake-up, hand moves, safety checks) and
 is called every few milliseconds by the socketcand server. The physics is reached only through the
-`JointIO` and `HandIO` protocols below (the MuJoCo world implements them; unit tests use a fake).
+`JointIO` protocol below and `HandIO` (pucks_hand.py, with the hand pucks' move logic); the MuJoCo
+world implements both, unit tests use a fake. Every time-based rule (wake-up, heartbeat, TSTOP, the
+e-stop rule) reads `clock`: the simulator passes the world's simulated clock.
+
+When packed torques have reached every WAM puck since the last such moment (0x401 then 0x402:
+one control cycle of the driver), `on_cycle` is called; the simulator steps its physics one control
+period there. The cycle's GET P comes before its torques, so the step delays no position reply.
 
 Behaviour follows shared/reference/barrett-wam.md: pucks boot in RESET (monitor firmware, only
 properties 0-7) and wake on SET STAT=2; GET P answers a packed position to group 3; packed torques
@@ -28,6 +34,7 @@ from stair_grasp.common import barrett as bt
 from stair_grasp.common import barrett_pendant as pendant
 from stair_grasp.common.barrett_properties import Prop, property_table
 from stair_grasp.common.robot import params
+from stair_grasp.simulator.pucks_hand import HandFirmware, HandIO
 
 log = logging.getLogger(__name__)
 
@@ -53,25 +60,6 @@ class JointIO(Protocol):
 
     def set_idle(self, braked: bool) -> None:
         """Stop applying torques (pucks idle); braked: add the damping of shorted motor windings."""
-        ...
-
-
-class HandIO(Protocol):
-    """The BarrettHand's four motors. Called from the CAN server thread: be thread-safe."""
-
-    def finger_positions(self) -> np.ndarray:
-        """Shape (4,): proximal angles of F1, F2, F3 and the spread angle, radians."""
-        ...
-
-    def command_fingers(self, targets: np.ndarray, velocities: np.ndarray) -> None:
-        """Drive each of the 4 motors toward targets[i] (rad) at most velocities[i] (rad/s, > 0).
-
-        A motor with velocity 0 holds where it is. The call replaces every earlier command.
-        """
-        ...
-
-    def stop_fingers(self) -> None:
-        """Stop all four motors where they are (hand idle)."""
         ...
 
 
@@ -101,10 +89,6 @@ class PuckSettings:
 
 
 _Q412 = 4096.0  # velocity limits are Q4.12 m/s
-_HAND_CT = (195_000, 195_000, 195_000, 36_000)  # close targets, counts
-_HAND_MV = (100, 100, 100, 30)  # counts per ms
-_ARRIVED_RAD = 0.01
-_PROGRESS_RAD = 0.002
 
 
 class VirtualPuck:
@@ -169,26 +153,6 @@ class WamPuck(VirtualPuck):
         self.secondary = settings.secondary_encoders
 
 
-class HandPuck(VirtualPuck):
-    """A hand motor puck; `target` is the position (counts) of the move under way, if any."""
-
-    def __init__(self, node: int, vers: int, settings: PuckSettings) -> None:
-        super().__init__(node, bt.Role.HAND, vers, (0, 5, 5))
-        self.index = node - params.HAND_PUCK_IDS[0]
-        spread = self.index == 3
-        self.counts_per_rad = (
-            params.SPREAD_COUNTS_PER_RAD if spread else params.FINGER_COUNTS_PER_RAD
-        )
-        tstop = settings.spread_tstop_ms if spread else settings.finger_tstop_ms
-        self.values.update({Prop.CTS: params.CTS, Prop.OT: 0, Prop.CT: _HAND_CT[self.index]})
-        self.values.update(
-            {Prop.MV: _HAND_MV[self.index], Prop.TSTOP: tstop, Prop.PIDX: self.index + 1}
-        )
-        self.target: float | None = None  # rad
-        self.best_error = 0.0
-        self.progress_at = 0.0
-
-
 class VirtualPucks:
     """Every puck on the simulated bus, answering frames from the host (node 0)."""
 
@@ -198,9 +162,11 @@ class VirtualPucks:
         hand: HandIO | None,
         settings: PuckSettings | None = None,
         clock: Callable[[], float] = time.monotonic,
+        on_cycle: Callable[[], None] | None = None,
     ) -> None:
+        """`on_cycle()` runs after each complete set of packed torques (see the module doc)."""
         self.settings = s = settings or PuckSettings()
-        self.joints, self.hand, self.clock = joints, hand, clock
+        self.joints, self.clock, self.on_cycle = joints, clock, on_cycle
         self.wam = [WamPuck(n, s.wam_vers, s) for n in params.WAM_PUCK_IDS]
         self.safety = VirtualPuck(
             params.SAFETY_MODULE_ID, bt.Role.SAFETY, s.safety_vers, (-1, -1, -1)
@@ -208,10 +174,14 @@ class VirtualPucks:
         sv = self.safety.values
         sv.update({Prop.MODE: int(bt.SafetyMode.IDLE), Prop.ZERO: int(s.zeroed)})
         sv.update({Prop.TL1: s.tl1, Prop.TL2: s.tl2, Prop.VL1: s.vl1, Prop.VL2: s.vl2, Prop.PWR: 1})
-        use_hand = s.with_hand and hand is not None
-        self.hand_pucks = (
-            [HandPuck(n, s.hand_vers, s) for n in params.HAND_PUCK_IDS] if use_hand else []
-        )
+        self.hand_pucks: list[VirtualPuck] = []
+        self.hand: HandFirmware | None = None
+        if s.with_hand and hand is not None:
+            self.hand_pucks = [
+                VirtualPuck(n, bt.Role.HAND, s.hand_vers, (0, 5, 5)) for n in params.HAND_PUCK_IDS
+            ]
+            self.hand = HandFirmware(hand, self.hand_pucks, s.finger_tstop_ms, s.spread_tstop_ms)
+        self._hand_index = {p.node: i for i, p in enumerate(self.hand_pucks)}
         self.pucks: list[VirtualPuck] = [*self.wam, self.safety, *self.hand_pucks]
         for p in self.pucks:
             p.values[Prop.STAT] = int(bt.Status.READY if s.start_awake else bt.Status.RESET)
@@ -222,6 +192,8 @@ class VirtualPucks:
         self.warnings = 0
         self.last_speed = 0.0  # Q4.12 m/s, at the last tick
         self.last_torque = 0  # largest puck torque of the last torque frame
+        self.cycles = 0  # complete sets of packed torques (host control cycles)
+        self._cycle_torques: set[int] = set()  # WAM pucks given a torque in this cycle
         self._lock = threading.RLock()  # the server thread and the pendant's callers
         joints.set_idle(braked=True)
 
@@ -271,8 +243,8 @@ class VirtualPucks:
             for p in self.pucks:
                 p.silent(now, self.settings.wake_time)
             self._watch_safety(now)
-            if self.hand is not None and any(h.target is not None for h in self.hand_pucks):
-                self._advance_hand(now)
+            if self.hand is not None and self.hand.moving:
+                self.hand.advance(now)
 
     def press_activate(self) -> bool:
         """The pendant's Shift-Activate: safety module ACTIVE and every WAM puck in torque mode."""
@@ -311,7 +283,7 @@ class VirtualPucks:
     def _reply(
         self, puck: VirtualPuck, prop: Prop, now: float, snapshot: dict[str, np.ndarray]
     ) -> bt.Frame:
-        if prop is Prop.P and isinstance(puck, WamPuck | HandPuck):
+        if prop is Prop.P and (isinstance(puck, WamPuck) or puck.node in self._hand_index):
             return self._position_reply(puck, snapshot)
         if prop is Prop.PEN and puck is self.safety:
             return bt.reply_frame(
@@ -336,14 +308,12 @@ class VirtualPucks:
             idle_light=mode == bt.SafetyMode.IDLE,
         )
 
-    def _position_reply(
-        self, puck: WamPuck | HandPuck, snapshot: dict[str, np.ndarray]
-    ) -> bt.Frame:
-        if isinstance(puck, HandPuck):
+    def _position_reply(self, puck: VirtualPuck, snapshot: dict[str, np.ndarray]) -> bt.Frame:
+        if not isinstance(puck, WamPuck):
             assert self.hand is not None
             if "hand" not in snapshot:
-                snapshot["hand"] = self.hand.finger_positions()
-            counts = round(float(snapshot["hand"][puck.index]) * puck.counts_per_rad)
+                snapshot["hand"] = self.hand.hand.finger_positions()
+            counts = self.hand.position_counts(self._hand_index[puck.node], snapshot["hand"])
             return bt.position_frame(puck.node, counts)
         if "q" not in snapshot:
             snapshot["q"] = self.joints.joint_positions()
@@ -367,8 +337,8 @@ class VirtualPucks:
             self._set_safety(prop, value, now)
         elif isinstance(puck, WamPuck):
             self._set_wam(puck, prop, value, now)
-        elif isinstance(puck, HandPuck):
-            self._set_hand(puck, prop, value, now)
+        elif self.hand is not None and puck.node in self._hand_index:
+            self.hand.set(self._hand_index[puck.node], prop, value, now)
 
     def _set_safety(self, prop: Prop, value: int, now: float) -> None:
         sv = self.safety.values
@@ -406,8 +376,15 @@ class VirtualPucks:
         for p in targets:
             if isinstance(p, WamPuck) and p.table[Prop.T] == prop_id:
                 by_slot[p.index] = values[p.values[Prop.PIDX] - 1]
-        if by_slot:
-            self._apply_torques(by_slot, now)
+        if not by_slot:
+            return
+        self._apply_torques(by_slot, now)
+        self._cycle_torques.update(by_slot)
+        if len(self._cycle_torques) == len(self.wam):  # every WAM puck has its torque: a cycle
+            self._cycle_torques.clear()
+            self.cycles += 1
+            if self.on_cycle is not None:
+                self.on_cycle()
 
     def _apply_torques(self, by_index: dict[int, int], now: float) -> None:
         if (
@@ -475,69 +452,6 @@ class VirtualPucks:
         self.joints.set_idle(braked=True)
         if mode == bt.SafetyMode.ESTOP:
             log.warning("safety module: e-stop (%s)", reason)
-
-    # --- hand ----------------------------------------------------------------------------------
-
-    def _set_hand(self, puck: HandPuck, prop: Prop, value: int, now: float) -> None:
-        if prop is Prop.CMD:
-            targets = {
-                bt.HandCommand.HI: 0,
-                bt.HandCommand.OPEN: puck.values[Prop.OT],
-                bt.HandCommand.CLOSE: puck.values[Prop.CT],
-                bt.HandCommand.MOVE: puck.values[Prop.DP],
-            }
-            if value in targets:
-                self._start_move(puck, targets[bt.HandCommand(value)], now)
-            elif value == bt.HandCommand.TERM:
-                self._end_move(puck)
-            return
-        puck.write(prop, value, now)
-        if prop is Prop.M or (prop is Prop.P and puck.values[Prop.MODE] == bt.Mode.PID):
-            self._start_move(puck, value, now)
-        elif prop is Prop.MODE and value == bt.Mode.TRAPEZOIDAL:
-            self._start_move(puck, puck.values[Prop.E], now)
-        elif prop is Prop.MODE and value == bt.Mode.IDLE:
-            self._end_move(puck)
-
-    def _start_move(self, puck: HandPuck, target_counts: int, now: float) -> None:
-        assert self.hand is not None
-        puck.target = target_counts / puck.counts_per_rad
-        puck.values[Prop.MODE] = int(bt.Mode.TRAPEZOIDAL)
-        puck.best_error = abs(puck.target - float(self.hand.finger_positions()[puck.index]))
-        puck.progress_at = now
-        self._command_hand()
-
-    def _end_move(self, puck: HandPuck) -> None:
-        puck.target = None
-        hold = puck.values.get(Prop.HOLD, 0)
-        puck.values[Prop.MODE] = int(bt.Mode.PID if hold else bt.Mode.IDLE)
-        self._command_hand()
-
-    def _advance_hand(self, now: float) -> None:
-        assert self.hand is not None
-        q = self.hand.finger_positions()
-        for puck in self.hand_pucks:
-            if puck.target is None:
-                continue
-            error = abs(puck.target - float(q[puck.index]))
-            if error < puck.best_error - _PROGRESS_RAD:
-                puck.best_error, puck.progress_at = error, now
-            stalled = now - puck.progress_at > puck.values[Prop.TSTOP] / 1000.0
-            if error < _ARRIVED_RAD or stalled:
-                self._end_move(puck)
-
-    def _command_hand(self) -> None:
-        assert self.hand is not None
-        q = self.hand.finger_positions()
-        targets, speeds = np.array(q, dtype=float), np.zeros(4)
-        for puck in self.hand_pucks:
-            if puck.target is not None:
-                targets[puck.index] = puck.target
-                speeds[puck.index] = puck.values[Prop.MV] * 1000.0 / puck.counts_per_rad
-        if speeds.any():
-            self.hand.command_fingers(targets, speeds)
-        else:
-            self.hand.stop_fingers()
 
 
 def _wrap22(counts: int) -> int:

@@ -1,7 +1,9 @@
 """The simulator process: MuJoCo physics in real time, the virtual CAN bus, sensors, the Zenoh bus.
 
-Threads: one steps the World at the real-time factor; the socketcand server's thread serves the
-virtual pucks (the arm driver connects to it with python-can, as to a real robot's socketcand);
+Threads: the socketcand server's thread serves the virtual pucks (the arm driver connects to it
+with python-can, as to a real robot's socketcand) and, while the driver commands torques, steps
+the World one control period per control cycle (lockstep, world.py); one thread steps the World
+at the real-time factor whenever no driver clocks it; the pucks' timers run on simulated time;
 another renders the ToF camera and the stereo pair and publishes them (sensor_feed.py); the bus
 answers `sim/ground_truth` and `sim/reset` (tests and evaluation only) and publishes health at
 1 Hz. Run: `python -m stair_grasp.simulator.service [--scene clutter --seed 3]`.
@@ -13,6 +15,7 @@ import argparse
 import logging
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -46,6 +49,9 @@ from stair_grasp.simulator.world import World, WorldSettings
 log = logging.getLogger(__name__)
 
 SERVICE = "simulator"
+#: The interpreter's thread switch interval, s (5 ms by default): short, so the CAN thread answers
+#: a frame within a fraction of the driver's 2 ms period while the physics and sensor threads run.
+SWITCH_INTERVAL = 0.0005
 SCENE_KINDS = ("single", "clutter", "file", "empty")
 
 
@@ -60,12 +66,15 @@ class SimSettings:
     scene_file: str = ""
     classes: tuple[str, ...] = ()
     realtime_factor: float = 1.0
+    lockstep: bool = True  # the driver's control cycles clock the physics while it commands
+    control_period: float = WorldSettings.control_period  # s per control cycle of the driver
     tof_hz: float = ToFSettings.rate_hz  # 0 turns a camera off
     stereo_hz: float = StereoSettings.rate_hz
 
     @classmethod
     def from_env(cls) -> SimSettings:
-        """Read STAIR_SIM_{CAN_PORT, SCENE, SEED, SCENE_FILE, RTF, TOF_HZ, STEREO_HZ}."""
+        """Read STAIR_SIM_{CAN_PORT, SCENE, SEED, SCENE_FILE, RTF, LOCKSTEP, CONTROL_PERIOD,
+        TOF_HZ, STEREO_HZ} (LOCKSTEP: 1 or 0)."""
         env = os.environ
         return cls(
             can_port=int(env.get("STAIR_SIM_CAN_PORT", SOCKETCAND_PORT)),
@@ -73,6 +82,8 @@ class SimSettings:
             seed=int(env.get("STAIR_SIM_SEED", 0)),
             scene_file=env.get("STAIR_SIM_SCENE_FILE", ""),
             realtime_factor=float(env.get("STAIR_SIM_RTF", 1.0)),
+            lockstep=env.get("STAIR_SIM_LOCKSTEP", "1") != "0",
+            control_period=float(env.get("STAIR_SIM_CONTROL_PERIOD", cls.control_period)),
             tof_hz=float(env.get("STAIR_SIM_TOF_HZ", cls.tof_hz)),
             stereo_hz=float(env.get("STAIR_SIM_STEREO_HZ", cls.stereo_hz)),
         )
@@ -121,9 +132,13 @@ class SimulatorService:
     def __init__(self, settings: SimSettings, bus_config: BusConfig | None = None) -> None:
         self.settings = settings
         scene = make_scene(settings.scene, settings.seed, settings.scene_file, settings.classes)
-        world_settings = WorldSettings(realtime_factor=settings.realtime_factor)
-        self.world = World(scene, world_settings, prepare=apply_textures)
-        self.pucks = VirtualPucks(self.world, self.world, PuckSettings())
+        world_settings = WorldSettings(
+            realtime_factor=settings.realtime_factor,
+            lockstep=settings.lockstep,
+            control_period=settings.control_period,
+        )
+        self.world = w = World(scene, world_settings, prepare=apply_textures)
+        self.pucks = VirtualPucks(w, w, PuckSettings(), clock=w.clock, on_cycle=w.control_cycle)
         self.can = SocketcandServer(self.pucks, settings.can_host, settings.can_port)
         self._stop = threading.Event()
         self._physics = threading.Thread(
@@ -152,11 +167,12 @@ class SimulatorService:
         return self
 
     def reset(self, req: SimReset) -> SimStatus:
-        """Lay out a new scene and put the robot home (braked, hand open)."""
+        """Lay out a new scene and put the robot home (braked, hand open, any e-stop released)."""
         try:
             scene = make_scene(req.kind, req.seed, req.scene_file, req.classes)
             self.pucks.idle_arm("the simulator was reset")
             self.world.reset(scene)
+            self.pucks.reset_estop()
         except SimulatorError as exc:
             log.warning("reset refused: %s", exc)
             return SimStatus(ok=False, reason=str(exc))
@@ -186,10 +202,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--scene-file", default=env.scene_file)
     parser.add_argument("--can-port", type=int, default=env.can_port)
     parser.add_argument("--realtime-factor", type=float, default=env.realtime_factor)
+    parser.add_argument(
+        "--no-lockstep",
+        dest="lockstep",
+        action="store_false",
+        default=env.lockstep,
+        help="always step in real time, even while the driver commands torques",
+    )
+    parser.add_argument("--control-period", type=float, default=env.control_period)
     parser.add_argument("--tof-hz", type=float, default=env.tof_hz)
     parser.add_argument("--stereo-hz", type=float, default=env.stereo_hz)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    sys.setswitchinterval(SWITCH_INTERVAL)
     settings = SimSettings(
         can_host=env.can_host,
         can_port=args.can_port,
@@ -197,6 +222,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         seed=args.seed,
         scene_file=args.scene_file,
         realtime_factor=args.realtime_factor,
+        lockstep=args.lockstep,
+        control_period=args.control_period,
         tof_hz=args.tof_hz,
         stereo_hz=args.stereo_hz,
     )

@@ -12,8 +12,16 @@ The robot comes from the shared URDF (`stair_grasp.common.robot.urdf.wam_urdf`) 
   ceiling light.
 Robot geoms collide with the table and objects but not with each other.
 
-World implements the pucks' JointIO and HandIO protocols (services/simulator/pucks.py). Every
-public method takes the world's lock, so the CAN server thread and the physics thread can share it.
+World implements the pucks' JointIO and HandIO protocols (pucks.py, pucks_hand.py). Every public
+method takes the world's lock (a burst of steps takes it per step), so the CAN server thread, the
+physics thread and the sensors can share it.
+
+Clocking ("lockstep"): while a host commands torques, `control_cycle()` (called by the pucks when a
+cycle's packed torques are in) advances the physics exactly one control period, so simulated time
+follows the controller whatever the load; `run_realtime` then only waits. After
+`lockstep_idle` of wall time with no cycle (arm idle or braked, driver gone), `run_realtime` steps
+in real time again, from where the physics is (no catching up), so objects settle and fingers move.
+`clock()` is the simulated time, continuous across resets: the pucks' clock.
 """
 
 from __future__ import annotations
@@ -30,7 +38,7 @@ import numpy as np
 from stair_grasp.common.robot import params
 from stair_grasp.common.robot.urdf import ARM_JOINTS, wam_urdf
 from stair_grasp.simulator import hand, physics
-from stair_grasp.simulator.errors import CommandError
+from stair_grasp.simulator.errors import CommandError, ModelError
 from stair_grasp.simulator.scenes import Scene
 from stair_grasp.simulator.shapes import Quat, Vec3
 
@@ -39,6 +47,8 @@ log = logging.getLogger(__name__)
 SAFETY_SITE = "safety_point"
 #: Most physics steps run_realtime takes at once when catching up (10 ms).
 MAX_BURST = 5
+#: Behind real time by more than this, run_realtime gives up catching up and skips ahead, s.
+MAX_LAG = 0.1
 #: The point the safety module watches, on the forearm (link 5), past the elbow.
 SAFETY_POINT_DISTANCE = 0.35
 
@@ -51,6 +61,9 @@ class WorldSettings:
     joint_armature: float = 0.01  # kg m^2, reflected rotor inertia added to each arm joint
     brake_damping: float = 200.0  # N m s/rad while the pucks are idle
     realtime_factor: float = 1.0  # simulated seconds per wall-clock second in run_realtime
+    lockstep: bool = True  # host control cycles clock the physics (control_cycle); False: ignored
+    control_period: float = 0.002  # s simulated per host control cycle (a multiple of TIMESTEP)
+    lockstep_idle: float = 0.05  # s of wall time without a cycle before real-time stepping resumes
 
 
 class World:
@@ -66,7 +79,18 @@ class World:
         self.settings = settings or WorldSettings()
         self.lock = threading.RLock()
         self._prepare = prepare
+        self._clock_offset = 0.0  # simulated time before the last reset, s
+        self._last_cycle = -np.inf  # time.monotonic() of the last control cycle
+        self.cycles = 0  # control cycles stepped in lockstep
+        self.skipped = 0.0  # s of real time run_realtime could not simulate (skipped ahead)
         self._build(scene or Scene(()))
+        steps = self.settings.control_period / self.model.opt.timestep
+        self._cycle_steps = round(steps)
+        if self._cycle_steps < 1 or abs(steps - self._cycle_steps) > 1e-6:
+            raise ModelError(
+                f"control period {self.settings.control_period} s is not a multiple of the "
+                f"{self.model.opt.timestep} s physics step"
+            )
 
     def _build(self, scene: Scene) -> None:
         s = self.settings
@@ -121,6 +145,8 @@ class World:
         """Start over with a new scene (rebuilds the model) or the current one; arm at q."""
         with self.lock:
             if scene is not None:
+                self._clock_offset += self.data.time
+                self.data.time = 0.0
                 self._build(scene)
             self.reset_state(q)
 
@@ -130,6 +156,7 @@ class World:
         if q.shape != (params.N_JOINTS,) or not np.all(np.isfinite(q)):
             raise CommandError(f"arm configuration must be {params.N_JOINTS} finite angles")
         with self.lock:
+            self._clock_offset += self.data.time
             mujoco.mj_resetData(self.model, self.data)
             self.data.qpos[self._arm_qadr] = q
             self.drive.reset(0.0, 0.0)
@@ -141,30 +168,56 @@ class World:
         """Simulated time since the last reset, s."""
         return float(self.data.time)
 
-    def step(self, n: int = 1) -> None:
-        """Advance the physics n steps of TIMESTEP, the hand drive updated every step."""
+    def clock(self) -> float:
+        """Simulated time since the world was made, s; unlike `time`, a reset does not rewind it."""
         with self.lock:
-            dt = self.model.opt.timestep
-            for _ in range(n):
+            return self._clock_offset + float(self.data.time)
+
+    def step(self, n: int = 1) -> None:
+        """Advance the physics n steps of TIMESTEP, the hand drive updated every step; the lock
+        is taken per step, so readers and the CAN thread get in between."""
+        dt = self.model.opt.timestep
+        for _ in range(n):
+            with self.lock:
                 self.drive.update(dt)
                 mujoco.mj_step(self.model, self.data)
 
+    def control_cycle(self) -> None:
+        """One host control cycle: advance one control period (lockstep; see the module doc)."""
+        if not self.settings.lockstep:
+            return
+        self._last_cycle = time.monotonic()
+        self.cycles += 1
+        self.step(self._cycle_steps)
+
+    @property
+    def lockstepped(self) -> bool:
+        """True while host control cycles clock the physics."""
+        return time.monotonic() - self._last_cycle < self.settings.lockstep_idle
+
     def run_realtime(self, stop: threading.Event, factor: float | None = None) -> None:
-        """Step in real time (times `factor`) until `stop` is set; resynchronise when far behind."""
+        """Until `stop` is set: step in real time (times `factor`) unless host control cycles
+        clock the physics; skip ahead when more than MAX_LAG behind."""
         factor = self.settings.realtime_factor if factor is None else factor
-        wall0, sim0 = time.monotonic(), self.time
+        dt = self.model.opt.timestep
+        wall0, sim0 = time.monotonic(), self.clock()
         while not stop.is_set():
-            target = sim0 + factor * (time.monotonic() - wall0)
-            behind = target - self.time
-            if behind > 0.1:
-                log.warning("physics %.0f ms behind real time; skipping ahead", behind * 1e3)
-                wall0, sim0 = time.monotonic(), self.time
+            if self.lockstepped:
+                time.sleep(self.settings.lockstep_idle / 4)
+                wall0, sim0 = time.monotonic(), self.clock()  # resume from here, no catching up
                 continue
-            n = int(behind / self.model.opt.timestep)
+            target = sim0 + factor * (time.monotonic() - wall0)
+            behind = target - self.clock()
+            if behind > MAX_LAG:
+                log.warning("physics %.0f ms behind real time; skipping ahead", behind * 1e3)
+                self.skipped += behind / factor
+                wall0, sim0 = time.monotonic(), self.clock()
+                continue
+            n = int(behind / dt)
             if n > 0:  # a few steps at a time: the CAN thread's torques land between them
                 self.step(min(n, MAX_BURST))
             else:
-                time.sleep(self.model.opt.timestep / 2)
+                time.sleep(dt / 2)
 
     def object_poses(self) -> dict[str, tuple[Vec3, Quat]]:
         """Ground truth: each object's name -> (position, quaternion [x, y, z, w]) in `base`."""

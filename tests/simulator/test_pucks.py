@@ -66,6 +66,12 @@ def make(**kw: object) -> tuple[VirtualPucks, RecordingArm, Clock]:
     return VirtualPucks(arm, arm, settings, clock=clock), arm, clock
 
 
+def target(pucks: VirtualPucks, motor: int) -> float | None:
+    """The target (rad) of hand motor `motor`'s move under way, if any."""
+    assert pucks.hand is not None
+    return pucks.hand.motions[motor].target
+
+
 def activate(pucks: VirtualPucks, clock: Clock) -> None:
     pucks.handle(bt.Frame(0x401, bt.encode_packed_torques([0, 0, 0, 0])))
     assert pucks.press_activate()
@@ -215,10 +221,10 @@ def test_hand_close_runs_until_stalled_then_idles() -> None:
     arm.fingers[0] = 0.8  # moving...
     clock.t += 0.02
     pucks.tick()
-    assert pucks.hand_pucks[0].target is not None
+    assert target(pucks, 0) is not None
     clock.t += 0.06  # ... then blocked for longer than TSTOP (50 ms)
     pucks.tick()
-    assert pucks.hand_pucks[0].target is None
+    assert target(pucks, 0) is None
     assert bt.decode_reply(pucks.handle(bt.get_frame(11, MODE_ID))[0].data)[1] == bt.Mode.IDLE
     (p,) = pucks.handle(bt.get_frame(11, P_ID))
     assert bt.decode_positions(p.data)[0] == round(0.8 * params.FINGER_COUNTS_PER_RAD)
@@ -231,12 +237,12 @@ def test_hand_move_via_m_and_via_dp_and_cmd_move() -> None:
     assert arm.finger_cmd[0][3] == pytest.approx(10_000 / params.SPREAD_COUNTS_PER_RAD)
     arm.fingers[3] = 10_000 / params.SPREAD_COUNTS_PER_RAD
     pucks.tick()
-    assert pucks.hand_pucks[3].target is None
+    assert target(pucks, 3) is None
     pucks.handle(bt.set_frame(12, 50, 40_000))  # DP
     pucks.handle(bt.set_frame(12, CMD_ID, bt.HandCommand.MOVE))
     assert arm.finger_cmd[0][1] == pytest.approx(40_000 / params.FINGER_COUNTS_PER_RAD)
     pucks.handle(bt.set_frame(12, MODE_ID, 0))
-    assert pucks.hand_pucks[1].target is None and arm.stops == 2  # spread done, F2 idle
+    assert target(pucks, 1) is None and arm.stops == 2  # spread done, F2 idle
 
 
 @pytest.mark.parametrize(
