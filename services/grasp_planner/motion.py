@@ -339,6 +339,10 @@ class MotionPlanner:
     def _grasp_joints(self, grasp: Grasp, T: np.ndarray, start: np.ndarray) -> np.ndarray:
         if grasp.joints is not None:
             q = np.asarray(grasp.joints, float)
+            if not np.all(np.isfinite(q)):
+                raise GraspRejectedError("its joints are not finite")
+            if np.any(q < params.WAM_LOWER) or np.any(q > params.WAM_UPPER):
+                raise GraspRejectedError("its joints are outside the joint limits")
             reached = model.fk_palm(model.arm_model(), q).homogeneous
             if np.linalg.norm(reached[:3, 3] - T[:3, 3]) > 0.005 or not np.allclose(
                 reached[:3, :3], T[:3, :3], atol=0.01
@@ -378,7 +382,9 @@ class MotionPlanner:
         lift_height: float,
     ) -> list[TrajectorySegment]:
         cfg = self.settings
-        spread, preshape = float(grasp.spread), float(grasp.preshape)
+        # The message allows a hair beyond the ranges; the hand model does not.
+        spread = float(np.clip(grasp.spread, *params.SPREAD_RANGE))
+        preshape = float(np.clip(grasp.preshape, *params.PRESHAPE_RANGE))
         T = palm_matrix(grasp)
         q_grasp = self._grasp_joints(grasp, T, start)
         free = self._free(scene, spread, preshape)

@@ -145,6 +145,16 @@ def test_the_grasps_own_joints_are_kept(planner: MotionPlanner) -> None:
     wrong = q[0] + 0.3
     plan = planner.plan(request(top_grasp(joints=wrong)))
     assert plan.rejections == ["grasp 1: its joints do not put the palm at its pose"]
+    beyond = q[0].copy()
+    beyond[3] = params.WAM_UPPER[3] + 0.2
+    unknown = np.full(7, np.nan)
+    plan = planner.plan(
+        request(top_grasp(rank=1, joints=beyond), top_grasp(rank=2, joints=unknown))
+    )
+    assert plan.rejections == [
+        "grasp 1: its joints are outside the joint limits",
+        "grasp 2: its joints are not finite",
+    ]
 
 
 def test_prm_keeps_its_roadmap_until_the_scene_changes() -> None:
@@ -221,3 +231,11 @@ def test_the_robots_own_points_are_cleared_at_its_joints() -> None:
     assert plan.rejections[0].startswith("grasp 1: the start collides: ")
     p.set_scene(cloud, TABLE, key="cleared", arm_joints=params.WAM_READY)
     assert p.plan(request(top_grasp(), planner="rrtconnect")).grasp is not None
+
+
+def test_a_spread_a_hair_beyond_pi_is_planned(planner: MotionPlanner) -> None:
+    g = top_grasp()
+    edge = Grasp(
+        rank=1, score=0.5, palm_pose=g.palm_pose, spread=float(np.pi) + 1e-10, preshape=0.6
+    )
+    assert planner.plan(request(edge, planner="rrtconnect")).grasp == edge
