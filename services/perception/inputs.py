@@ -124,6 +124,13 @@ class FrameStore:
         self._new.clear()
         return got
 
+    def count_bad(self, sensor: str, reason: str) -> None:
+        """Count a frame found unusable, logging each reason once per sensor."""
+        self.health.count(f"bad_frames/{sensor}")
+        if (sensor, reason) not in self._logged:
+            self._logged.add((sensor, reason))
+            log.warning("skipping a bad %s frame: %s", sensor, reason)
+
     def _check(self, sensor: str, slot: _Slot) -> None:
         """Check the slot's unchecked frame against its info: keep it, or count, log, drop it."""
         assert slot.info is not None and slot.unchecked is not None
@@ -131,12 +138,8 @@ class FrameStore:
         try:
             check_frame(slot.info, frame)
         except FrameError as exc:
-            reason = str(exc)
-            slot.error = reason
-            self.health.count(f"bad_frames/{sensor}")
-            if (sensor, reason) not in self._logged:
-                self._logged.add((sensor, reason))
-                log.warning("skipping a bad %s frame: %s", sensor, reason)
+            slot.error = str(exc)
+            self.count_bad(sensor, slot.error)
             return
         slot.frames.append(frame)
 
@@ -154,6 +157,15 @@ class FrameStore:
         if now - slot.info_time > s.info_timeout:
             return f"stale extrinsic: camera info {now - slot.info_time:.1f} s old"
         return "" if slot.frames else "no good frame yet"
+
+    def newest(self) -> dict[str, SensorFrame]:
+        """Each sensor's newest good frame with its camera info (aligned or not)."""
+        with self._lock:
+            return {
+                k: SensorFrame(k, slot.info, slot.frames[-1])
+                for k, slot in self._slots.items()
+                if slot.info is not None and slot.frames
+            }
 
     def take(self, now: float | None = None) -> tuple[dict[str, SensorFrame], dict[str, str]]:
         """The frames to fuse now, and the reason each other sensor is missing.

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stair_grasp.perception import fusion
-from stair_grasp.perception.errors import PerceptionError
+from stair_grasp.perception.errors import FrameError, PerceptionError
 from stair_grasp.perception.geometry import backproject, register_depth, transform
 from stair_grasp.perception.inputs import SensorFrame
 from stair_grasp.perception.settings import PerceptionSettings
@@ -74,6 +74,7 @@ class Pipeline:
         self.settings = settings
         self._stereo = StereoMatcher(settings)
         self._cache: dict[str, tuple[SensorFrame, SensorCloud]] = {}
+        self.failures: dict[str, str] = {}  # sensors left out of the last run, and why
         self._table = fusion.TableTracker(
             settings.plane_threshold, settings.plane_trials, settings.plane_sample, settings.seed
         )
@@ -112,12 +113,23 @@ class Pipeline:
     def run(
         self, frames: dict[str, SensorFrame], missing: list[str], seq: int = 0
     ) -> tuple[Scene, Timings]:
-        """Fuse the frames into a Scene (stamp: the newest frame's); `missing` is passed on."""
-        if not frames:
-            raise PerceptionError("no sensor frames to fuse")
+        """Fuse the frames into a Scene (stamp: the newest frame's); `missing` is passed on.
+
+        A frame that cannot be used (FrameError) leaves its sensor out: it joins the scene's
+        `sensors_missing`, with the reason in `self.failures` until the next run.
+        """
         s = self.settings
         timings = Timings()
-        clouds = [self.sensor_cloud(f, timings) for _, f in sorted(frames.items())]
+        self.failures = {}
+        clouds, used = [], []
+        for name, f in sorted(frames.items()):
+            try:
+                clouds.append(self.sensor_cloud(f, timings))
+                used.append(f)
+            except FrameError as exc:
+                self.failures[name] = str(exc)
+        if not clouds:
+            raise PerceptionError(f"no sensor frame to fuse ({self.failures or 'none given'})")
         with timings.stage("merge"):
             merged = np.concatenate([c.points for c in clouds])
             points = fusion.voxel_downsample(merged, s.voxel_size)
@@ -130,14 +142,14 @@ class Pipeline:
         with timings.stage("register"):
             cameras = [self._registered(c, points) for c in clouds]
         scene = Scene(
-            stamp=max(f.frame.stamp for f in frames.values()),
+            stamp=max(f.frame.stamp for f in used),
             seq=seq,
             frame_id="base",
             points=points.astype(np.float32),
             viewpoints=np.array([c.viewpoint for c in clouds]),
             table_plane=plane,
             cameras=cameras,
-            sensors_missing=sorted(missing),
+            sensors_missing=sorted({*missing, *self.failures}),
         )
         return scene, timings
 

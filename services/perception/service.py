@@ -8,6 +8,7 @@ Scene and PointCloud on the bus, at the sensors' rate, with health naming missin
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import signal
 import threading
@@ -47,6 +48,7 @@ class PerceptionService:
         self._recorder = Recorder(record) if record is not None else None
         self._recorded: dict[str, object] = {}
         self._last: dict[str, object] = {}  # the frames of the last scene
+        self._counted_bad: dict[str, object] = {}  # the last frame counted bad, per sensor
         self._scene_pub = self.bus.publisher(keys.PERCEPTION_SCENE, Scene, large=True)
         self._cloud_pub = self.bus.publisher(keys.PERCEPTION_CLOUD, PointCloud, large=True)
         self._seq = 0
@@ -71,6 +73,11 @@ class PerceptionService:
             else:
                 health.clear_missing(sensor)
         if not frames or self._already_fused(frames):
+            # nothing new to fuse yet (a fast sensor's frame waits for the slow one's): process
+            # the newest frames now, so the scene is quick once its partner frame comes
+            for f in self.store.newest().values():
+                with contextlib.suppress(PerceptionError):  # counted when it is fused
+                    self.pipeline.sensor_cloud(f)
             return None
         self._last = {k: f.frame for k, f in frames.items()}
         self._record(frames)
@@ -79,7 +86,14 @@ class PerceptionService:
             scene, timings = self.pipeline.run(frames, list(missing), seq=self._seq + 1)
         except PerceptionError as exc:
             health.count("failed_scenes")
-            log.warning("no scene from this frame set: %s", exc)
+            log.debug("no scene from this frame set: %s", exc)
+            scene = None
+        for sensor, why in self.pipeline.failures.items():
+            health.set_missing(sensor, f"bad frame: {why}")
+            if self._counted_bad.get(sensor) is not frames[sensor].frame:  # once per frame
+                self._counted_bad[sensor] = frames[sensor].frame
+                self.store.count_bad(sensor, why)
+        if scene is None:
             return None
         self.publish(scene)
         ms = {k: round(v * 1e3, 1) for k, v in timings.items()}

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from stair_grasp.perception.errors import FrameError
 from stair_grasp.perception.geometry import drop_depth_edges
 from stair_grasp.perception.settings import PerceptionSettings
 
@@ -56,8 +57,16 @@ class StereoMatcher:
         self, left: np.ndarray, right: np.ndarray, focal: float, baseline: float
     ) -> StereoDepth:
         s = self.settings
+        if left.shape[1] <= s.min_disparity + s.num_disparities:
+            raise FrameError(
+                f"a {left.shape[1]} pixel wide pair is too narrow for disparities up to "
+                f"{s.min_disparity + s.num_disparities}"
+            )
         gl, gr = _grey(left), _grey(right)
-        disparity = self._sgbm.compute(gl, gr).astype(np.float32) / 16.0
+        try:
+            disparity = self._sgbm.compute(gl, gr).astype(np.float32) / 16.0
+        except cv2.error as exc:
+            raise FrameError(f"SGBM failed on a {gl.shape[1]}x{gl.shape[0]} pair: {exc}") from exc
         gradient = np.abs(cv2.Sobel(gl, cv2.CV_32F, 1, 0, ksize=3)) / 4.0
         confidence = cv2.blur(gradient, (s.block_size, s.block_size))
         valid = (disparity >= s.min_disparity) & (confidence >= s.min_texture)

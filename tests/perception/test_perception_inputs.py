@@ -153,3 +153,12 @@ def test_a_late_slow_frame_meets_the_fast_frame_of_its_moment(store) -> None:
     store.put_frame("stereo", _pair(10.51), 100.65)  # a fresh pair: the newest ToF again
     ready, _ = store.take(now=100.7)
     assert ready["tof"].frame is tofs[-1]
+
+
+def test_newest_gives_each_sensors_latest_good_frame(store) -> None:
+    assert store.newest() == {}
+    _feed(store, now=100.0, tof_stamp=10.0, stereo_stamp=10.0)
+    late = _tof(12.0)
+    store.put_frame("tof", late, now=100.1)
+    newest = store.newest()
+    assert newest["tof"].frame is late and newest["stereo"].frame.stamp == 10.0

@@ -121,3 +121,16 @@ def test_each_frame_is_processed_once_per_camera_pose(sim) -> None:
     )
     _, timings = pipeline.run(moved, [])
     assert "tof.depth" in timings and "stereo.depth" not in timings
+
+
+def test_a_frame_that_cannot_be_matched_leaves_its_sensor_out(sim) -> None:
+    tiny = np.zeros((40, 60, 3), np.uint8)
+    info = dataclasses.replace(sim.frames["stereo"].info, width=60, height=40)
+    pair = dataclasses.replace(sim.frames["stereo"].frame, left=tiny, right=tiny)
+    frames = dict(
+        sim.frames, stereo=dataclasses.replace(sim.frames["stereo"], info=info, frame=pair)
+    )
+    pipeline = Pipeline(PerceptionSettings())
+    scene, _ = pipeline.run(frames, [])
+    assert scene.sensors_missing == ["stereo"] and "too narrow" in pipeline.failures["stereo"]
+    assert [c.name for c in scene.cameras] == ["tof"]

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
+from stair_grasp.perception.errors import FrameError
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.perception.stereo import StereoMatcher
 from stair_grasp.perception.tof import amplitude_image
@@ -57,3 +59,10 @@ def test_amplitude_image_scales_to_8_bits() -> None:
     img = amplitude_image(amp, amp)
     assert img.dtype == np.uint8 and img.max() == 255 and img.min() == 0
     assert np.all(amplitude_image(np.zeros((4, 4), np.float32), np.zeros((4, 4))) == 0)
+
+
+def test_a_pair_too_small_to_match_is_a_frame_error() -> None:
+    matcher = StereoMatcher(PerceptionSettings())
+    for shape in ((8, 8), (480, 64)):
+        with pytest.raises(FrameError):
+            matcher.depth(np.zeros(shape, np.uint8), np.zeros(shape, np.uint8), FOCAL, BASELINE)
