@@ -36,6 +36,7 @@ def run_demo(
     kind: str,
     after: str,
     job_timeout: float = 180.0,
+    settle: float = SETTLE,
 ) -> list[DemoRun]:
     """Lay out `scenes` scenes from `seed` on, grasp in each; the finished jobs."""
     runs = []
@@ -45,7 +46,7 @@ def run_demo(
             status = bus.request(keys.SIM_RESET, SimReset(kind=kind, seed=s), SimStatus, 60.0)
             if not status.ok:
                 raise BusError(f"the simulator refused scene {s}: {status.reason}")
-            time.sleep(SETTLE)
+            time.sleep(settle)
             r = http.post("/grasp", json={"after": after})
             r.raise_for_status()
             location, deadline = r.headers["location"], time.monotonic() + job_timeout
