@@ -4,8 +4,10 @@ The cloud: a table top and five objects (boxes, a cylinder, a ball) as a fused c
 (surfaces, not the parts resting on the table), 30,000 points in all, with the table plane as
 perception's Scene carries it. The planner runs the
 paper's pipeline with each orientation sampler (uniform over SO(3), informed, mixed); per stage
-the median of `--repeats` runs, the candidates that survive each check, candidates per second
-(1000 / the time of stages 2-6) and the classifier's best and mean score of the survivors.
+the median of `--repeats` runs (wall time), the candidates that survive each check, candidates
+per second (1000 / the time of stages 2-6), the process's CPU time for the whole plan (which
+other work on the machine does not inflate) and the classifier's best and mean score of the
+survivors.
 
     python bench/planner.py [--repeats 3] [--hand-only]
 
@@ -114,7 +116,7 @@ def main() -> None:
         f"{'hand only' if args.hand_only else 'with arm IK'}; median of {args.repeats}"
     )
     header = f"{'sampler':>9} " + " ".join(f"{s:>12}" for s in STAGES) + f" {'2-6 total':>10}"
-    header += f" {'cand/s':>8} {'ik':>5} {'free':>5} {'best':>5} {'mean':>5}"
+    header += f" {'cand/s':>8} {'cpu':>8} {'ik':>5} {'free':>5} {'best':>5} {'mean':>5}"
     print(header)
     for mode in ("uniform", "informed", "mixed"):
         s = PlannerSettings()
@@ -128,16 +130,18 @@ def main() -> None:
         runs = []
         for r in range(args.repeats):
             planner.settings = replace(s, seed=r)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             result = planner.plan(scene, hand_only=args.hand_only, top_k=1000)
-            runs.append((result, time.perf_counter() - t0))
+            runs.append((result, time.process_time() - t0))
         med = {k: float(np.median([r.timings.get(k, 0.0) for r, _ in runs])) for k in STAGES}
         timed = sum(med[k] for k in TIMED)
         last = runs[-1][0]
         assert last.counts["candidates"] == 1000, last.counts
         scores = [g.score for g in last.grasps] or [0.0]
         row = f"{mode:>9} " + " ".join(f"{med[k] * 1000:>9.1f} ms" for k in STAGES)
-        row += f" {timed * 1000:>7.1f} ms {1000 / timed:>8.0f} {last.counts['ik']:>5}"
+        cpu = float(np.median([c for _, c in runs]))
+        row += f" {timed * 1000:>7.1f} ms {1000 / timed:>8.0f} {cpu * 1000:>5.0f} ms"
+        row += f" {last.counts['ik']:>5}"
         row += f" {last.counts['collision_free']:>5} {max(scores):>5.2f} {np.mean(scores):>5.2f}"
         print(row)
 

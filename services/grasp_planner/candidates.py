@@ -116,7 +116,7 @@ def palm_poses(
 
 
 def palm_sweep_blocked(
-    poses: np.ndarray, cloud: cKDTree, plane: np.ndarray | None, tolerance: float
+    poses: np.ndarray, cloud: cKDTree | None, plane: np.ndarray | None, tolerance: float
 ) -> np.ndarray:
     """Mask (M,) of palm poses (M, 4, 4) whose palm, on its way in, would press into the scene.
 
@@ -126,6 +126,7 @@ def palm_sweep_blocked(
     configuration (the octree voxel of such a point meets the same box), so it prunes candidates
     before IK without changing any outcome. Cheaply: balls of _PRUNE_RADIUS packed inside the
     box are tested for a cloud point; a point in the box outside every ball is left to coal.
+    cloud: a KD-tree of the points (None: none), the table's own points best left to `plane`.
     """
     if len(poses) == 0:
         return np.zeros(0, bool)
@@ -138,6 +139,8 @@ def palm_sweep_blocked(
         signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
         corners = centres[:, None] + np.einsum("mij,cj->mci", R, signs * half)
         blocked |= (corners @ plane[:3] + plane[3] < 0).any(axis=1)
+    if cloud is None:
+        return blocked
     r = min(_PRUNE_RADIUS, float(half.min()))
     axes = [np.linspace(-h + r, h - r, max(1, int(np.ceil((h - r) / r)) + 1)) for h in half]
     lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -170,10 +173,11 @@ class FingerChoice:
 class FingerSelector:
     """Chooses each candidate's finger configuration against one scene (built once per scene).
 
-    points: the cloud (N, 3) in `base`; table_plane: (a, b, c, d) or None. The arm checker (one
-    per finger configuration, built when first needed) tests the arm's links against the cloud
-    (the seen table included) and against each other. The hand is left to the hand checker,
-    with the conventions' tolerance, against the cloud and the table plane.
+    points: the cloud (N, 3) in `base`; table_plane: (a, b, c, d) or None. The hand checker, with
+    the conventions' tolerance, tests the hand against the cloud above the table and against the
+    table's half-space (points within the tolerance of the plane are the table's). The arm
+    checker (one per finger configuration, built when first needed) tests the arm's links
+    against the whole cloud (the seen table included) and against each other.
     """
 
     def __init__(
@@ -185,8 +189,11 @@ class FingerSelector:
     ) -> None:
         self.params = params
         halfspaces = np.zeros((0, 4)) if table_plane is None else _solid_below(table_plane)
+        # The table's own points are left to its exact half-space: an octree of the objects
+        # alone answers a box query many times faster than one holding the whole table top.
+        objects = points[above_plane(points, table_plane, params.tolerance)]
         self.hand = HandCollisionChecker(
-            make_octree(points) if len(points) else None, halfspaces, params.tolerance
+            make_octree(objects) if len(objects) else None, halfspaces, params.tolerance
         )
         self._points = points
         self._arm_octree: coal.OcTree | None = None  # the motion planner's, built when needed

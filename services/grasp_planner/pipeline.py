@@ -136,9 +136,9 @@ class Planner:
             if len(poses) > s.max_candidates:
                 poses = poses[np.sort(rng.choice(len(poses), s.max_candidates, replace=False))]
             counts["candidates"] = len(poses)
-            blocked = candidates.palm_sweep_blocked(
-                poses, tree, scene.table_plane, s.fingers.tolerance
-            )
+            above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
+            objects = cKDTree(scene.points[above]) if above.any() else None
+            blocked = candidates.palm_sweep_blocked(poses, objects, plane, s.fingers.tolerance)
             poses = poses[~blocked]
         counts["rejected_palm_sweep"] = int(blocked.sum())
 
@@ -157,7 +157,7 @@ class Planner:
         # 4. finger configuration, collision and approach
         with clock.stage("fingers"):
             selector = candidates.FingerSelector(
-                scene.points, scene.table_plane, s.fingers, with_arm=not hand_only
+                scene.points, plane, s.fingers, with_arm=not hand_only
             )
             spreads = rng.choice(np.asarray(s.fingers.spreads, float), size=len(poses))
             choice = selector.choose(poses, spreads, q)

@@ -88,7 +88,9 @@ def test_box_on_table_gives_checked_ranked_grasps(planner: Planner) -> None:
     c = result.counts
     assert c["candidates"] >= c["ik"] >= c["collision_free"] >= c["grasps"] == len(result.grasps)
     assert c["points_from_images"] == 0 and c["points"] > 0
-    hand = HandCollisionChecker(scene.points)
+    # The rule of conventions.md, checked independently: the box's points and the exact table.
+    box_points = scene.points[scene.points[:, 2] > TABLE_Z + 0.001]
+    hand = HandCollisionChecker(box_points, np.array([[0.0, 0.0, 1.0, TABLE_Z]]))
     arm = model.arm_model()
     for g in result.grasps:
         T = np.eye(4)
