@@ -134,3 +134,10 @@ def test_a_frame_that_cannot_be_matched_leaves_its_sensor_out(sim) -> None:
     scene, _ = pipeline.run(frames, [])
     assert scene.sensors_missing == ["stereo"] and "too narrow" in pipeline.failures["stereo"]
     assert [c.name for c in scene.cameras] == ["tof"]
+
+
+def test_an_empty_depth_frame_gives_an_empty_scene_not_an_error(sim) -> None:
+    f = sim.frames["tof"]
+    blank = dataclasses.replace(f.frame, depth=np.zeros_like(f.frame.depth))
+    scene, _ = Pipeline(PerceptionSettings()).run({"tof": dataclasses.replace(f, frame=blank)}, [])
+    assert scene.points.shape == (0, 3) and scene.table_plane is None
