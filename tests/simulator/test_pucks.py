@@ -278,3 +278,27 @@ def test_idle_arm_drops_the_wam_and_reactivation_waits() -> None:
         pucks.handle(bt.Frame(0x401, bt.encode_packed_torques([0, 0, 0, 0])))
         pucks.tick()
     assert pucks.safety.values[pucks.safety.prop_of(MODE_ID)] == 2  # type: ignore[index]
+
+
+def test_a_control_cycle_is_every_wam_puck_given_its_torque() -> None:
+    arm, clock = RecordingArm(), Clock()
+    cycles: list[float] = []
+    pucks = VirtualPucks(
+        arm,
+        arm,
+        PuckSettings(start_awake=True),
+        clock=clock,
+        on_cycle=lambda: cycles.append(clock.t),
+    )
+    low, high = bt.wam_torque_frames([10, 20, 30, 40, 50, 60, 70])
+    pucks.handle(bt.get_frame(bt.GROUP_WAM, P_ID))  # a position request is no cycle
+    pucks.handle(low)
+    assert cycles == []  # pucks 5-7 have no torque yet
+    pucks.handle(high)
+    assert cycles == [100.0] and pucks.cycles == 1
+    pucks.handle(high)
+    pucks.handle(high)  # a repeated group does not complete a cycle
+    assert pucks.cycles == 1
+    clock.t += 0.002
+    pucks.handle(low)
+    assert cycles == [100.0, 100.002]

@@ -11,7 +11,10 @@ import time
 import numpy as np
 import pytest
 
+from stair_grasp.common import barrett as bt
+from stair_grasp.common.barrett_properties import Prop
 from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.robot import params
 from stair_grasp.schemas import DepthImage, StereoImages, keys
 from stair_grasp.schemas.simulator import GroundTruthRequest, ObjectPoses, SimReset, SimStatus
 from stair_grasp.simulator import physics, scenes, service
@@ -41,6 +44,29 @@ def test_ground_truth_and_reset_without_the_bus() -> None:
     bad = svc.reset(SimReset(kind="file", scene_file="/nonexistent.json"))
     assert not bad.ok and "cannot read" in bad.reason
     assert len(service.ground_truth(svc.world).objects) == len(status.objects)  # unchanged
+
+
+def test_host_cycles_clock_the_world_and_reset_releases_an_estop() -> None:
+    svc = service.SimulatorService(service.SimSettings(scene="empty", can_port=0))
+    pucks, world = svc.pucks, svc.world
+    safety = params.SAFETY_MODULE_ID
+    pucks.handle(bt.set_frame(safety, 5, int(bt.Status.READY)))  # wake: 50 ms, simulated
+    t0 = world.time
+    for i in range(30):  # one driver cycle: GET P, then both packed-torque groups
+        pucks.handle(bt.get_frame(bt.GROUP_WAM, 48))
+        for frame in bt.wam_torque_frames([0] * 7):
+            pucks.handle(frame)
+        if i == 20:
+            pucks.tick()
+            assert not pucks.safety.awake  # 42 ms of simulated time, however long it took
+    assert world.time == pytest.approx(t0 + 30 * svc.settings.control_period)
+    assert pucks.clock() == world.clock()  # the pucks' timers run on simulated time
+    pucks.tick()
+    assert pucks.safety.awake
+    pucks.handle(bt.set_frame(safety, 8, int(bt.SafetyMode.ESTOP)))
+    assert pucks.safety.values[Prop.MODE] == bt.SafetyMode.ESTOP
+    assert svc.reset(SimReset(kind="empty")).ok
+    assert pucks.safety.values[Prop.MODE] == bt.SafetyMode.IDLE
 
 
 def _count(frames: dict[str, int], name: str, msg: DepthImage | StereoImages) -> None:

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pytest
 
 from stair_grasp.common.robot import params
 from stair_grasp.common.robot.model import gravity_torques
 from stair_grasp.simulator import pucks, scenes
-from stair_grasp.simulator.errors import CommandError
-from stair_grasp.simulator.world import World
+from stair_grasp.simulator.errors import CommandError, ModelError
+from stair_grasp.simulator.world import World, WorldSettings
 
 
 @pytest.fixture
@@ -110,3 +113,43 @@ def test_prepare_hook_runs_on_every_build_and_keeps_materials() -> None:
     world.reset(scenes.clutter_scene(1))
     assert seen == [1, len(world.scene.objects)]
     assert world.model.nmat == 1
+
+
+def test_a_control_cycle_steps_one_period_and_holds_off_real_time() -> None:
+    world = World(settings=WorldSettings(control_period=0.004, lockstep_idle=0.2))
+    assert not world.lockstepped
+    t0 = world.time
+    world.control_cycle()
+    assert world.time == pytest.approx(t0 + 0.004) and world.cycles == 1
+    assert world.lockstepped
+    stop = threading.Event()
+    physics = threading.Thread(target=world.run_realtime, args=(stop,))
+    physics.start()
+    try:
+        for _ in range(10):  # a slow host: 10 cycles in 0.1 s of wall time
+            world.control_cycle()
+            time.sleep(0.01)
+        assert world.time == pytest.approx(t0 + 11 * 0.004)  # nothing stepped in between
+        time.sleep(0.6)  # no host: real time resumes 0.2 s later, from there, not catching up
+        assert not world.lockstepped
+        assert 0.1 < world.time - (t0 + 11 * 0.004) < 0.45
+    finally:
+        stop.set()
+        physics.join()
+
+
+def test_lockstep_off_and_bad_periods() -> None:
+    world = World(settings=WorldSettings(lockstep=False))
+    world.control_cycle()
+    assert world.time == 0.0 and not world.lockstepped
+    with pytest.raises(ModelError):
+        World(settings=WorldSettings(control_period=0.003))
+
+
+def test_the_clock_runs_on_across_resets(world: World) -> None:
+    world.step(50)
+    world.reset_state()
+    assert world.time == 0.0 and world.clock() == pytest.approx(0.1)
+    world.step(25)
+    world.reset(scenes.single_object_scene(5))
+    assert world.clock() == pytest.approx(0.15)
