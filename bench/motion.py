@@ -4,6 +4,7 @@ The scene: a table (its top sampled every 5 mm, as a fused cloud would hold it) 
 and cylinders on it (surface points). Grasps: top grasps over each object at several yaws and
 side grasps from the front. Every grasp is planned in full (`MotionPlanner.plan_grasp`) from the
 ready pose, once per planner, the PRM keeping its roadmap across the queries of the scene.
+`--candidates pipeline` plans the grasp planner's own candidates instead (scored alike).
 Printed: the OMPL query times (median / p90), the whole per-grasp planning time (wall clock, and
 CPU time: the machine may be shared), how many grasps got a plan, the checks per transit, and
 the state validity checker's cost.
@@ -80,6 +81,23 @@ def grasps(objects: list[np.ndarray]) -> list[Grasp]:
     ]
 
 
+class _Unranked:
+    """Scores every candidate alike: the order does not matter to the motion planner's timing."""
+
+    def predict_proba(self, features: np.ndarray) -> np.ndarray:
+        return np.full(len(features), 0.5)
+
+
+def pipeline_grasps(cloud: np.ndarray, top_k: int = 40) -> list[Grasp]:
+    """The grasp planner's candidates on the cloud (IK, hand and arm checks), unranked."""
+    from stair_grasp.grasp_planner.pipeline import Planner
+    from stair_grasp.grasp_planner.scene_input import SceneInput
+
+    view = np.array([[-0.15, 0.0, 0.62]])
+    scene = SceneInput(points=cloud, viewpoints=view, table_plane=TABLE)
+    return Planner(scorer=_Unranked()).plan(scene, "bench", top_k=top_k).grasps
+
+
 def stats(values: list[float]) -> str:
     if not values:
         return f"{'-':>9} {'-':>9}"
@@ -95,12 +113,21 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--prm-neighbors", type=int, default=MotionSettings().prm_neighbors)
     parser.add_argument("--planners", nargs="+", default=["prm", "rrtconnect"])
+    parser.add_argument(
+        "--candidates",
+        choices=["synthetic", "pipeline"],
+        default="synthetic",
+        help="synthetic top and side grasps, or the grasp planner's own candidates",
+    )
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     ou.RNG.setSeed(args.seed + 1)
     cloud, objects = tabletop(rng, args.objects)
-    candidates = grasps(objects)
-    print(f"scene: {len(cloud)} points, {len(objects)} objects, {len(candidates)} grasps")
+    candidates = grasps(objects) if args.candidates == "synthetic" else pipeline_grasps(cloud)
+    print(
+        f"scene: {len(cloud)} points, {len(objects)} objects, "
+        f"{len(candidates)} {args.candidates} grasps"
+    )
 
     checker = ArmCollisionChecker(points_above_table(cloud, TABLE, 0.01), TABLE, 0.0, 0.6)
     qs = rng.uniform(params.WAM_LOWER, params.WAM_UPPER, (5000, 7))
@@ -151,8 +178,8 @@ def main() -> None:
                 f"later passes {stats([q.seconds for q in queries[first_pass:]])} (median, p90 ms)"
             )
         if planner == "prm" and queries:
-            size = queries[-1].milestones
-            print(f"{'':>10} roadmap after {len(queries)} queries: {size} milestones")
+            size = max(q.milestones for q in queries)
+            print(f"{'':>10} largest roadmap (one per hand shape): {size} milestones")
         for reason, n in reasons.most_common():
             print(f"{'':>10} rejected {n}x: {reason}")
 
