@@ -7,7 +7,11 @@ from the services; their behaviour is set by plain attributes (see FakeCell).
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -15,6 +19,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+import httpx
 import numpy as np
 
 from stair_grasp.api.events import JobEvents
@@ -311,3 +316,39 @@ def running_rig(data_dir: Path) -> Iterator[Rig]:
         store.close()
         stop.set()
         router.join(timeout=2.0)
+
+
+class Server:
+    def __init__(self, config: BusConfig, data_dir: Path, **env: str) -> None:
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.data_dir = data_dir
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "stair_grasp.api",
+                "--port",
+                str(self.port),
+                "--data-dir",
+                str(data_dir),
+            ],
+            env={**os.environ, **config.env(), **env},
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        assert wait_until(self._up, 15), "the API did not start"
+
+    def _up(self) -> bool:
+        try:
+            return httpx.get(f"{self.url}/livez", timeout=0.5).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    @property
+    def auth(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {(self.data_dir / 'token').read_text().strip()}"}
+
+    def stop(self, sig: int = signal.SIGTERM) -> int:
+        self.proc.send_signal(sig)
+        return self.proc.wait(timeout=10)

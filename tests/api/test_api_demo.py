@@ -8,8 +8,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from api_fakes import FakeCell, free_port
-from test_api_server import Server
+from api_fakes import FakeCell, Server, free_port
 
 from stair_grasp.api.demo import run_demo, table
 from stair_grasp.common.bus import Bus, BusConfig

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -14,7 +12,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from api_fakes import free_port, wait_until
+from api_fakes import Server, free_port, wait_until
 
 from stair_grasp.api.store import JobStore
 from stair_grasp.common.bus import Bus, BusConfig
@@ -38,42 +36,6 @@ def bus_config() -> Iterator[BusConfig]:
         bus.close()
     stop.set()
     router.join(timeout=2.0)
-
-
-class Server:
-    def __init__(self, config: BusConfig, data_dir: Path, **env: str) -> None:
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.data_dir = data_dir
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "stair_grasp.api",
-                "--port",
-                str(self.port),
-                "--data-dir",
-                str(data_dir),
-            ],
-            env={**os.environ, **config.env(), **env},
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        assert wait_until(self._up, 15), "the API did not start"
-
-    def _up(self) -> bool:
-        try:
-            return httpx.get(f"{self.url}/livez", timeout=0.5).status_code == 200
-        except httpx.HTTPError:
-            return False
-
-    @property
-    def auth(self) -> dict[str, str]:
-        return {"Authorization": f"Bearer {(self.data_dir / 'token').read_text().strip()}"}
-
-    def stop(self, sig: int = signal.SIGTERM) -> int:
-        self.proc.send_signal(sig)
-        return self.proc.wait(timeout=10)
 
 
 def test_a_job_running_when_the_process_died_is_aborted_at_restart(
