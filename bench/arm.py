@@ -2,9 +2,13 @@
 
 Two processes, as deployed: the simulator's (World, virtual pucks, socketcand server) and this one
 (the driver's 500 Hz loop). Prints loop rate, period jitter, missed deadlines, tracking error of a
-multi-joint trajectory, and the raw CAN round trip of one group GET P (7 replies).
+multi-joint trajectory, the raw CAN round trip of one group GET P (7 replies), and how the physics
+kept time: simulated against wall seconds, seconds skipped ahead, control cycles stepped in
+lockstep. `--clock realtime` turns lockstep off (the physics thread alone keeps real time), to
+compare the two under the same machine load; `--sensors` adds the simulator's own camera load
+(ToF and stereo rendered at their default rates, as the service's sensor feed does).
 
-    python bench/arm.py [--hold 2] [--rounds 1000]
+    python bench/arm.py [--hold 2] [--rounds 1000] [--clock lockstep|realtime] [--sensors]
 """
 
 from __future__ import annotations
@@ -12,7 +16,9 @@ from __future__ import annotations
 import argparse
 import logging
 import multiprocessing as mp
+import os
 import sys
+import threading
 import time
 from multiprocessing.connection import Connection
 from multiprocessing.synchronize import Event as EventType
@@ -27,24 +33,71 @@ from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common import barrett as bt
 from stair_grasp.common.robot import params
+from stair_grasp.simulator.sensors import default_rig
+from stair_grasp.simulator.world import World, WorldSettings
 
 
-def simulator(address: Connection, stop: EventType) -> None:
-    """The simulator's side: MuJoCo world, virtual pucks, socketcand server (a child process)."""
+def render(world: World, stop: threading.Event) -> int:
+    """Render the ToF camera and the stereo pair at their default rates until `stop`; frames."""
+    rig = default_rig(world.model)
+    periods = {"tof": 1.0 / rig.tof.settings.rate_hz, "stereo": 1.0 / rig.stereo.settings.rate_hz}
+    due = dict.fromkeys(periods, time.monotonic())
+    frames = 0
+    try:
+        while not stop.is_set():
+            for name, period in periods.items():
+                if time.monotonic() >= due[name]:
+                    due[name] += period
+                    camera = rig.tof if name == "tof" else rig.stereo
+                    camera.capture(world.data, lock=world.lock)
+                    frames += 1
+            stop.wait(max(0.0, min(due.values()) - time.monotonic()))
+    finally:
+        rig.close()
+    return frames
+
+
+def simulator(address: Connection, stop: EventType, lockstep: bool, sensors: bool) -> None:
+    """The simulator's side: MuJoCo world, virtual pucks, socketcand server (a child process);
+    sends its address, then, once stopped, how its physics kept time."""
     sys.setswitchinterval(SWITCH_INTERVAL)
     logging.basicConfig(
         level=logging.ERROR
     )  # the heartbeat fault when the driver leaves is expected
     from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
     from stair_grasp.simulator.socketcand_server import SocketcandServer
-    from stair_grasp.simulator.world import World
 
-    world = World()
+    world = World(settings=WorldSettings(lockstep=lockstep))
     world.reset_state(params.WAM_READY)
-    pucks = VirtualPucks(world, world, PuckSettings(auto_activate_after=0.2))
+    pucks = VirtualPucks(
+        world,
+        world,
+        PuckSettings(auto_activate_after=0.2),
+        clock=world.clock,
+        on_cycle=world.control_cycle,
+    )
+    done = threading.Event()
+    frames: list[int] = []
+    cameras = threading.Thread(target=lambda: frames.append(render(world, done)), daemon=True)
     with SocketcandServer(pucks, port=0) as server:
         address.send(server.address)
+        if sensors:
+            cameras.start()
+        wall0, sim0 = time.monotonic(), world.clock()
         world.run_realtime(stop)
+        done.set()
+        if sensors:
+            cameras.join()
+        address.send(
+            {
+                "wall": time.monotonic() - wall0,
+                "sim": world.clock() - sim0,
+                "skipped": world.skipped,
+                "lockstep cycles": world.cycles,
+                "host cycles": pucks.cycles,
+                "frames": frames[0] if frames else 0,
+            }
+        )
 
 
 def loop_stats(periods: np.ndarray, period: float) -> list[tuple[str, str]]:
@@ -114,13 +167,18 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--hold", type=float, default=2.0, help="seconds of holding to time")
     parser.add_argument("--rounds", type=int, default=1000, help="raw CAN round trips")
+    parser.add_argument(
+        "--clock", choices=("lockstep", "realtime"), default="lockstep", help="physics clock"
+    )
+    parser.add_argument("--sensors", action="store_true", help="render the cameras meanwhile")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     sys.setswitchinterval(SWITCH_INTERVAL)
     ctx = mp.get_context("spawn")
     stop = ctx.Event()
     ours, theirs = ctx.Pipe()
-    sim = ctx.Process(target=simulator, args=(theirs, stop), daemon=True)
+    lockstep = args.clock == "lockstep"
+    sim = ctx.Process(target=simulator, args=(theirs, stop, lockstep, args.sensors), daemon=True)
     sim.start()
     rows: list[tuple[str, str]] = []
     try:
@@ -163,11 +221,25 @@ def main() -> int:
                 f"{np.median(rt) * 1e3:.3f} / {np.percentile(rt, 99) * 1e3:.3f}",
             )
         )
+        stop.set()
+        if ours.poll(10.0):
+            kept = ours.recv()
+            rows += [
+                ("physics: simulated / wall time (s)", f"{kept['sim']:.2f} / {kept['wall']:.2f}"),
+                ("physics: skipped ahead (s)", f"{kept['skipped']:.2f}"),
+                (
+                    "physics: lockstep cycles / host cycles",
+                    f"{kept['lockstep cycles']} / {kept['host cycles']}",
+                ),
+                ("sensors: frames rendered", str(kept["frames"])),
+            ]
     finally:
         stop.set()
         sim.join(timeout=5.0)
         if sim.is_alive():
             sim.kill()
+    what = f"{args.clock}{' + sensors' if args.sensors else ''}"
+    rows.append(("clock / load average (1 min)", f"{what} / {os.getloadavg()[0]:.1f}"))
     width = max(len(k) for k, _ in rows)
     print(f"{'measure'.ljust(width)}  value")
     for k, v in rows:
