@@ -14,8 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stair_grasp.common import barrett as bt
 from stair_grasp.common.robot import params
 from stair_grasp.simulator import lift, objects, physics, scenes, shapes
+from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
 from stair_grasp.simulator.scenes import PlacedObject, Scene
 from stair_grasp.simulator.world import World
 
@@ -133,7 +135,37 @@ PHYSICS: list[Callable[[bool], Row]] = [
 ]
 
 # --- CAN (virtual pucks, socketcand server): add row functions here -------------------------------
-CAN: list[Callable[[bool], Row]] = []
+
+
+def lockstep_cycle(quick: bool) -> Row:
+    """One driver cycle as the pucks see it (group GET P, both packed-torque frames) with its
+    lockstep physics step: the CAN thread's work per 2 ms control period, no sockets."""
+    world = World(scenes.clutter_scene(1))
+    world.reset_state(params.WAM_READY)
+    wam = VirtualPucks(
+        world,
+        world,
+        PuckSettings(start_awake=True),
+        clock=world.clock,
+        on_cycle=world.control_cycle,
+    )
+    get_p = bt.get_frame(bt.GROUP_WAM, 48)
+    torques = bt.wam_torque_frames([0] * params.N_JOINTS)
+    n = 500 if quick else 2500
+
+    def cycles() -> None:
+        for _ in range(n):
+            wam.handle(get_p)
+            for frame in torques:
+                wam.handle(frame)
+
+    t = _timed(cycles, 1)
+    period = world.settings.control_period
+    note = f"{t / n / period:.0%} of a {period * 1e3:.0f} ms period; {world.cycles} stepped"
+    return Row("lockstep cycle: GET P + 2 torque frames + step", t / n * 1e6, "us", note)
+
+
+CAN: list[Callable[[bool], Row]] = [lockstep_cycle]
 
 # --- sensors (ToF, stereo rendering): add row functions here --------------------------------------
 SENSORS: list[Callable[[bool], Row]] = []

@@ -4,7 +4,9 @@ python-can's `socketcand` interface is the client: the server greets `< hi >`, a
 `< open can0 >` and `< rawmode >` with `< ok >`, takes `< send ID DLC b0 b1 ... >` and pushes
 `< frame ID SECONDS.USEC DATA >`. Every frame a client sends reaches the pucks and the other
 clients (it is one bus); every puck reply reaches every client in raw mode. A malformed line is
-logged and skipped. One thread serves every client with `selectors` and ticks the pucks.
+logged and skipped. One thread serves every client with `selectors` and ticks the pucks; it
+also runs the pucks' `on_cycle` (the simulator's lockstep physics step) when a host's control
+cycle of packed torques is complete, right after the frame that completes it.
 """
 
 from __future__ import annotations
