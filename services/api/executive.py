@@ -277,8 +277,10 @@ class Executive:
             )
             self._change(job.id, rejections=list(motion.rejections))
             if motion.grasp is None:
+                first = f" (first: {motion.rejections[0]})" if motion.rejections else ""
                 raise JobAbortedError(
-                    f"no reachable grasp among {len(grasps.grasps)}: {motion.reason or 'none'}"
+                    f"no reachable grasp among {len(grasps.grasps)}: "
+                    f"{motion.reason or 'none'}{first}"
                 )
             self._change(job.id, grasp=motion.grasp.to_json())
             approach, lift, place, retreat = _split(motion.segments, request["after"])

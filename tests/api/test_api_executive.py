@@ -82,7 +82,9 @@ def test_an_unreachable_object_aborts_with_the_planners_reasons(rig: Rig) -> Non
     rig.cell.unreachable = True
     job = rig.finish(rig.submit())
     assert job.status == "aborted" and job.stage == "plan"
-    assert "no reachable grasp among 1: no IK for any grasp" in job.reason
+    assert job.reason == (
+        "no reachable grasp among 1: no IK for any grasp (first: grasp 2: collides with the table)"
+    )
     assert job.rejections == ["grasp 2: collides with the table"]
     assert rig.cell.commands == []
 
