@@ -302,7 +302,10 @@ class Launcher:
                     skipped=self.skipped,
                 ),
             )
-            self._session = watch.open_session(self.bus)
+            try:
+                self._session = watch.open_session(self.bus)
+            except Exception as exc:  # zenoh raises its own ZError
+                raise LaunchError(f"cannot join the bus at {self.bus.endpoint}: {exc}") from None
             for spec in specs:
                 if stop.is_set() or self.failed:
                     break
