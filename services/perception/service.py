@@ -162,12 +162,22 @@ class PerceptionService:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m stair_grasp.perception", description=__doc__)
-    p.add_argument("--replay", type=Path, help="a recorded directory of frames instead of the bus")
+    p = argparse.ArgumentParser(
+        prog="python -m stair_grasp.perception",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--replay", type=Path, metavar="DIR", help="a recorded directory of frames, not the bus"
+    )
     p.add_argument("--loop", action="store_true", help="replay the directory again and again")
-    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor")
-    p.add_argument("--record", type=Path, help="write the frames used into this directory")
-    p.add_argument("--scene", type=Path, help="publish this scene file (.npz, .pcd, .ply) at 1 Hz")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (1)")
+    p.add_argument(
+        "--record", type=Path, metavar="DIR", help="write the frames used into this directory"
+    )
+    p.add_argument(
+        "--scene", type=Path, metavar="FILE", help="publish this .npz, .pcd or .ply scene at 1 Hz"
+    )
     return p
 
 
