@@ -4,8 +4,10 @@
 `VirtualPucks.tick()` runs what real pucks do on their own (wake-up, hand moves, safety checks) and
 is called every few milliseconds by the socketcand server. The physics is reached only through the
 `JointIO` protocol below and `HandIO` (pucks_hand.py, with the hand pucks' move logic); the MuJoCo
-world implements both, unit tests use a fake. Every time-based rule (wake-up, heartbeat, TSTOP, the
-e-stop rule) reads `clock`: the simulator passes the world's simulated clock.
+world implements both, unit tests use a fake. Every time-based rule of the physics (heartbeat,
+TSTOP, the e-stop rule, the simulated operator's Shift-Activate) reads `clock`: the simulator
+passes the world's simulated clock. Only the firmware's wake-up reads `boot_clock` (default:
+`clock`): booting is no physics, and the host waits for it in wall time.
 
 When packed torques have reached every WAM puck since the last such moment (0x401 then 0x402:
 one control cycle of the driver), `on_cycle` is called; the simulator steps its physics one control
@@ -163,10 +165,12 @@ class VirtualPucks:
         settings: PuckSettings | None = None,
         clock: Callable[[], float] = time.monotonic,
         on_cycle: Callable[[], None] | None = None,
+        boot_clock: Callable[[], float] | None = None,
     ) -> None:
         """`on_cycle()` runs after each complete set of packed torques (see the module doc)."""
         self.settings = s = settings or PuckSettings()
         self.joints, self.clock, self.on_cycle = joints, clock, on_cycle
+        self.boot_clock = boot_clock or clock
         self.wam = [WamPuck(n, s.wam_vers, s) for n in params.WAM_PUCK_IDS]
         self.safety = VirtualPuck(
             params.SAFETY_MODULE_ID, bt.Role.SAFETY, s.safety_vers, (-1, -1, -1)
@@ -213,7 +217,8 @@ class VirtualPucks:
             targets = [p for p in self.pucks if p.in_group(to & bt.NODE_MASK)]
         else:
             targets = [p for p in self.pucks if p.node == to]
-        targets = [p for p in targets if not p.silent(now, self.settings.wake_time)]
+        booted = self.boot_clock()
+        targets = [p for p in targets if not p.silent(booted, self.settings.wake_time)]
         if not targets:
             return []
         if frame.dlc == 8 and bt.is_group(to):
@@ -232,16 +237,16 @@ class VirtualPucks:
                 log.debug("puck %d has no property %d", puck.node, request.prop)
             elif isinstance(request, bt.GetRequest):
                 replies.append(self._reply(puck, prop, now, snapshot))
-            else:
-                self._set(puck, prop, request.value, now)
+            else:  # a wake-up (SET STAT) is timed on the boot clock
+                self._set(puck, prop, request.value, booted if prop is Prop.STAT else now)
         return replies
 
     def tick(self) -> None:
         """What pucks do between frames: finish wake-ups, move fingers, watch safety limits."""
         with self._lock:
-            now = self.clock()
+            booted, now = self.boot_clock(), self.clock()
             for p in self.pucks:
-                p.silent(now, self.settings.wake_time)
+                p.silent(booted, self.settings.wake_time)
             self._watch_safety(now)
             if self.hand is not None and self.hand.moving:
                 self.hand.advance(now)

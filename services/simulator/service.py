@@ -138,7 +138,14 @@ class SimulatorService:
             control_period=settings.control_period,
         )
         self.world = w = World(scene, world_settings, prepare=apply_textures)
-        self.pucks = VirtualPucks(w, w, PuckSettings(), clock=w.clock, on_cycle=w.control_cycle)
+        self.pucks = VirtualPucks(
+            w,
+            w,
+            PuckSettings(),
+            clock=w.clock,
+            on_cycle=w.control_cycle,
+            boot_clock=time.monotonic,
+        )
         self.can = SocketcandServer(self.pucks, settings.can_host, settings.can_port)
         self._stop = threading.Event()
         self._physics = threading.Thread(

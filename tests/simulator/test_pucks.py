@@ -302,3 +302,14 @@ def test_a_control_cycle_is_every_wam_puck_given_its_torque() -> None:
     clock.t += 0.002
     pucks.handle(low)
     assert cycles == [100.0, 100.002]
+
+
+def test_wake_up_runs_on_the_boot_clock_not_the_simulated_one() -> None:
+    arm, sim, wall = RecordingArm(), Clock(), Clock()
+    pucks = VirtualPucks(arm, arm, PuckSettings(), clock=sim, boot_clock=wall)
+    pucks.handle(bt.set_frame(1, STAT_ID, bt.Status.READY))
+    sim.t += 1.0  # the physics ran on; the firmware is still booting
+    assert pucks.handle(bt.get_frame(1, STAT_ID)) == []
+    wall.t += 0.1
+    (reply,) = pucks.handle(bt.get_frame(1, STAT_ID))
+    assert bt.decode_reply(reply.data)[1] == bt.Status.READY

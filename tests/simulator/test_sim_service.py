@@ -50,19 +50,25 @@ def test_host_cycles_clock_the_world_and_reset_releases_an_estop() -> None:
     svc = service.SimulatorService(service.SimSettings(scene="empty", can_port=0))
     pucks, world = svc.pucks, svc.world
     safety = params.SAFETY_MODULE_ID
-    pucks.handle(bt.set_frame(safety, 5, int(bt.Status.READY)))  # wake: 50 ms, simulated
-    t0 = world.time
-    for i in range(30):  # one driver cycle: GET P, then both packed-torque groups
-        pucks.handle(bt.get_frame(bt.GROUP_WAM, 48))
-        for frame in bt.wam_torque_frames([0] * 7):
-            pucks.handle(frame)
-        if i == 20:
-            pucks.tick()
-            assert not pucks.safety.awake  # 42 ms of simulated time, however long it took
-    assert world.time == pytest.approx(t0 + 30 * svc.settings.control_period)
-    assert pucks.clock() == world.clock()  # the pucks' timers run on simulated time
+    pucks.handle(bt.set_frame(safety, 5, int(bt.Status.READY)))  # wake-up: wall time
+    time.sleep(pucks.settings.wake_time + 0.01)
     pucks.tick()
     assert pucks.safety.awake
+
+    def cycles(n: int) -> None:  # driver cycles: GET P, then both packed-torque groups
+        for _ in range(n):
+            pucks.handle(bt.get_frame(bt.GROUP_WAM, 48))
+            for frame in bt.wam_torque_frames([0] * 7):
+                pucks.handle(frame)
+        pucks.tick()
+
+    t0 = world.time
+    cycles(90)  # 0.18 s simulated, however long it took: the operator has not activated yet
+    assert world.time == pytest.approx(t0 + 90 * svc.settings.control_period)
+    assert pucks.clock() == world.clock()
+    assert pucks.safety.values[Prop.MODE] == bt.SafetyMode.IDLE
+    cycles(15)  # past auto_activate_after (0.2 s) of torque frames, in simulated time
+    assert pucks.safety.values[Prop.MODE] == bt.SafetyMode.ACTIVE
     pucks.handle(bt.set_frame(safety, 8, int(bt.SafetyMode.ESTOP)))
     assert pucks.safety.values[Prop.MODE] == bt.SafetyMode.ESTOP
     assert svc.reset(SimReset(kind="empty")).ok
