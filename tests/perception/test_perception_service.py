@@ -20,6 +20,7 @@ from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.deploy import runtime
 from stair_grasp.perception import cli
 from stair_grasp.perception.bundle import read_bundle, write_ply
+from stair_grasp.perception.recording import read_recording
 from stair_grasp.perception.service import PerceptionService
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.schemas import (
@@ -178,3 +179,20 @@ def test_the_service_process_serves_a_scene_file(router: BusConfig, tmp_path) ->
     np.testing.assert_array_equal(got[-1].points, points)
     assert got[-1].seq > got[0].seq and got[-1].sensors_missing == []
     np.testing.assert_allclose(got[-1].table_plane, [0, 0, 1, 0.1], atol=1e-6)
+
+
+def test_record_writes_the_frames_it_fuses_for_replay(router: BusConfig, sim, tmp_path) -> None:
+    service = PerceptionService(PerceptionSettings(), router, record=tmp_path / "rec")
+    try:
+        now = time.time()
+        for f in sim.frames.values():
+            service.feed(dataclasses.replace(f, frame=dataclasses.replace(f.frame, stamp=now)))
+        scene = service.step()
+        assert scene is not None and scene.sensors_missing == []
+        assert service.step() is None  # the same frames again: nothing new to publish
+    finally:
+        service.close()
+    replayed = {f.sensor: f for f in read_recording(tmp_path / "rec")}
+    assert set(replayed) == {"tof", "stereo"}
+    np.testing.assert_array_equal(replayed["tof"].frame.depth, sim.frames["tof"].frame.depth)
+    np.testing.assert_array_equal(replayed["stereo"].frame.left, sim.frames["stereo"].frame.left)
