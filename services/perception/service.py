@@ -148,14 +148,17 @@ class PerceptionService:
         period = 1.0 / self.settings.max_rate
         last = 0.0
         while not stop.is_set():
-            if not self.store.wait(timeout=0.25):
-                self.step()  # no frames: still report which sensors are missing
-                continue
-            wait = last + period - time.monotonic()
-            if wait > 0 and stop.wait(wait):
-                break
-            last = time.monotonic()
-            self.step()
+            fresh = self.store.wait(timeout=0.25)  # without frames, still report what is missing
+            if fresh:
+                wait = last + period - time.monotonic()
+                if wait > 0 and stop.wait(wait):
+                    break
+                last = time.monotonic()
+            try:
+                self.step()
+            except Exception:  # a fault in one scene must not stop the service: log, count, go on
+                log.exception("perception failed on a frame set")
+                self.bus.health.count("internal_errors")
 
     def close(self) -> None:
         self.bus.close()
