@@ -9,6 +9,7 @@ counted in health and skipped.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -30,6 +31,7 @@ M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Message)
 
 DEFAULT_BUS_PORT = 7447
+_STOP = object()  # the marker that ends a worker thread
 
 
 class BusError(Exception):
@@ -90,7 +92,6 @@ class _Worker:
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=size)
         self._handle = handle
         self._on_drop = on_drop
-        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -107,18 +108,24 @@ class _Worker:
                     pass
 
     def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                item = self._queue.get(timeout=0.1)
-            except queue.Empty:
-                continue
+        while True:
+            item = self._queue.get()
+            if item is _STOP:
+                return
             try:
                 self._handle(item)
             except Exception:
                 log.exception("handler on %s failed", self._thread.name)
 
     def stop(self) -> None:
-        self._stop.set()
+        """End the thread: queued items are dropped, the stop marker goes in, then join."""
+        while True:
+            try:
+                self._queue.put_nowait(_STOP)
+                break
+            except queue.Full:
+                with contextlib.suppress(queue.Empty):
+                    self._queue.get_nowait()
         self._thread.join(timeout=1.0)
 
 
