@@ -46,7 +46,7 @@ class ArmLink:
         self._lock = threading.Lock()
         self._cancel = bus.publisher(keys.ARM_CANCEL, Cancel)
         self._beat = bus.publisher(keys.EXECUTIVE_HEARTBEAT, Heartbeat)
-        bus.subscribe(keys.ARM_STATE, ArmState, self.state.put, queue_size=4)
+        bus.subscribe(keys.ARM_STATE, ArmState, self.state.put, latest=True)
         bus.subscribe(keys.ARM_STATUS, CommandStatus, self._on_status, queue_size=64)
         self._beating = threading.Event()
         self._stop = threading.Event()

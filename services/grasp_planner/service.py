@@ -53,7 +53,7 @@ class PlannerService:
         health.set_missing("scene", "no scene from perception yet")
         health.state = "error" if self._planner_error else "ok"
         health.detail = self._planner_error
-        self.bus.subscribe(keys.PERCEPTION_SCENE, Scene, self._on_scene, queue_size=1)
+        self.bus.subscribe(keys.PERCEPTION_SCENE, Scene, self._on_scene, latest=True)
         self.bus.serve(keys.PLANNER_PLAN, PlanRequest, self.handle_plan)
         register_motion(self.bus, self.latest_scene)
         self.bus.publish_health()

@@ -68,7 +68,7 @@ def capture_scene(bus_config: BusConfig, timeout: float) -> Scene:
             done.set()
 
     with Bus("cli_capture", bus_config) as bus:
-        bus.subscribe(keys.PERCEPTION_SCENE, Scene, on_scene, queue_size=1)
+        bus.subscribe(keys.PERCEPTION_SCENE, Scene, on_scene, latest=True)
         if not done.wait(timeout):
             raise CaptureError(
                 f"no scene on {bus.key(keys.PERCEPTION_SCENE)} within {timeout:.0f} s "
