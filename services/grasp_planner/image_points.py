@@ -12,9 +12,11 @@ needs no simulator (`simulated_training_set` drives it, importing it only when c
 fitted model is stored with skops (no pickle) and loaded only with scikit-learn/numpy types.
 
 The packaged point_classifier.skops is `fit(*simulated_training_set(40, 160, 0))`: 6400 pixels of
-40 scenes, 3.8 % of them lifted. Fitted on the first 30 scenes, on the last 10 it has a ROC AUC
-of 0.78 and 15 % of its top 5 % of pixels lift (4.6 % of all): a weak but real signal, so the
-pipeline takes at most half its grasp points from images and samples the rest from the cloud.
+40 scenes, 4.1 % of them lifted. Fitted on the first 30 scenes, on the last 10 it has a ROC AUC
+of 0.77, and 14 % of its top 5 % of pixels lift (5.0 % of all). On six perceived scenes (4 single,
+2 clutter; seeds from 70000), 7 of its 33 points above the table lifted with one of the 18 test grasps, against
+7 of 60 points sampled from the cloud: a weak but real signal, so the pipeline takes at most
+half its grasp points from images and samples the rest from the cloud.
 """
 
 from __future__ import annotations
@@ -274,12 +276,16 @@ def _amplitude_image(amplitude: np.ndarray | None, depth: np.ndarray) -> np.ndar
 
 
 def image_points(
-    views: Sequence[CameraView], classifier: PointClassifier, params: PointParams
+    views: Sequence[CameraView],
+    classifier: PointClassifier,
+    params: PointParams,
+    where: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Grasp points (Q, 3) in `base` the classifier likes best, with their probabilities (Q,).
 
-    Patches on a grid of `image_stride` pixels with valid depth are scored; the best are kept
-    greedily at least `image_min_separation` pixels apart (per view), `params.count` in all.
+    Patches on a grid of `image_stride` pixels with valid depth (and whose points `where`
+    (P, 3) -> mask (P,) accepts, e.g. above the table and within reach) are scored; the best
+    are kept greedily at least `image_min_separation` pixels apart, `params.count` in all.
     """
     points, probs = [], []
     for view in views:
@@ -289,15 +295,18 @@ def image_points(
         s = params.image_stride
         gv, gu = np.mgrid[s // 2 : h : s, s // 2 : w : s]
         grid = np.stack([gu.ravel(), gv.ravel()], axis=1)
-        grid = grid[np.asarray(view.depth)[grid[:, 1], grid[:, 0]] > 0]
+        pts, ok = back_project(view, grid)
+        grid = grid[ok]
+        if where is not None and len(pts):
+            accepted = np.asarray(where(pts), bool)
+            grid, pts = grid[accepted], pts[accepted]
         if len(grid) == 0:
             continue
         p = classifier.predict_proba(patch_features(view.image, grid))
         keep = _separated(grid, p, params.image_min_separation, params.count)
         keep = keep[p[keep] >= params.image_min_probability]
-        pts, ok = back_project(view, grid[keep])
-        points.append(pts)
-        probs.append(p[keep][ok])
+        points.append(pts[keep])
+        probs.append(p[keep])
     if not points:
         return np.zeros((0, 3)), np.zeros(0)
     pts, pr = np.concatenate(points), np.concatenate(probs)

@@ -210,11 +210,15 @@ class Planner:
         ]
         from_images = np.zeros((0, 3))
         if p.use_images and self.point_classifier is not None and views:
+
+            def graspable(pts: np.ndarray) -> np.ndarray:
+                keep = candidates.above_plane(pts, plane, p.table_clearance)
+                return keep & (np.linalg.norm(pts, axis=1) <= p.max_reach)
+
             best = replace(p, count=max(1, round(p.count * p.image_share)))
-            pts, _ = image_points.image_points(views, self.point_classifier, best)
-            keep = candidates.above_plane(pts, plane, p.table_clearance)
-            keep &= np.linalg.norm(pts, axis=1) <= p.max_reach
-            from_images = pts[keep]
+            from_images, _ = image_points.image_points(
+                views, self.point_classifier, best, graspable
+            )
         missing = p.count - len(from_images)
         if missing <= 0:
             return from_images, len(from_images)

@@ -116,6 +116,8 @@ def test_image_points_land_on_the_objects(fitted: image_points.PointClassifier) 
     pts, probs = image_points.image_points([view], clf, params)
     assert 0 < len(pts) <= 10 and np.all(np.diff(probs) <= 0)
     assert np.all(pts[:, 2] > -0.05)  # on the squares' tops (z = 0), not the floor (-0.1)
+    right = image_points.image_points([view], clf, params, lambda p: p[:, 1] < 0.0)[0]
+    assert len(right) and np.all(right[:, 1] < 0.0)  # only where `where` accepts
     no_depth = CameraView(name="x", K=K, T_base_cam=T_BASE_CAM, image=view.image)
     assert len(image_points.image_points([no_depth], clf, params)[0]) == 0
 
