@@ -4,11 +4,13 @@ Two processes, as deployed: the simulator's (World, virtual pucks, socketcand se
 (the driver's 500 Hz loop). Prints loop rate, period jitter, missed deadlines, tracking error of a
 multi-joint trajectory, the raw CAN round trip of one group GET P (7 replies), and how the physics
 kept time: simulated against wall seconds, seconds skipped ahead, control cycles stepped in
-lockstep. `--clock realtime` turns lockstep off (the physics thread alone keeps real time), to
-compare the two under the same machine load; `--sensors` adds the simulator's own camera load
-(ToF and stereo rendered at their default rates, as the service's sensor feed does).
+lockstep. `--lockstep off` leaves the physics thread alone to keep real time, `period` steps
+exactly one control period per cycle, `elapsed` (default) the driver's time since its previous
+cycle (services/simulator/world.py), to compare them under the same machine load. `--sensors`
+adds the simulator's own camera load (ToF and stereo rendered at their default rates, as the
+service's sensor feed does).
 
-    python bench/arm.py [--hold 2] [--rounds 1000] [--clock lockstep|realtime] [--sensors]
+    python bench/arm.py [--hold 2] [--rounds 1000] [--lockstep elapsed|period|off] [--sensors]
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common import barrett as bt
 from stair_grasp.common.robot import params
 from stair_grasp.simulator.sensors import default_rig
-from stair_grasp.simulator.world import World, WorldSettings
+from stair_grasp.simulator.world import LOCKSTEP_MODES, World, WorldSettings
 
 
 def render(world: World, stop: threading.Event) -> int:
@@ -57,7 +59,7 @@ def render(world: World, stop: threading.Event) -> int:
     return frames
 
 
-def simulator(address: Connection, stop: EventType, lockstep: bool, sensors: bool) -> None:
+def simulator(address: Connection, stop: EventType, lockstep: str, sensors: bool) -> None:
     """The simulator's side: MuJoCo world, virtual pucks, socketcand server (a child process);
     sends its address, then, once stopped, how its physics kept time."""
     sys.setswitchinterval(SWITCH_INTERVAL)
@@ -168,7 +170,7 @@ def main() -> int:
     parser.add_argument("--hold", type=float, default=2.0, help="seconds of holding to time")
     parser.add_argument("--rounds", type=int, default=1000, help="raw CAN round trips")
     parser.add_argument(
-        "--clock", choices=("lockstep", "realtime"), default="lockstep", help="physics clock"
+        "--lockstep", choices=LOCKSTEP_MODES, default="elapsed", help="how cycles clock the physics"
     )
     parser.add_argument("--sensors", action="store_true", help="render the cameras meanwhile")
     args = parser.parse_args()
@@ -177,8 +179,9 @@ def main() -> int:
     ctx = mp.get_context("spawn")
     stop = ctx.Event()
     ours, theirs = ctx.Pipe()
-    lockstep = args.clock == "lockstep"
-    sim = ctx.Process(target=simulator, args=(theirs, stop, lockstep, args.sensors), daemon=True)
+    sim = ctx.Process(
+        target=simulator, args=(theirs, stop, args.lockstep, args.sensors), daemon=True
+    )
     sim.start()
     rows: list[tuple[str, str]] = []
     try:
@@ -238,8 +241,8 @@ def main() -> int:
         sim.join(timeout=5.0)
         if sim.is_alive():
             sim.kill()
-    what = f"{args.clock}{' + sensors' if args.sensors else ''}"
-    rows.append(("clock / load average (1 min)", f"{what} / {os.getloadavg()[0]:.1f}"))
+    what = f"{args.lockstep}{' + sensors' if args.sensors else ''}"
+    rows.append(("lockstep / load average (1 min)", f"{what} / {os.getloadavg()[0]:.1f}"))
     width = max(len(k) for k, _ in rows)
     print(f"{'measure'.ljust(width)}  value")
     for k, v in rows:

@@ -44,7 +44,7 @@ from stair_grasp.simulator.sensor_feed import SensorFeed
 from stair_grasp.simulator.sensors import StereoSettings, ToFSettings
 from stair_grasp.simulator.socketcand_server import SocketcandServer
 from stair_grasp.simulator.textures import apply_textures
-from stair_grasp.simulator.world import World, WorldSettings
+from stair_grasp.simulator.world import LOCKSTEP_MODES, World, WorldSettings
 
 log = logging.getLogger(__name__)
 
@@ -66,15 +66,15 @@ class SimSettings:
     scene_file: str = ""
     classes: tuple[str, ...] = ()
     realtime_factor: float = 1.0
-    lockstep: bool = True  # the driver's control cycles clock the physics while it commands
-    control_period: float = WorldSettings.control_period  # s per control cycle of the driver
+    lockstep: str = WorldSettings.lockstep  # how the driver's cycles clock the physics (world.py)
+    control_period: float = WorldSettings.control_period  # s per control cycle ("period")
     tof_hz: float = ToFSettings.rate_hz  # 0 turns a camera off
     stereo_hz: float = StereoSettings.rate_hz
 
     @classmethod
     def from_env(cls) -> SimSettings:
         """Read STAIR_SIM_{CAN_PORT, SCENE, SEED, SCENE_FILE, RTF, LOCKSTEP, CONTROL_PERIOD,
-        TOF_HZ, STEREO_HZ} (LOCKSTEP: 1 or 0)."""
+        TOF_HZ, STEREO_HZ} (LOCKSTEP: elapsed, period or off)."""
         env = os.environ
         return cls(
             can_port=int(env.get("STAIR_SIM_CAN_PORT", SOCKETCAND_PORT)),
@@ -82,7 +82,7 @@ class SimSettings:
             seed=int(env.get("STAIR_SIM_SEED", 0)),
             scene_file=env.get("STAIR_SIM_SCENE_FILE", ""),
             realtime_factor=float(env.get("STAIR_SIM_RTF", 1.0)),
-            lockstep=env.get("STAIR_SIM_LOCKSTEP", "1") != "0",
+            lockstep=env.get("STAIR_SIM_LOCKSTEP", cls.lockstep),
             control_period=float(env.get("STAIR_SIM_CONTROL_PERIOD", cls.control_period)),
             tof_hz=float(env.get("STAIR_SIM_TOF_HZ", cls.tof_hz)),
             stereo_hz=float(env.get("STAIR_SIM_STEREO_HZ", cls.stereo_hz)),
@@ -210,11 +210,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--can-port", type=int, default=env.can_port)
     parser.add_argument("--realtime-factor", type=float, default=env.realtime_factor)
     parser.add_argument(
-        "--no-lockstep",
-        dest="lockstep",
-        action="store_false",
+        "--lockstep",
         default=env.lockstep,
-        help="always step in real time, even while the driver commands torques",
+        choices=LOCKSTEP_MODES,
+        help="how the driver's control cycles clock the physics (off: the physics thread alone)",
     )
     parser.add_argument("--control-period", type=float, default=env.control_period)
     parser.add_argument("--tof-hz", type=float, default=env.tof_hz)

@@ -17,11 +17,17 @@ method takes the world's lock (a burst of steps takes it per step), so the CAN s
 physics thread and the sensors can share it.
 
 Clocking ("lockstep"): while a host commands torques, `control_cycle()` (called by the pucks when a
-cycle's packed torques are in) advances the physics exactly one control period, so simulated time
-follows the controller whatever the load; `run_realtime` then only waits. After
-`lockstep_idle` of wall time with no cycle (arm idle or braked, driver gone), `run_realtime` steps
-in real time again, from where the physics is (no catching up), so objects settle and fingers move.
-`clock()` is the simulated time, continuous across resets: the pucks' clock.
+cycle's packed torques are in) advances the physics, so simulated time follows the controller
+whatever the load on the simulator, and `run_realtime` only waits. How far one cycle advances:
+- "elapsed" (default): the host's time since its previous cycle (times the real-time factor), in
+  whole steps, the remainder carried over, at most MAX_BURST steps: real time against the CAN
+  clock, so a driver that differentiates and samples its trajectories on its own wall clock sees
+  a consistent arm even when its cycles come irregularly;
+- "period": exactly one `control_period`: deterministic, simulated time = cycles x period;
+- "off": cycles are ignored, the physics thread alone keeps real time.
+After `lockstep_idle` of wall time with no cycle (arm idle or braked, driver gone), `run_realtime`
+steps in real time again, from where the physics is (no catching up), so objects settle and
+fingers move. `clock()` is the simulated time, continuous across resets: the pucks' clock.
 """
 
 from __future__ import annotations
@@ -49,6 +55,7 @@ SAFETY_SITE = "safety_point"
 MAX_BURST = 5
 #: Behind real time by more than this, run_realtime gives up catching up and skips ahead, s.
 MAX_LAG = 0.1
+LOCKSTEP_MODES = ("elapsed", "period", "off")
 #: The point the safety module watches, on the forearm (link 5), past the elbow.
 SAFETY_POINT_DISTANCE = 0.35
 
@@ -61,8 +68,8 @@ class WorldSettings:
     joint_armature: float = 0.01  # kg m^2, reflected rotor inertia added to each arm joint
     brake_damping: float = 200.0  # N m s/rad while the pucks are idle
     realtime_factor: float = 1.0  # simulated seconds per wall-clock second in run_realtime
-    lockstep: bool = True  # host control cycles clock the physics (control_cycle); False: ignored
-    control_period: float = 0.002  # s simulated per host control cycle (a multiple of TIMESTEP)
+    lockstep: str = "elapsed"  # how host control cycles clock the physics: elapsed | period | off
+    control_period: float = 0.002  # s per host control cycle ("period"; a multiple of TIMESTEP)
     lockstep_idle: float = 0.05  # s of wall time without a cycle before real-time stepping resumes
 
 
@@ -82,8 +89,13 @@ class World:
         self._clock_offset = 0.0  # simulated time before the last reset, s
         self._last_cycle = -np.inf  # time.monotonic() of the last control cycle
         self.cycles = 0  # control cycles stepped in lockstep
+        self._owed = 0.0  # s of host time not yet stepped ("elapsed": less than one step)
         self.skipped = 0.0  # s of real time run_realtime could not simulate (skipped ahead)
         self._build(scene or Scene(()))
+        if self.settings.lockstep not in LOCKSTEP_MODES:
+            raise ModelError(
+                f"lockstep must be one of {LOCKSTEP_MODES}: {self.settings.lockstep!r}"
+            )
         steps = self.settings.control_period / self.model.opt.timestep
         self._cycle_steps = round(steps)
         if self._cycle_steps < 1 or abs(steps - self._cycle_steps) > 1e-6:
@@ -183,12 +195,21 @@ class World:
                 mujoco.mj_step(self.model, self.data)
 
     def control_cycle(self) -> None:
-        """One host control cycle: advance one control period (lockstep; see the module doc)."""
-        if not self.settings.lockstep:
+        """One host control cycle: advance the physics as `lockstep` says (see the module doc)."""
+        s, dt = self.settings, self.model.opt.timestep
+        if s.lockstep == "off":
             return
-        self._last_cycle = time.monotonic()
+        now = time.monotonic()
+        n = self._cycle_steps
+        if s.lockstep == "elapsed":
+            since = now - self._last_cycle if self.lockstepped else s.control_period
+            self._owed += s.realtime_factor * since
+            n = min(int(self._owed / dt + 1e-9), MAX_BURST)
+            self.skipped += max(0.0, self._owed - (n + 1) * dt) / s.realtime_factor
+            self._owed = min(self._owed - n * dt, dt)
+        self._last_cycle = now
         self.cycles += 1
-        self.step(self._cycle_steps)
+        self.step(n)
 
     @property
     def lockstepped(self) -> bool:

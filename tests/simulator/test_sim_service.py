@@ -47,7 +47,8 @@ def test_ground_truth_and_reset_without_the_bus() -> None:
 
 
 def test_host_cycles_clock_the_world_and_reset_releases_an_estop() -> None:
-    svc = service.SimulatorService(service.SimSettings(scene="empty", can_port=0))
+    settings = service.SimSettings(scene="empty", can_port=0, lockstep="period")
+    svc = service.SimulatorService(settings)
     pucks, world = svc.pucks, svc.world
     safety = params.SAFETY_MODULE_ID
     pucks.handle(bt.set_frame(safety, 5, int(bt.Status.READY)))  # wake-up: wall time

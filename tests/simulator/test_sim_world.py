@@ -12,7 +12,7 @@ from stair_grasp.common.robot import params
 from stair_grasp.common.robot.model import gravity_torques
 from stair_grasp.simulator import pucks, scenes
 from stair_grasp.simulator.errors import CommandError, ModelError
-from stair_grasp.simulator.world import World, WorldSettings
+from stair_grasp.simulator.world import MAX_BURST, World, WorldSettings
 
 
 @pytest.fixture
@@ -116,7 +116,8 @@ def test_prepare_hook_runs_on_every_build_and_keeps_materials() -> None:
 
 
 def test_a_control_cycle_steps_one_period_and_holds_off_real_time() -> None:
-    world = World(settings=WorldSettings(control_period=0.004, lockstep_idle=0.2))
+    settings = WorldSettings(lockstep="period", control_period=0.004, lockstep_idle=0.2)
+    world = World(settings=settings)
     assert not world.lockstepped
     t0 = world.time
     world.control_cycle()
@@ -138,12 +139,32 @@ def test_a_control_cycle_steps_one_period_and_holds_off_real_time() -> None:
         physics.join()
 
 
-def test_lockstep_off_and_bad_periods() -> None:
-    world = World(settings=WorldSettings(lockstep=False))
+def test_elapsed_cycles_step_the_hosts_time_at_most_a_burst_each() -> None:
+    world = World(settings=WorldSettings(lockstep_idle=0.5))
+    world.control_cycle()  # the first cycle: one period
+    assert world.time == pytest.approx(0.002)
+    t0, wall0 = world.time, time.monotonic()
+    for _ in range(10):
+        time.sleep(0.005)  # 2.5 steps per cycle (more when the machine is loaded)
+        world.control_cycle()
+    wall = time.monotonic() - wall0
+    stepped = world.time - t0  # in steps of 2 ms, less than one carried over, any excess skipped
+    assert wall - 0.005 < stepped + world.skipped <= wall + 0.001
+    t0, skipped = world.time, world.skipped
+    time.sleep(0.1)  # a late host: one cycle steps at most MAX_BURST steps, the rest is lost
+    world.control_cycle()
+    assert world.time - t0 == pytest.approx(MAX_BURST * 0.002)
+    assert world.skipped - skipped > 0.08
+
+
+def test_lockstep_off_and_bad_settings() -> None:
+    world = World(settings=WorldSettings(lockstep="off"))
     world.control_cycle()
     assert world.time == 0.0 and not world.lockstepped
     with pytest.raises(ModelError):
         World(settings=WorldSettings(control_period=0.003))
+    with pytest.raises(ModelError):
+        World(settings=WorldSettings(lockstep="sometimes"))
 
 
 def test_the_clock_runs_on_across_resets(world: World) -> None:
