@@ -11,12 +11,12 @@ passes `lift(point) -> bool` (the trainer wraps the simulator's lift tester), so
 needs no simulator (`simulated_training_set` drives it, importing it only when called). The
 fitted model is stored with skops (no pickle) and loaded only with scikit-learn/numpy types.
 
-The packaged point_classifier.skops is `fit(*simulated_training_set(40, 160, 0))`: 6400 pixels of
-40 scenes, 4.1 % of them lifted. Fitted on the first 30 scenes, on the last 10 it has a ROC AUC
-of 0.77, and 14 % of its top 5 % of pixels lift (5.0 % of all). On six perceived scenes (4 single,
-2 clutter; seeds from 70000), 7 of its 33 points above the table lifted with one of the 18 test grasps, against
-7 of 60 points sampled from the cloud: a weak but real signal, so the pipeline takes at most
-half its grasp points from images and samples the rest from the cloud.
+The packaged point_classifier.skops is `fit(*simulated_training_set(40, 160, 0))`: 6400
+pixels of 40 scenes, 4.1 % of them lifted. Fitted on the first 30 scenes, on the last 10 it
+has a ROC AUC of 0.77, and 14 % of its top 5 % of pixels lift (5.0 % of all). On six perceived
+scenes (4 single, 2 clutter; seeds from 70000), 7 of its 33 points above the table lifted with
+one of the 18 test grasps, against 7 of 60 points sampled from the cloud: a weak but real
+signal, so the pipeline takes at most half its grasp points from images, the rest sampled.
 """
 
 from __future__ import annotations
