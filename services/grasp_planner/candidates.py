@@ -80,14 +80,18 @@ def above_plane(points: np.ndarray, plane: np.ndarray | None, clearance: float) 
     return np.asarray(points @ plane[:3] + plane[3] > clearance)
 
 
+def graspable(points: np.ndarray, plane: np.ndarray | None, params: PointParams) -> np.ndarray:
+    """Mask (N,) of the points that may be grasp points: above the table, within reach."""
+    keep = above_plane(points, plane, params.table_clearance)
+    keep &= np.linalg.norm(points, axis=1) <= params.max_reach
+    return np.asarray(keep & (points[:, 2] >= params.min_height))
+
+
 def cloud_points(
     points: np.ndarray, plane: np.ndarray | None, params: PointParams, rng: np.random.Generator
 ) -> np.ndarray:
     """Up to params.count grasp points (P, 3) sampled from the cloud, one per occupied voxel."""
-    keep = above_plane(points, plane, params.table_clearance)
-    keep &= np.linalg.norm(points, axis=1) <= params.max_reach
-    keep &= points[:, 2] >= params.min_height
-    candidates = points[keep]
+    candidates = points[graspable(points, plane, params)]
     if len(candidates) == 0:
         return np.zeros((0, 3))
     voxels = np.floor(candidates / params.voxel).astype(np.int64)

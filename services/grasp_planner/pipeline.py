@@ -210,14 +210,9 @@ class Planner:
         ]
         from_images = np.zeros((0, 3))
         if p.use_images and self.point_classifier is not None and views:
-
-            def graspable(pts: np.ndarray) -> np.ndarray:
-                keep = candidates.above_plane(pts, plane, p.table_clearance)
-                return keep & (np.linalg.norm(pts, axis=1) <= p.max_reach)
-
             best = replace(p, count=max(1, round(p.count * p.image_share)))
             from_images, _ = image_points.image_points(
-                views, self.point_classifier, best, graspable
+                views, self.point_classifier, best, lambda q: candidates.graspable(q, plane, p)
             )
         missing = p.count - len(from_images)
         if missing <= 0:
