@@ -8,11 +8,14 @@ least two joints apart). The scene is added to it as Pinocchio geometry objects,
 - the cloud as a coal octree (voxels `OCTREE_RESOLUTION` wide), tested against every moving link;
   the hand's boxes (palm and fingers) may be given a cloud of their own, e.g. the cloud without the
   object being grasped (see `points_outside`);
-- the table as a coal half-space (the solid below the plane), tested against links from the
-  shoulder (J2) outward: the base and the J1 housing sit at or below the table top by design.
-  A plane has no edges, so no link goes below the table top even beside the table: safe where
-  the cloud has not seen the whole table. The cloud's own table points (`points_above_table`)
-  are better left to the half-space: it is exact and far cheaper than their voxels.
+- the table as a coal box (`TableSlab`, from `table_slab`): its top on the table plane, its
+  extent in the plane that of the cloud's points on the plane plus `TABLE_EDGE_MARGIN`, reaching
+  `TABLE_DEPTH` below the top, tested against links from the shoulder (J2) outward (the base and
+  the J1 housing sit at or below the table top by design). A table has edges: the folded arm
+  behind the shoulder (`params.WAM_HOME`) reaches below the table's top, but not over the table.
+  A plane alone (extent unknown) is a coal half-space: no link goes below it anywhere. The
+  cloud's own table points (`points_above_table`) are better left to the table's shape: it is
+  exact and far cheaper than their voxels.
 
 Scene pairs are padded by `padding` (coal's security margin): motions are checked only at a
 resolution (`motion_resolution`), so the padding must cover how far a link moves between two
@@ -41,6 +44,12 @@ OCTREE_RESOLUTION = 0.01
 DEFAULT_PADDING = 0.015
 #: Cloud points this close above the table plane are the table's (metres).
 TABLE_BAND = 0.01
+#: Cloud points this close to the table plane (either side) give the table's extent (metres).
+TABLE_EXTENT_BAND = 0.015
+#: How far the table's box reaches beyond the table points seen, in the plane (metres).
+TABLE_EDGE_MARGIN = 0.05
+#: How far below its top the table's box reaches (metres): no link goes under the table.
+TABLE_DEPTH = 0.5
 #: Default clearance between the robot's own links (metres).
 DEFAULT_SELF_PADDING = 0.0
 #: About the farthest a collision shape reaches from the shoulder (upper arm, forearm, wrist,
@@ -107,19 +116,70 @@ def table_halfspace(table_plane: np.ndarray) -> coal.Halfspace:
     return coal.Halfspace(plane[:3] / norm, -plane[3] / norm)
 
 
+@dataclass(frozen=True)
+class TableSlab:
+    """The table as a box: `half_extents` (3,) in its own frame, whose pose in `base` is `pose`
+    (4, 4): z along the plane's normal, the top face on the plane."""
+
+    half_extents: np.ndarray
+    pose: np.ndarray
+
+    @property
+    def top_corners(self) -> np.ndarray:
+        """The top face's corners (4, 3) in `base`."""
+        hx, hy, hz = self.half_extents
+        local = np.array([[x, y, hz] for x in (-hx, hx) for y in (-hy, hy)])
+        return np.asarray(local @ self.pose[:3, :3].T + self.pose[:3, 3])
+
+
+def table_slab(
+    table_plane: np.ndarray,
+    points: np.ndarray,
+    *,
+    band: float = TABLE_EXTENT_BAND,
+    margin: float = TABLE_EDGE_MARGIN,
+    depth: float = TABLE_DEPTH,
+) -> TableSlab | None:
+    """The table under a plane (a, b, c, d) as far as the cloud (N, 3) in `base` shows it: the
+    points within `band` of the plane, their extent along the plane's axes (base x and y laid
+    into the plane) grown by `margin`, `depth` deep. None if no point lies on the plane."""
+    table_halfspace(table_plane)  # validates the plane
+    plane = np.asarray(table_plane, dtype=float)
+    norm = float(np.linalg.norm(plane[:3]))
+    n, d = plane[:3] / norm, plane[3] / norm
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    on = pts[np.abs(pts @ n + d) <= band]
+    if not len(on):
+        return None
+    # In-plane axes: base x projected into the plane (base y when the plane is upright in x).
+    first = np.eye(3)[0] if abs(n[0]) < 0.9 else np.eye(3)[1]
+    u = first - n * (first @ n)
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    R = np.column_stack([u, v, n])
+    local = on @ R[:, :2]
+    lo, hi = local.min(axis=0) - margin, local.max(axis=0) + margin
+    centre2 = (lo + hi) / 2
+    pose = np.eye(4)
+    pose[:3, :3] = R
+    pose[:3, 3] = R[:, :2] @ centre2 - n * d - n * depth / 2
+    half = np.array([*(hi - lo) / 2, depth / 2])
+    return TableSlab(half_extents=half, pose=pose)
+
+
 class ArmCollisionChecker:
     """Tests arm configurations q (7,) of the arm holding its hand at (spread, preshape).
 
     points: the cloud (N, 3) in `base` (or its `cloud_octree`), or None. hand_points: the cloud
-    the hand's boxes are tested against (None: the same; no points: none). table_plane:
-    (a, b, c, d) or None.
+    the hand's boxes are tested against (None: the same; no points: none). table: its
+    `TableSlab`, or a plane (a, b, c, d) for the solid below it, or None.
     Thread-safe (one check at a time); `checks` counts the configurations tested.
     """
 
     def __init__(
         self,
         points: np.ndarray | coal.OcTree | None,
-        table_plane: np.ndarray | None,
+        table: TableSlab | np.ndarray | None,
         spread: float,
         preshape: float,
         *,
@@ -139,17 +199,22 @@ class ArmCollisionChecker:
         self._n_robot = len(robot)
         cloud = _octree(points)
         hand_cloud = cloud if hand_points is None else _octree(hand_points)
-        scene: list[tuple[str, coal.CollisionGeometry, Callable[[str, int], bool]]] = []
+        Tested = Callable[[str, int], bool]
+        identity = pin.SE3.Identity()
+        scene: list[tuple[str, coal.CollisionGeometry, pin.SE3, Tested]] = []
         if cloud is not None:
-            scene.append((_CLOUD, cloud, lambda name, joint: not _is_hand(name)))
+            scene.append((_CLOUD, cloud, identity, lambda name, joint: not _is_hand(name)))
         if hand_cloud is not None:
-            scene.append((_HAND_CLOUD, hand_cloud, lambda name, joint: _is_hand(name)))
-        if table_plane is not None:
-            table = table_halfspace(table_plane)
-            scene.append((_TABLE, table, lambda name, joint: joint >= _FIRST_TABLE_JOINT))
+            scene.append((_HAND_CLOUD, hand_cloud, identity, lambda name, joint: _is_hand(name)))
+        if table is not None:
+            if isinstance(table, TableSlab):
+                shape, where = coal.Box(*(2.0 * table.half_extents)), pin.SE3(table.pose)
+            else:
+                shape, where = table_halfspace(table), identity
+            scene.append((_TABLE, shape, where, lambda name, joint: joint >= _FIRST_TABLE_JOINT))
         margins = [self_padding] * len(geom.collisionPairs)
-        for name, shape, tested in scene:
-            index = geom.addGeometryObject(pin.GeometryObject(name, 0, pin.SE3.Identity(), shape))
+        for name, shape, where, tested in scene:
+            index = geom.addGeometryObject(pin.GeometryObject(name, 0, where, shape))
             for i, (link, joint) in enumerate(robot):
                 if joint > 0 and tested(link, joint):
                     geom.addCollisionPair(pin.CollisionPair(i, index))
@@ -161,7 +226,7 @@ class ArmCollisionChecker:
         for request, margin in zip(self._geom_data.collisionRequests, margins, strict=True):
             request.security_margin = margin
         # coal's functors keep raw pointers to the shapes: keep them alive with the checker.
-        self._shapes = [s for _, s, _ in scene]
+        self._shapes = [s for _, s, _, _ in scene]
         self._lock = threading.Lock()
         self.checks = 0
 

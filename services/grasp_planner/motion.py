@@ -46,9 +46,11 @@ from stair_grasp.grasp_planner.arm_collision import (
     OCTREE_RESOLUTION,
     TABLE_BAND,
     ArmCollisionChecker,
+    TableSlab,
     cloud_octree,
     points_above_table,
     points_outside,
+    table_slab,
 )
 from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, TrajectorySegment
@@ -112,7 +114,7 @@ class QueryTime:
 class _Scene:
     key: object
     points: np.ndarray
-    table_plane: np.ndarray | None
+    table: TableSlab | np.ndarray | None  # the arm's: a slab, or the plane if none was seen
     octree: object
     hand: hand_model.HandCollisionChecker
     free: OrderedDict[tuple[float, float], _FreeSpace] = field(default_factory=OrderedDict)
@@ -242,7 +244,9 @@ class MotionPlanner:
         """Use this scene (cloud (N, 3) in `base`, table plane or None) from now on; points
         that are not finite are dropped, and with `arm_joints` (7,), the arm's joints when the
         cloud was seen, so are the points on the robot itself (within `self_filter_margin` of
-        its shapes, whatever the hand's shape).
+        its shapes, whatever the hand's shape). The arm meets the table as a slab as wide as
+        the cloud's points on its plane show it (`table_slab`; the plane's whole half-space if
+        none is seen), the hand near its grasp the plane's half-space.
 
         Roadmaps are kept while `key` stays the same (the same scene) and dropped when it changes.
         """
@@ -254,32 +258,40 @@ class MotionPlanner:
                 raise MotionError(f"scene points must have shape (N, 3), got {pts.shape}")
             pts = pts[np.all(np.isfinite(pts), axis=1)]  # sensors' missing returns
             plane = None if table_plane is None else np.asarray(table_plane, float)
-            if plane is not None:
-                if plane.shape != (4,) or not np.all(np.isfinite(plane)) or not plane[:3].any():
-                    raise MotionError(f"table_plane must be (a, b, c, d), normal non-zero: {plane}")
-                pts = points_above_table(pts, plane, TABLE_BAND)
+            if plane is not None and (
+                plane.shape != (4,) or not np.all(np.isfinite(plane)) or not plane[:3].any()
+            ):
+                raise MotionError(f"table_plane must be (a, b, c, d), normal non-zero: {plane}")
             on_robot = 0
-            if arm_joints is not None:
+            if arm_joints is not None:  # before the table's extent: the robot is no table
                 q = checked_start(arm_joints)
                 mask = np.zeros(len(pts), dtype=bool)
                 for shape in _SELF_FILTER_HANDS:
                     checker = ArmCollisionChecker(None, None, *shape)
                     mask |= checker.on_robot(pts, q, self.settings.self_filter_margin)
                 pts, on_robot = pts[~mask], int(mask.sum())
+            table: TableSlab | np.ndarray | None = None
+            if plane is not None:
+                table = table_slab(plane, pts)
+                if table is None:
+                    log.warning("no point on the table plane: the arm stays above it everywhere")
+                    table = plane
+                pts = points_above_table(pts, plane, TABLE_BAND)
             halfspaces = None if plane is None else np.array([[*plane[:3], -plane[3]]])
             self._scene = _Scene(
                 key=key,
                 points=pts,
-                table_plane=plane,
+                table=table,
                 octree=cloud_octree(pts),
                 hand=hand_model.HandCollisionChecker(pts, halfspaces),
             )
             log.info(
                 "motion scene %s: %d points above the table (%d on the robot dropped), "
-                "roadmaps cleared",
+                "table %s, roadmaps cleared",
                 key,
                 len(pts),
                 on_robot,
+                _describe(table),
             )
 
     @property
@@ -308,7 +320,7 @@ class MotionPlanner:
             return scene.free[key]
         checker = ArmCollisionChecker(
             scene.octree,
-            scene.table_plane,
+            scene.table,
             *key,
             padding=self.settings.padding,
             hand_table_padding=self.settings.hand_table_padding,
@@ -498,7 +510,7 @@ class MotionPlanner:
         pts = pts[~((horizontal < cfg.lift_clearance_radius) & above)]
         return ArmCollisionChecker(
             scene.octree,
-            scene.table_plane,
+            scene.table,
             spread,
             preshape,
             hand_points=pts,
@@ -552,6 +564,15 @@ class MotionPlanner:
             reason=reason,
             planning_time=time.perf_counter() - t0,
         )
+
+
+def _describe(table: TableSlab | np.ndarray | None) -> str:
+    if table is None:
+        return "none"
+    if isinstance(table, TableSlab):
+        lo, hi = table.top_corners.min(axis=0), table.top_corners.max(axis=0)
+        return f"top x {lo[0]:.2f}..{hi[0]:.2f} m, y {lo[1]:.2f}..{hi[1]:.2f} m"
+    return "a half-space (no point on its plane)"
 
 
 def _box_corners(spread: float, preshape: float) -> np.ndarray:

@@ -13,6 +13,7 @@ from stair_grasp.grasp_planner.arm_collision import (
     points_above_table,
     points_outside,
     table_halfspace,
+    table_slab,
 )
 
 TABLE = np.array([0.0, 0.0, 1.0, 0.10])  # top at z = -0.10
@@ -159,3 +160,57 @@ def test_the_hand_may_come_closer_to_the_table_than_the_arm() -> None:
     assert ArmCollisionChecker(None, table, 0.0, 0.6, hand_table_padding=0.0).is_valid(q[0])
     touching = np.array([0.0, 0.0, 1.0, -(lowest + 0.002)])
     assert not ArmCollisionChecker(None, touching, 0.0, 0.6, hand_table_padding=0.0).is_valid(q[0])
+
+
+def table_points(x: tuple[float, float], y: tuple[float, float], z: float, n: int) -> np.ndarray:
+    rng = np.random.default_rng(5)
+    return np.c_[rng.uniform(*x, n), rng.uniform(*y, n), np.full(n, z)]
+
+
+def test_the_table_slab_spans_the_points_on_its_plane_plus_a_margin() -> None:
+    on = table_points((0.3, 0.9), (-0.4, 0.4), -0.10, 3000)
+    noisy = on + np.array([0.0, 0.0, 0.012])  # within the band, above the top
+    wide = table_points((-0.5, 1.5), (-1.0, 1.0), -0.07, 500)  # 3 cm up: objects, not table
+    slab = table_slab(TABLE, np.concatenate([on, noisy, wide]), margin=0.05, depth=0.3)
+    assert slab is not None
+    corners = slab.top_corners
+    np.testing.assert_allclose(corners[:, 2], -0.10, atol=1e-9)
+    np.testing.assert_allclose(corners[:, :2].min(axis=0), [0.25, -0.45], atol=2e-3)
+    np.testing.assert_allclose(corners[:, :2].max(axis=0), [0.95, 0.45], atol=2e-3)
+    np.testing.assert_allclose(slab.half_extents[2], 0.15)
+    np.testing.assert_allclose(slab.pose[:3, 3], [0.6, 0.0, -0.25], atol=2e-3)
+    assert table_slab(TABLE, wide) is None  # nothing on the plane: extent unknown
+
+
+def test_a_tilted_table_slab_has_its_top_on_the_plane() -> None:
+    n = np.array([0.1, -0.05, 1.0]) / np.linalg.norm([0.1, -0.05, 1.0])
+    plane = np.array([*n, 0.1])
+    flat = table_points((0.3, 0.9), (-0.4, 0.4), 0.0, 1000)
+    on = flat - np.outer(flat @ n + 0.1, n)  # projected onto the plane
+    slab = table_slab(plane, on)
+    assert slab is not None
+    np.testing.assert_allclose(slab.top_corners @ n + 0.1, 0.0, atol=1e-9)
+    np.testing.assert_allclose(slab.pose[:3, 2], n, atol=1e-12)
+    with pytest.raises(ValueError):
+        table_slab(np.zeros(4), on)
+
+
+def test_the_folded_home_pose_is_free_beside_a_table_but_not_over_a_half_space() -> None:
+    # The folded elbow lies behind the shoulder and below the table's top, not over the table.
+    slab = table_slab(TABLE, table_points((0.25, 1.05), (-0.6, 0.6), -0.10, 4000))
+    assert ArmCollisionChecker(None, slab, 0.0, 0.3).why_invalid(params.WAM_HOME) == ""
+    plane = ArmCollisionChecker(None, TABLE, 0.0, 0.3)
+    assert {c.second for c in plane.contacts(params.WAM_HOME)} == {"scene_table"}
+
+
+def test_links_in_or_under_the_table_slab_collide() -> None:
+    slab = table_slab(TABLE, table_points((0.25, 1.05), (-0.6, 0.6), -0.10, 4000))
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # palm +z down
+    for z in (-0.08, -0.25):  # fingertips 6 cm into the top; the palm under the top
+        T[:3, 3] = [0.55, 0.0, z]
+        q, found = kinematics.choose_solution(*kinematics.ik_palm(T), reference=params.WAM_READY)
+        assert found[0]
+        checker = ArmCollisionChecker(None, slab, 0.0, 0.6, hand_table_padding=0.0)
+        assert not checker.is_valid(q[0])
+        assert any(c.second == "scene_table" for c in checker.contacts(q[0]))

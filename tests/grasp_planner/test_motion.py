@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
 from stair_grasp.common.robot import model, params
 from stair_grasp.grasp_planner import kinematics
-from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker
+from stair_grasp.grasp_planner.arm_collision import (
+    ArmCollisionChecker,
+    points_above_table,
+    table_slab,
+)
 from stair_grasp.grasp_planner.motion import MotionError, MotionPlanner, palm_matrix
 from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, Pose
 
@@ -239,3 +245,82 @@ def test_a_spread_a_hair_beyond_pi_is_planned(planner: MotionPlanner) -> None:
         rank=1, score=0.5, palm_pose=g.palm_pose, spread=float(np.pi) + 1e-10, preshape=0.6
     )
     assert planner.plan(request(edge, planner="rrtconnect")).grasp == edge
+
+
+@pytest.fixture(scope="module")
+def simulated_tabletop() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A ToF camera's cloud (N, 3) in `base` of a simulated box on the simulator's table (seen
+    from the mast, as the simulator renders it), the table's plane and the box's top centre."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import mujoco
+
+    from stair_grasp.simulator import scenes, sensors
+
+    scene = scenes.single_object_scene(3, classes=("box",))
+    world = scenes.build_spec(scene).compile()
+    data = mujoco.MjData(world)
+    mujoco.mj_forward(world, data)
+    T = sensors.look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT)
+    camera = sensors.ToFCamera(world, T)
+    try:
+        z = camera.capture(data).depth.astype(float)
+    finally:
+        camera.close()
+    K = camera.settings.intrinsics.K
+    u, v = np.meshgrid(np.arange(z.shape[1]), np.arange(z.shape[0]))
+    local = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1)[z > 0]
+    cloud = local @ T[:3, :3].T + T[:3, 3]
+    xy = np.array(scene.objects[0].position[:2])
+    on_box = cloud[np.linalg.norm(cloud[:, :2] - xy, axis=1) < 0.1]
+    plane = np.array([0.0, 0.0, 1.0, -scene.table.top_z])
+    return cloud, plane, np.array([*xy, on_box[:, 2].max()])
+
+
+def test_a_plan_from_the_folded_home_pose_in_a_simulated_scene(
+    simulated_tabletop: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    cloud, plane, top = simulated_tabletop
+    p = MotionPlanner()
+    p.set_scene(cloud, plane, key="sim", arm_joints=params.WAM_HOME)
+    grasp = Grasp(
+        rank=1,
+        score=0.9,
+        palm_pose=Pose(position=top + np.array([0.0, 0.0, 0.03]), quaternion=DOWN),
+        spread=0.0,
+        preshape=0.3,
+    )
+    plan = p.plan(request(grasp, start=params.WAM_HOME))
+    assert plan.reason == "" and plan.rejections == [] and plan.grasp == grasp
+    assert [s.name for s in plan.segments] == NAMES
+    transit = plan.segments[0].positions
+    np.testing.assert_allclose(transit[0], params.WAM_HOME, atol=1e-9)
+    # The folded start is below the table's top, behind it: a plane without edges refuses it.
+    slab = table_slab(plane, cloud)
+    assert slab is not None and slab.top_corners[:, 0].min() > 0.15
+    exact = ArmCollisionChecker(points_above_table(cloud, plane, 0.01), slab, 0.0, 0.3, padding=0)
+    assert all(exact.is_valid(q) for q in transit)
+    assert not ArmCollisionChecker(None, plane, 0.0, 0.3).is_valid(params.WAM_HOME)
+
+
+def test_a_start_that_hits_the_simulated_table_is_refused(
+    simulated_tabletop: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    cloud, plane, top = simulated_tabletop
+    p = MotionPlanner()
+    p.set_scene(cloud, plane, key="sim")
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # palm down, the fingers 5 cm into the table top
+    T[:3, 3] = [top[0], top[1] + 0.2, -0.10 + 0.07]
+    q, found = kinematics.choose_solution(*kinematics.ik_palm(T), reference=params.WAM_READY)
+    assert found[0]
+    grasp = Grasp(
+        rank=1,
+        score=0.9,
+        palm_pose=Pose(position=top + np.array([0.0, 0.0, 0.03]), quaternion=DOWN),
+        spread=0.0,
+        preshape=0.3,
+    )
+    plan = p.plan(request(grasp, start=q[0]))
+    assert plan.grasp is None
+    assert plan.rejections[0].startswith("grasp 1: the start collides: ")
+    assert "scene_table" in plan.rejections[0]
