@@ -54,9 +54,14 @@ class FittedScorer:
         return self.model.predict_proba(features)[:, 1]
 
 
+@pytest.fixture(scope="module")
+def scorer() -> FittedScorer:
+    return FittedScorer()
+
+
 @pytest.fixture(autouse=True)
-def fitted_scorer(monkeypatch: pytest.MonkeyPatch) -> None:
-    planner = functools.partial(pipeline.Planner, scorer=FittedScorer(), point_classifier=None)
+def fitted_scorer(monkeypatch: pytest.MonkeyPatch, scorer: FittedScorer) -> None:
+    planner = functools.partial(pipeline.Planner, scorer=scorer, point_classifier=None)
     monkeypatch.setattr(pipeline, "Planner", planner)
 
 
