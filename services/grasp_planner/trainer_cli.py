@@ -129,6 +129,13 @@ def format_training(report: dict[str, Any]) -> str:
             f"{name:<10} {cells[0]:>16} {cells[1]:>16}   {'':9} {cells[2]:>16} {cells[3]:>16}{mark}"
         )
     lines.append(f"* chosen (best ROC-AUC); outcomes: {report['outcomes']}")
+    pick = report.get("chosen_top_pick") or {}
+    if pick:
+        lines.append(
+            f"chosen, scenes held out: its first-ranked candidate held in "
+            f"{pick['top1_success']:.0%} of scenes; a random candidate in "
+            f"{pick['random_success']:.0%}"
+        )
     lines.append(f"took {report['seconds']['total']:.0f} s")
     return "\n".join(lines)
 

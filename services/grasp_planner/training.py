@@ -37,7 +37,12 @@ from sklearn.base import clone
 from sklearn.calibration import CalibratedClassifierCV
 from sklearn.ensemble import HistGradientBoostingClassifier, RandomForestClassifier
 from sklearn.linear_model import LogisticRegression
-from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold, cross_validate
+from sklearn.model_selection import (
+    GroupKFold,
+    StratifiedGroupKFold,
+    StratifiedKFold,
+    cross_validate,
+)
 from sklearn.pipeline import Pipeline, make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
@@ -346,6 +351,28 @@ def compare(data: LabelledSet, names: Sequence[str], folds: int, seed: int) -> d
     return out
 
 
+def top_pick(raw: LabelledSet, name: str, folds: int, seed: int) -> dict[str, float]:
+    """What selection gets: per held-out scene, the success of the candidate the classifier
+    (fitted on the balanced other scenes) ranks first, beside a random candidate's mean."""
+    scenes = np.unique(raw.groups)
+    folds = min(folds, len(scenes))
+    if folds < 2:
+        return {}
+    top, rand = [], []
+    for train_idx, test_idx in GroupKFold(folds).split(raw.X, raw.y, raw.groups):
+        part = LabelledSet(*(a[train_idx] for a in (raw.X, raw.y, raw.groups, raw.reasons)))
+        part = balanced(part, seed)
+        if len(np.unique(part.y)) < 2:
+            continue
+        model = make_classifier(name, seed).fit(part.X, part.y)
+        score = model.predict_proba(raw.X[test_idx])[:, 1]
+        for g in np.unique(raw.groups[test_idx]):
+            here = raw.groups[test_idx] == g
+            top.append(raw.y[test_idx][here][np.argmax(score[here])])
+            rand.append(raw.y[test_idx][here].mean())
+    return {"top1_success": float(np.mean(top)), "random_success": float(np.mean(rand))}
+
+
 def fit_best(data: LabelledSet, comparison: dict[str, Any], seed: int) -> tuple[str, Pipeline]:
     """The classifier with the best stratified CV ROC-AUC, fitted on the whole set."""
     best = max(comparison, key=lambda n: comparison[n]["stratified"]["roc_auc"][0])
@@ -380,6 +407,7 @@ def train(
         "outcomes": {str(k): int(v) for k, v in zip(outcomes, counts, strict=True)},
         "comparison": comparison,
         "chosen": best,
+        "chosen_top_pick": top_pick(raw, best, settings.folds, settings.seed),
         "seconds": {"data": t_data, "total": time.perf_counter() - t0},
         "trained_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }

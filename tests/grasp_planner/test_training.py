@@ -58,6 +58,8 @@ def test_train_writes_a_model_with_its_report(tmp_path) -> None:
     loaded = GraspClassifier.load(model.save(tmp_path / "m.skops"))
     assert loaded.report["comparison"].keys() == {"logistic", "svm"}
     assert loaded.schema_hash == FEATURE_SCHEMA_HASH
+    pick = report["chosen_top_pick"]
+    assert pick["top1_success"] > pick["random_success"]  # contact separates the classes here
     text = trainer_cli.format_training(report)
     assert "paper: 85%" in text and "logistic" in text
 
