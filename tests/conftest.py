@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco: headless rendering
 import socket
 import subprocess
 import sys
