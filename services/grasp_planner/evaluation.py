@@ -40,7 +40,7 @@ Z95 = 1.959963984540054
 @dataclass(frozen=True)
 class EvalSettings:
     """Scenes, trials per scene, the model (None: the packaged one); classes () = the
-    simulator's novel classes (none of them a training class)."""
+    simulator's novel classes less any the model was trained on."""
 
     single_scenes: int = 26
     clutter_scenes: int = 10
@@ -160,15 +160,15 @@ def summarise(trials: Sequence[Trial]) -> dict[str, Any]:
 
 def evaluate(settings: EvalSettings) -> dict[str, Any]:
     """Run every scene's trials; the summary, the settings and every trial (JSON-ready)."""
+    from stair_grasp.grasp_planner.classifier import GraspClassifier
     from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
 
-    classes = settings.classes or NOVEL_CLASSES
-    if set(classes) & set(TRAIN_CLASSES):
-        raise ValueError(f"evaluation classes must not be training classes {TRAIN_CLASSES}")
-    from stair_grasp.grasp_planner.classifier import GraspClassifier
-
     model = None if settings.model is None else str(Path(settings.model))
-    GraspClassifier.load(model)  # a missing or refused model fails here, not in every worker
+    loaded = GraspClassifier.load(model)  # a missing or refused model fails here, not in workers
+    trained_on = set(TRAIN_CLASSES) | set(loaded.report.get("settings", {}).get("classes", ()))
+    classes = settings.classes or tuple(c for c in NOVEL_CLASSES if c not in trained_on)
+    if not classes or set(classes) & trained_on:
+        raise ValueError(f"evaluation classes must not be training classes {sorted(trained_on)}")
     jobs = [
         (EVAL_SEED_BASE + settings.seed * 1000 + k, k >= settings.single_scenes,
          tuple(classes), settings.trials, model)
@@ -177,7 +177,7 @@ def evaluate(settings: EvalSettings) -> dict[str, Any]:
     trials = [t for scene in training.run_scenes(jobs, _scene_job, settings.workers) for t in scene]
     return {
         "summary": summarise(trials),
-        "settings": asdict(settings),
+        "settings": {**asdict(settings), "classes": list(classes)},
         "trials": [asdict(t) for t in trials],
     }
 

@@ -40,6 +40,8 @@ def register(subparsers: Any) -> None:
         default="logistic,svm,boosting,forest",
         help="comma-separated, among logistic, svm, boosting, forest (all)",
     )
+    train.add_argument("--classes", default="", help="comma-separated object classes "
+                       "(default: the simulator's training classes, plate,bowl,block)")  # fmt: skip
     train.add_argument("--workers", type=int, default=2, help="worker processes (2)")
     train.add_argument("--seed", type=int, default=0, help="random seed (0)")
     train.add_argument("--save-data", type=Path, default=None, metavar="NPZ",
@@ -62,10 +64,16 @@ def register(subparsers: Any) -> None:
     ev.add_argument("--single", type=int, default=26, help="single-object scenes (26)")
     ev.add_argument("--clutter", type=int, default=10, help="clutter scenes (10)")
     ev.add_argument("--trials", type=int, default=4, help="trials per scene (4)")
+    ev.add_argument("--classes", default="", help="comma-separated object classes (default: "
+                    "the novel classes the model was not trained on)")  # fmt: skip
     ev.add_argument("--workers", type=int, default=2, help="worker processes (2)")
     ev.add_argument("--seed", type=int, default=0, help="random seed (0)")
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
     ev.set_defaults(func=cmd_eval)
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(c.strip() for c in text.split(",") if c.strip())
 
 
 def _setup_logging() -> None:
@@ -89,7 +97,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             grasps_per_scene=args.grasps_per_scene,
             clutter_fraction=args.clutter_fraction,
             folds=args.folds,
-            classifiers=tuple(c.strip() for c in args.classifiers.split(",") if c.strip()),
+            classifiers=_names(args.classifiers),
+            classes=_names(args.classes),
             workers=args.workers,
             seed=args.seed,
         )
@@ -152,6 +161,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             single_scenes=args.single,
             clutter_scenes=args.clutter,
             trials=args.trials,
+            classes=_names(args.classes),
             workers=args.workers,
             seed=args.seed,
             model=None if args.model is None else str(args.model),

@@ -288,11 +288,15 @@ class LabelledSet:
             raise ValueError(f"{path}: not a labelled set: {exc}") from None
 
 
-def generate(settings: TrainingSettings) -> tuple[LabelledSet, list[SceneLabels]]:
-    """Label candidates on settings.scenes simulated scenes of the training classes."""
+def _classes(settings: TrainingSettings) -> tuple[str, ...]:
     from stair_grasp.simulator.objects import TRAIN_CLASSES
 
-    classes = settings.classes or TRAIN_CLASSES
+    return tuple(settings.classes or TRAIN_CLASSES)
+
+
+def generate(settings: TrainingSettings) -> tuple[LabelledSet, list[SceneLabels]]:
+    """Label candidates on settings.scenes simulated scenes of the training classes."""
+    classes = _classes(settings)
     n_clutter = round(settings.scenes * settings.clutter_fraction)
     jobs = [
         (
@@ -398,7 +402,7 @@ def train(
     outcomes, counts = np.unique(raw.reasons, return_counts=True)
     report = {
         "feature_schema_hash": FEATURE_SCHEMA_HASH,
-        "settings": asdict(settings),
+        "settings": {**asdict(settings), "classes": list(_classes(settings))},
         "scenes": len(np.unique(raw.groups)),
         "labelled": len(raw.y),
         "successes": int(raw.y.sum()),
