@@ -34,6 +34,7 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.pipeline import Pipeline, make_pipeline
 from sklearn.preprocessing import StandardScaler
 
+from stair_grasp.common.imaging import amplitude_image
 from stair_grasp.grasp_planner.errors import ModelError
 from stair_grasp.grasp_planner.settings import PointParams
 from stair_grasp.schemas import CameraView
@@ -238,7 +239,7 @@ def _scene_examples(
         frame, info = camera.capture(world.data), camera.info()
     finally:
         camera.close()
-    image = _amplitude_image(frame.amplitude, frame.depth)
+    image = amplitude_image(frame.amplitude, frame.depth)
     view = CameraView(name="tof", K=info.K, T_base_cam=pose, image=image, depth=frame.depth)
     tester = lift.LiftTester(scene)
     top = scene.table.top_z
@@ -264,15 +265,6 @@ def _lift_grasps(point: np.ndarray, ray: np.ndarray) -> Iterator[tuple[np.ndarra
                 T = np.eye(4)
                 T[:3, :3], T[:3, 3] = R, point - z * standoff
                 yield T, preshape
-
-
-def _amplitude_image(amplitude: np.ndarray | None, depth: np.ndarray) -> np.ndarray:
-    """Perception's 8-bit image of a ToF frame: the amplitude, its 99th percentile at 255."""
-    source = amplitude if amplitude is not None else depth
-    top = float(np.percentile(source, 99)) if source.size else 0.0
-    if top <= 0:
-        return np.zeros(source.shape, np.uint8)
-    return np.clip(source / top * 255.0, 0, 255).astype(np.uint8)
 
 
 def image_points(

@@ -18,13 +18,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stair_grasp.common.imaging import amplitude_image
 from stair_grasp.perception import fusion
 from stair_grasp.perception.errors import FrameError, PerceptionError
 from stair_grasp.perception.geometry import backproject, register_depth, transform
 from stair_grasp.perception.inputs import SensorFrame
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.perception.stereo import StereoMatcher
-from stair_grasp.perception.tof import amplitude_image, filter_tof_depth
+from stair_grasp.perception.tof import filter_tof_depth
 from stair_grasp.schemas import CameraInfo, CameraView, DepthImage, Scene
 
 log = logging.getLogger(__name__)

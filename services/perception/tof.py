@@ -23,12 +23,3 @@ def filter_tof_depth(
         valid &= amplitude >= settings.tof_min_amplitude
     angle = np.radians(settings.tof_veil_angle)
     return drop_depth_edges(np.where(valid, z, 0.0), focal, angle, size=3)
-
-
-def amplitude_image(amplitude: np.ndarray | None, depth: np.ndarray) -> np.ndarray:
-    """An 8-bit intensity image of the amplitude (99th percentile at 255), or of the depth."""
-    source = amplitude if amplitude is not None else depth
-    top = float(np.percentile(source, 99)) if source.size else 0.0
-    if top <= 0:
-        return np.zeros(source.shape, np.uint8)
-    return np.clip(source / top * 255.0, 0, 255).astype(np.uint8)

@@ -6,10 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
+from stair_grasp.common.imaging import amplitude_image
 from stair_grasp.perception.errors import FrameError
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.perception.stereo import StereoMatcher
-from stair_grasp.perception.tof import amplitude_image
 
 FOCAL, BASELINE = 500.0, 0.12
 
