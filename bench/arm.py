@@ -4,13 +4,13 @@ Two processes, as deployed: the simulator's (World, virtual pucks, socketcand se
 (the driver's 500 Hz loop). Prints loop rate, period jitter, missed deadlines, tracking error of a
 multi-joint trajectory, the raw CAN round trip of one group GET P (7 replies), and how the physics
 kept time: simulated against wall seconds, seconds skipped ahead, control cycles stepped in
-lockstep. `--lockstep off` leaves the physics thread alone to keep real time, `period` steps
-exactly one control period per cycle, `elapsed` (default) the driver's time since its previous
+lockstep. `--lockstep off` leaves the physics thread alone to keep real time, `period`
+(default) steps exactly one control period per cycle, `elapsed` the driver's time since its previous
 cycle (services/simulator/world.py), to compare them under the same machine load. `--sensors`
 adds the simulator's own camera load (ToF and stereo rendered at their default rates, as the
 service's sensor feed does).
 
-    python bench/arm.py [--hold 2] [--rounds 1000] [--lockstep elapsed|period|off] [--sensors]
+    python bench/arm.py [--hold 2] [--rounds 1000] [--lockstep period|elapsed|off] [--sensors]
 """
 
 from __future__ import annotations
@@ -170,7 +170,7 @@ def main() -> int:
     parser.add_argument("--hold", type=float, default=2.0, help="seconds of holding to time")
     parser.add_argument("--rounds", type=int, default=1000, help="raw CAN round trips")
     parser.add_argument(
-        "--lockstep", choices=LOCKSTEP_MODES, default="elapsed", help="how cycles clock the physics"
+        "--lockstep", choices=LOCKSTEP_MODES, default="period", help="how cycles clock the physics"
     )
     parser.add_argument("--sensors", action="store_true", help="render the cameras meanwhile")
     args = parser.parse_args()

@@ -19,11 +19,12 @@ physics thread and the sensors can share it.
 Clocking ("lockstep"): while a host commands torques, `control_cycle()` (called by the pucks when a
 cycle's packed torques are in) advances the physics, so simulated time follows the controller
 whatever the load on the simulator, and `run_realtime` only waits. How far one cycle advances:
-- "elapsed" (default): the host's time since its previous cycle (times the real-time factor), in
-  whole steps, the remainder carried over, at most MAX_BURST steps: real time against the CAN
-  clock, so a driver that differentiates and samples its trajectories on its own wall clock sees
-  a consistent arm even when its cycles come irregularly;
-- "period": exactly one `control_period`: deterministic, simulated time = cycles x period;
+- "period" (default): exactly one `control_period`, one physics step: simulated time = cycles x
+  period, the same small work in the CAN thread every cycle. A late cycle slows the world down
+  (a driver sampling its trajectory on its wall clock then lags it; bench/arm.py shows how much);
+- "elapsed": the host's time since its previous cycle (times the real-time factor), in whole
+  steps, the remainder carried over, at most MAX_BURST steps: real time against the CAN clock.
+  Under load its bursts after late cycles delay the next replies (more missed deadlines);
 - "off": cycles are ignored, the physics thread alone keeps real time.
 After `lockstep_idle` of wall time with no cycle (arm idle or braked, driver gone), `run_realtime`
 steps in real time again, from where the physics is (no catching up), so objects settle and
@@ -37,6 +38,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import mujoco
 import numpy as np
@@ -55,9 +57,15 @@ SAFETY_SITE = "safety_point"
 MAX_BURST = 5
 #: Behind real time by more than this, run_realtime gives up catching up and skips ahead, s.
 MAX_LAG = 0.1
-LOCKSTEP_MODES = ("elapsed", "period", "off")
+LOCKSTEP_MODES = ("period", "elapsed", "off")
 #: The point the safety module watches, on the forearm (link 5), past the elbow.
 SAFETY_POINT_DISTANCE = 0.35
+
+
+class StopFlag(Protocol):
+    """What run_realtime watches: a threading or a multiprocessing Event."""
+
+    def is_set(self) -> bool: ...
 
 
 @dataclass(frozen=True)
@@ -68,7 +76,7 @@ class WorldSettings:
     joint_armature: float = 0.01  # kg m^2, reflected rotor inertia added to each arm joint
     brake_damping: float = 200.0  # N m s/rad while the pucks are idle
     realtime_factor: float = 1.0  # simulated seconds per wall-clock second in run_realtime
-    lockstep: str = "elapsed"  # how host control cycles clock the physics: elapsed | period | off
+    lockstep: str = "period"  # how host control cycles clock the physics: period | elapsed | off
     control_period: float = 0.002  # s per host control cycle ("period"; a multiple of TIMESTEP)
     lockstep_idle: float = 0.05  # s of wall time without a cycle before real-time stepping resumes
 
@@ -216,7 +224,7 @@ class World:
         """True while host control cycles clock the physics."""
         return time.monotonic() - self._last_cycle < self.settings.lockstep_idle
 
-    def run_realtime(self, stop: threading.Event, factor: float | None = None) -> None:
+    def run_realtime(self, stop: StopFlag, factor: float | None = None) -> None:
         """Until `stop` is set: step in real time (times `factor`) unless host control cycles
         clock the physics; skip ahead when more than MAX_LAG behind."""
         factor = self.settings.realtime_factor if factor is None else factor

@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ from stair_grasp.simulator import physics, scenes, service
 from stair_grasp.simulator.errors import SimulatorError
 
 
-def test_make_scene_by_name(tmp_path) -> None:
+def test_make_scene_by_name(tmp_path: Path) -> None:
     assert service.make_scene("single", 3) == scenes.single_object_scene(3)
     assert len(service.make_scene("clutter", 3).objects) > 5
     assert service.make_scene("empty").objects == ()

@@ -10,7 +10,7 @@ import pytest
 
 from stair_grasp.common.robot import params
 from stair_grasp.common.robot.model import gravity_torques
-from stair_grasp.simulator import pucks, scenes
+from stair_grasp.simulator import pucks, pucks_hand, scenes
 from stair_grasp.simulator.errors import CommandError, ModelError
 from stair_grasp.simulator.world import MAX_BURST, World, WorldSettings
 
@@ -25,7 +25,7 @@ def _protocol_methods(proto: type) -> set[str]:
 
 
 def test_world_implements_the_pucks_protocols() -> None:
-    for proto in (pucks.JointIO, pucks.HandIO):
+    for proto in (pucks.JointIO, pucks_hand.HandIO):
         for name in _protocol_methods(proto):
             assert callable(getattr(World, name, None)), name
 
@@ -140,7 +140,7 @@ def test_a_control_cycle_steps_one_period_and_holds_off_real_time() -> None:
 
 
 def test_elapsed_cycles_step_the_hosts_time_at_most_a_burst_each() -> None:
-    world = World(settings=WorldSettings(lockstep_idle=0.5))
+    world = World(settings=WorldSettings(lockstep="elapsed", lockstep_idle=0.5))
     world.control_cycle()  # the first cycle: one period
     assert world.time == pytest.approx(0.002)
     t0, wall0 = world.time, time.monotonic()
