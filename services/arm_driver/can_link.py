@@ -15,17 +15,55 @@ from collections.abc import Iterable
 
 import can
 
-from stair_grasp.arm_driver.errors import CanLinkError
+from stair_grasp.arm_driver.errors import CanLinkError, StoppedError
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.common import barrett as bt
 
 log = logging.getLogger(__name__)
 
 
-def open_bus(settings: ArmDriverSettings) -> can.BusABC:
-    """The python-can bus the settings name (socketcand to the simulator, socketcan on a robot)."""
+#: How long one attempt to open the bus may take (python-can's socketcand client alone retries
+#: a refused connection for 10 s).
+OPEN_TIMEOUT = 12.0
+#: How often the caller's stop event is looked at while the bus opens (s).
+STOP_POLL = 0.05
+#: At most one of python-can's repeated socketcand warnings per this many seconds.
+QUIET_PERIOD = 2.0
+
+
+class _RateLimit(logging.Filter):
+    """Lets one record of each message kind through per `period` seconds and counts the rest:
+    python-can's socketcand client warns on every retry of a refused connection (a busy loop)
+    and on every TCP read that ends inside a frame (routine at 500 Hz)."""
+
+    KINDS = ("Failed to connect to server", "Got incomplete message")
+
+    def __init__(self, period: float) -> None:
+        super().__init__()
+        self.period = period
+        self._last: dict[str, float] = {}
+        self.suppressed = 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        kind = next((k for k in self.KINDS if message.startswith(k)), None)
+        if kind is None:
+            return True
+        now = time.monotonic()
+        if now - self._last.get(kind, float("-inf")) < self.period:
+            self.suppressed += 1
+            return False
+        self._last[kind] = now
+        return True
+
+
+QUIET_SOCKETCAND = _RateLimit(QUIET_PERIOD)
+logging.getLogger("can.interfaces.socketcand.socketcand").addFilter(QUIET_SOCKETCAND)
+
+
+def _open(settings: ArmDriverSettings) -> can.BusABC:
     if settings.can_interface == "socketcand":
-        # python-can's socketcand client retries a refused connection in a tight loop for 10 s:
+        # python-can's socketcand client retries a refused connection in a busy loop for 10 s:
         # find out first whether anything listens, and let the caller retry at its own pace.
         try:
             socket.create_connection((settings.can_host, settings.can_port), timeout=1.0).close()
@@ -37,6 +75,49 @@ def open_bus(settings: ArmDriverSettings) -> can.BusABC:
         return can.Bus(**settings.can_kwargs())
     except (can.CanError, OSError, ValueError, TimeoutError) as exc:
         raise CanLinkError(f"cannot open CAN bus {settings.can_kwargs()}: {exc}") from exc
+
+
+def open_bus(settings: ArmDriverSettings, stop: threading.Event | None = None) -> can.BusABC:
+    """The python-can bus the settings name (socketcand to the simulator, socketcan on a robot).
+
+    It opens on a thread of its own (python-can's clients block, and retry for seconds) while
+    the caller watches `stop`: StoppedError as soon as it is set (a bus that opens later is shut
+    down), CanLinkError if the bus cannot be opened within OPEN_TIMEOUT."""
+    lock = threading.Lock()
+    done = threading.Event()
+    result: list[can.BusABC | Exception] = []
+    abandoned = False
+
+    def attempt() -> None:
+        try:
+            outcome: can.BusABC | Exception = _open(settings)
+        except Exception as exc:  # handed over to the caller
+            outcome = exc
+        with lock:
+            if abandoned:
+                if isinstance(outcome, can.BusABC):
+                    outcome.shutdown()
+                return
+            result.append(outcome)
+        done.set()
+
+    threading.Thread(target=attempt, name="can-open", daemon=True).start()
+    deadline = time.monotonic() + OPEN_TIMEOUT
+    while not done.wait(STOP_POLL):
+        stopped = stop is not None and stop.is_set()
+        if stopped or time.monotonic() > deadline:
+            with lock:
+                abandoned = True
+                late = result[0] if result else None
+            if isinstance(late, can.BusABC):
+                late.shutdown()  # opened in the meantime
+            if stopped:
+                raise StoppedError("stopped while opening the CAN bus")
+            raise CanLinkError(f"the CAN bus did not open within {OPEN_TIMEOUT:.0f} s")
+    outcome = result[0]
+    if isinstance(outcome, Exception):
+        raise outcome
+    return outcome
 
 
 class CanLink:

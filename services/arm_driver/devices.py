@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stair_grasp.arm_driver.can_link import CanLink
-from stair_grasp.arm_driver.errors import CanLinkError, DeviceError
+from stair_grasp.arm_driver.errors import CanLinkError, DeviceError, StoppedError
 from stair_grasp.common import barrett as bt
 from stair_grasp.common.barrett_pendant import PendantState, decode_pendant
 from stair_grasp.common.barrett_properties import Prop, property_id, property_table
@@ -55,8 +55,11 @@ def find_pucks(
     return found
 
 
-def wake_pucks(link: CanLink, nodes: Iterable[int], wake_time: float) -> dict[int, PuckInfo]:
-    """Wake the sleeping pucks among `nodes` (SET STAT=2), then read each one's VERS and ROLE."""
+def wake_pucks(
+    link: CanLink, nodes: Iterable[int], wake_time: float, stop: threading.Event | None = None
+) -> dict[int, PuckInfo]:
+    """Wake the sleeping pucks among `nodes` (SET STAT=2), then read each one's VERS and ROLE;
+    StoppedError if `stop` is set while they wake."""
     wanted = list(nodes)
     stats = find_pucks(link, wanted, 0.02)
     missing = [n for n in wanted if n not in stats]
@@ -68,7 +71,10 @@ def wake_pucks(link: CanLink, nodes: Iterable[int], wake_time: float) -> dict[in
         time.sleep(TURN_OFF_TIME)
     if asleep:
         log.info("waking pucks %s", asleep)
-        time.sleep(wake_time)
+        if stop is None:
+            time.sleep(wake_time)
+        elif stop.wait(wake_time):
+            raise StoppedError("stopped while the pucks woke")
     for node in asleep:
         stat = link.try_get_property(node, 5, 0.05)
         if stat != bt.Status.READY:

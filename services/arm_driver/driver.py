@@ -17,7 +17,7 @@ import numpy as np
 from stair_grasp.arm_driver.can_link import CanLink, open_bus
 from stair_grasp.arm_driver.control import CommandUpdate, ControlLoop
 from stair_grasp.arm_driver.devices import Hand, SafetyModule, Wam, find_pucks, wake_pucks
-from stair_grasp.arm_driver.errors import CanLinkError, DeviceError
+from stair_grasp.arm_driver.errors import CanLinkError, DeviceError, StoppedError
 from stair_grasp.arm_driver.hand_control import HandController
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.common.robot import params
@@ -49,22 +49,27 @@ class ArmDriver:
         self._hand_q = np.zeros(4)
         self._hand_stop = threading.Event()
 
-    def connect(self) -> ArmDriver:
+    def connect(self, stop: threading.Event | None = None) -> ArmDriver:
+        """Open the bus and bring the arm up. With `stop`: StoppedError (the bus closed, the WAM
+        idle) soon after it is set: opening the bus and the pucks' wake-up watch it, and it is
+        looked at between the other steps (each a few tens of ms at most)."""
         s = self.settings
         self._hand_stop = threading.Event()  # a new one per connection: close() set the last one
-        self.link = link = CanLink(open_bus(s))
+        self.link = link = CanLink(open_bus(s, stop))
         try:
             present = find_pucks(link)
             log.info("pucks on the bus: %s", sorted(present))
+            _check(stop)
             nodes = [*params.WAM_PUCK_IDS, params.SAFETY_MODULE_ID]
             hand_found = find_pucks(link, params.HAND_PUCK_IDS, s.property_timeout)
             with_hand = s.use_hand and len(hand_found) == len(params.HAND_PUCK_IDS)
             if with_hand:
                 nodes += list(params.HAND_PUCK_IDS)
-            infos = wake_pucks(link, nodes, s.wake_time)
+            infos = wake_pucks(link, nodes, s.wake_time, stop)
             safety = SafetyModule(link, infos[params.SAFETY_MODULE_ID], s.property_timeout)
             wam = Wam(link, infos, s.property_timeout)
             wam.idle()
+            _check(stop)
             self.limits = safety.configure(
                 (s.torque_warning, s.torque_fault), (s.velocity_warning, s.velocity_fault)
             )
@@ -73,6 +78,7 @@ class ArmDriver:
                 safety.ignore_next_velocity_fault()
                 wam.define_position(params.WAM_HOME)
                 safety.mark_zeroed()
+            _check(stop)
             self.loop = ControlLoop(wam, safety, s, self.gravity, self.on_update)
             self.loop.start()
             if with_hand:
@@ -81,7 +87,8 @@ class ArmDriver:
                 threading.Thread(
                     target=self._poll_hand, args=(hand,), name="hand-state", daemon=True
                 ).start()
-        except (CanLinkError, DeviceError):
+            _check(stop)
+        except (CanLinkError, DeviceError, StoppedError):
             self.close()
             raise
         log.info(
@@ -129,6 +136,11 @@ class ArmDriver:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _check(stop: threading.Event | None) -> None:
+    if stop is not None and stop.is_set():
+        raise StoppedError("stopped during the arm's bring-up")
 
 
 def _wait(predicate: Callable[[], bool], timeout: float, period: float = 0.01) -> bool:

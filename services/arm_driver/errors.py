@@ -25,3 +25,7 @@ class TrajectoryError(ArmDriverError):
 
 class SafetyError(ArmDriverError):
     """The arm may not move now (e-stopped, faulted, or not active)."""
+
+
+class StoppedError(ArmDriverError):
+    """Connecting or bring-up was stopped (SIGTERM/SIGINT) before the arm was up."""

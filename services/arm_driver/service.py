@@ -13,7 +13,7 @@ import numpy as np
 
 from stair_grasp.arm_driver.control import CommandUpdate
 from stair_grasp.arm_driver.driver import ArmDriver
-from stair_grasp.arm_driver.errors import ArmDriverError
+from stair_grasp.arm_driver.errors import ArmDriverError, StoppedError
 from stair_grasp.arm_driver.hand_control import HandRequest
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
@@ -35,6 +35,7 @@ log = logging.getLogger(__name__)
 
 SERVICE = "arm_driver"
 RECONNECT_PERIOD = 1.0
+RECONNECT_MAX = 2.0
 RECONNECT_AFTER = 2.0
 
 
@@ -136,15 +137,30 @@ class ArmService:
             self._counted.clear()  # the new link and loop count from zero
 
     def _connect(self, stop: threading.Event) -> bool:
+        """Bring the arm up, retrying every RECONNECT_PERIOD, then RECONNECT_MAX seconds (one
+        log line per attempt); False once `stop` is set."""
         health = self.bus.health
+        attempt, last = 0, ""
         while not stop.is_set():
+            attempt += 1
             try:
-                self.driver.connect()
+                self.driver.connect(stop)
                 return True
+            except StoppedError:
+                break
             except ArmDriverError as exc:
                 health.state, health.detail = "degraded", f"cannot reach the arm: {exc}"
-                log.warning("cannot reach the arm (%s); retrying", exc)
-                stop.wait(RECONNECT_PERIOD)
+                wait = RECONNECT_PERIOD if attempt == 1 else RECONNECT_MAX
+                level = logging.WARNING if str(exc) != last else logging.INFO
+                log.log(
+                    level,
+                    "cannot reach the arm (attempt %d: %s); again in %.0f s",
+                    attempt,
+                    exc,
+                    wait,
+                )
+                last = str(exc)
+                stop.wait(wait)
         return False
 
     def _serve(self, stop: threading.Event) -> None:
