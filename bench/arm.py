@@ -77,6 +77,7 @@ def simulator(address: Connection, stop: EventType, lockstep: str, sensors: bool
         PuckSettings(auto_activate_after=0.2),
         clock=world.clock,
         on_cycle=world.control_cycle,
+        boot_clock=time.monotonic,
     )
     done = threading.Event()
     frames: list[int] = []
@@ -137,7 +138,7 @@ def track(driver: ArmDriver) -> tuple[float, float, float, str]:
         if time.monotonic() - t0 > traj.duration + 3.0:
             break
     final = float(np.abs(driver.loop.state().positions - goal).max())
-    e = np.array(errors)
+    e = np.array(errors or [np.nan])  # none: the motion ended before the first sample
     return (
         float(e.max()),
         float(np.sqrt((e**2).mean())),
