@@ -1,10 +1,10 @@
 """What the planner plans on: a cloud in `base` with, when known, camera views and the table.
 
-`load_scene_file` reads a scene bundle (.npz, conventions.md) or a plain .pcd/.ply cloud;
-`from_scene` takes perception's Scene message. `checked` refuses input no plan can come from:
-no points, no finite point, or extents and positions no cloud of the robot's table has (one in
-millimetres, or in a camera frame). Non-finite rows are dropped (organised clouds carry NaN
-where a pixel saw nothing) and counted.
+`load_scene_file` takes a scene file (a .npz bundle of conventions.md, a .pcd or .ply cloud, as
+`stair_grasp.common.scene_files` reads them); `from_scene` takes perception's Scene message.
+`checked` refuses input no plan can come from: no points, no finite point, or extents and
+positions no cloud of the robot's table has (one in millimetres, or in a camera frame).
+Non-finite rows are dropped (organised clouds carry NaN where a pixel saw nothing) and counted.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stair_grasp.common.scene_files import SceneFileError, read_scene_file
 from stair_grasp.grasp_planner.errors import SceneInputError
 from stair_grasp.grasp_planner.settings import SceneChecks
 from stair_grasp.schemas import CameraView, Scene
@@ -49,92 +50,25 @@ def from_scene(scene: Scene, source: str = "perception/scene") -> SceneInput:
 
 
 def load_scene_file(path: str | Path) -> SceneInput:
-    """Read a .npz bundle, a .pcd or a .ply file (metres, in `base`)."""
-    p = Path(path)
-    if not p.is_file():
-        raise SceneInputError(f"{p}: no such file")
-    suffix = p.suffix.lower()
-    readers = {".npz": _read_npz, ".pcd": _read_pcd, ".ply": _read_ply}
-    if suffix not in readers:
-        raise SceneInputError(f"{p}: expected a .npz bundle, a .pcd or a .ply file")
+    """Read a .npz bundle, a .pcd or a .ply file (metres, in `base`; common.scene_files).
+
+    Non-finite points are kept, for `checked` to drop and count.
+    """
     try:
-        return readers[suffix](p)
-    except SceneInputError:
-        raise
-    except Exception as exc:  # numpy, plyfile and pypcd4 each raise their own kinds on bad files
-        raise SceneInputError(f"{p}: cannot read it: {type(exc).__name__}: {exc}") from None
-
-
-def _read_npz(path: Path) -> SceneInput:
-    with np.load(path, allow_pickle=False) as data:
-        if "points" not in data:
-            raise SceneInputError(f"{path}: a scene bundle needs a 'points' array")
-        points = _xyz(data["points"], path)
-        viewpoints = np.asarray(data["viewpoints"], float) if "viewpoints" in data else None
-        names = [str(n) for n in data["cameras"]] if "cameras" in data else []
-        views = tuple(_view(data, name, path) for name in names)
-        plane = np.asarray(data["table_plane"], float) if "table_plane" in data else None
-    if viewpoints is not None and (viewpoints.ndim != 2 or viewpoints.shape[1] != 3):
-        raise SceneInputError(f"{path}: viewpoints must have shape (K, 3)")
-    if plane is not None and plane.shape != (4,):
-        raise SceneInputError(f"{path}: table_plane must be (a, b, c, d)")
+        bundle = read_scene_file(path, keep_nonfinite=True)
+    except SceneFileError as exc:
+        raise SceneInputError(str(exc)) from None
+    views = tuple(
+        CameraView(name=c.name, K=c.K, T_base_cam=c.T_base_cam, image=c.image, depth=c.depth)
+        for c in bundle.cameras
+    )
     return SceneInput(
-        points=points,
-        viewpoints=np.zeros((0, 3)) if viewpoints is None else viewpoints,
+        points=bundle.points.astype(float),
+        viewpoints=bundle.viewpoints,
         views=views,
-        table_plane=plane,
+        table_plane=bundle.table_plane,
         source=str(path),
     )
-
-
-def _view(data: np.lib.npyio.NpzFile, name: str, path: Path) -> CameraView:
-    try:
-        K = np.asarray(data[f"{name}_K"], float)
-        T = np.asarray(data[f"{name}_T_base_cam"], float)
-    except KeyError as exc:
-        raise SceneInputError(f"{path}: camera {name!r} lacks {exc}") from None
-    image = np.asarray(data[f"{name}_image"]) if f"{name}_image" in data else None
-    depth = np.asarray(data[f"{name}_depth"], np.float32) if f"{name}_depth" in data else None
-    if K.shape != (3, 3) or T.shape != (4, 4):
-        raise SceneInputError(f"{path}: camera {name!r}: K must be 3x3 and T_base_cam 4x4")
-    if image is not None and (image.dtype != np.uint8 or image.ndim not in (2, 3)):
-        raise SceneInputError(f"{path}: camera {name!r}: image must be uint8 (H, W[, 3])")
-    if image is not None and depth is not None and image.shape[:2] != depth.shape:
-        raise SceneInputError(f"{path}: camera {name!r}: image and depth differ in size")
-    return CameraView(name=name, K=K, T_base_cam=T, image=image, depth=depth)
-
-
-def _read_pcd(path: Path) -> SceneInput:
-    from pypcd4.pypcd4 import PointCloud
-
-    cloud = PointCloud.from_path(path)
-    missing = {"x", "y", "z"} - set(cloud.fields)
-    if missing:
-        raise SceneInputError(f"{path}: the PCD has no {sorted(missing)} fields")
-    return SceneInput(points=_xyz(cloud.numpy(("x", "y", "z")), path), source=str(path))
-
-
-def _read_ply(path: Path) -> SceneInput:
-    from plyfile import PlyData
-
-    ply = PlyData.read(str(path))
-    if "vertex" not in ply:
-        raise SceneInputError(f"{path}: the PLY has no vertex element")
-    vertex = ply["vertex"].data
-    names = vertex.dtype.names or ()
-    if not {"x", "y", "z"} <= set(names):
-        raise SceneInputError(f"{path}: the PLY's vertices have no x, y, z")
-    return SceneInput(
-        points=_xyz(np.stack([vertex["x"], vertex["y"], vertex["z"]], axis=1), path),
-        source=str(path),
-    )
-
-
-def _xyz(array: np.ndarray, path: Path) -> np.ndarray:
-    pts = np.asarray(array)
-    if pts.ndim != 2 or pts.shape[1] != 3 or pts.dtype.kind not in "fiu":
-        raise SceneInputError(f"{path}: points must be a numeric (N, 3) array, got {pts.shape}")
-    return pts.astype(float)
 
 
 def checked(scene: SceneInput, checks: SceneChecks) -> SceneInput:

@@ -3,6 +3,6 @@ cloud in `base`, the table plane and each camera's registered view (the Scene me
 
 Modules: inputs (frames from the bus, checked and time-aligned), recording (recorded directories:
 write and replay), tof and stereo (depth per camera), geometry, fusion (crop, voxel grid,
-outliers, RANSAC table plane), pipeline (timed stages), bundle (.npz/.pcd/.ply files; numpy and
-file libraries only), capture (scenes as bundles), service, cli (`capture`), settings, errors.
+outliers, RANSAC table plane), pipeline (timed stages), capture (scenes as bundles, the file
+formats of `stair_grasp.common.scene_files`), service, cli (`capture`), settings, errors.
 """

@@ -10,8 +10,8 @@ import numpy as np
 
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.health import HealthCounters
+from stair_grasp.common.scene_files import Bundle, BundleCamera
 from stair_grasp.perception import fusion
-from stair_grasp.perception.bundle import Bundle, BundleCamera
 from stair_grasp.perception.errors import PerceptionError
 from stair_grasp.perception.inputs import FrameStore
 from stair_grasp.perception.pipeline import Pipeline

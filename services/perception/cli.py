@@ -36,8 +36,8 @@ def register(subparsers: Any) -> None:
 
 
 def cmd_capture(args: argparse.Namespace) -> int:
+    from stair_grasp.common.scene_files import SceneFileError, write_bundle
     from stair_grasp.deploy import runtime
-    from stair_grasp.perception.bundle import BundleError, write_bundle
     from stair_grasp.perception.capture import (
         CaptureError,
         capture_scene,
@@ -59,7 +59,7 @@ def cmd_capture(args: argparse.Namespace) -> int:
     except CaptureError as exc:
         print(f"capture: {exc}", file=sys.stderr)
         return EXIT_NO_SCENE
-    except (PerceptionError, BundleError) as exc:
+    except (PerceptionError, SceneFileError) as exc:
         print(f"capture: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     cams = ", ".join(c.name for c in scene.cameras) or "none"

@@ -18,7 +18,7 @@ from pathlib import Path
 import zenoh
 
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.perception.bundle import Bundle, BundleError, read_scene_file
+from stair_grasp.common.scene_files import Bundle, SceneFileError, read_scene_file
 from stair_grasp.perception.capture import bundle_to_scene
 from stair_grasp.perception.errors import PerceptionError
 from stair_grasp.perception.inputs import FrameStore, SensorFrame, subscribe_sensors
@@ -190,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         settings = PerceptionSettings.load()
         bundle = None if args.scene is None else read_scene_file(args.scene)
-    except (PerceptionError, BundleError) as exc:
+    except (PerceptionError, SceneFileError) as exc:
         log.error("%s", exc)
         return 2
     stop = threading.Event()

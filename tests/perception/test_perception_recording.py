@@ -9,8 +9,8 @@ import threading
 import numpy as np
 import pytest
 
+from stair_grasp.common.scene_files import read_bundle, write_bundle
 from stair_grasp.perception import cli
-from stair_grasp.perception.bundle import read_bundle, write_bundle
 from stair_grasp.perception.capture import bundle_to_scene, perceive_recording, scene_to_bundle
 from stair_grasp.perception.errors import RecordingError
 from stair_grasp.perception.pipeline import Pipeline

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.scene_files import read_bundle, write_ply
 from stair_grasp.deploy import runtime
 from stair_grasp.perception import cli
-from stair_grasp.perception.bundle import read_bundle, write_ply
 from stair_grasp.perception.recording import read_recording
 from stair_grasp.perception.service import PerceptionService
 from stair_grasp.perception.settings import PerceptionSettings

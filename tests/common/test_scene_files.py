@@ -1,14 +1,17 @@
-"""Scene bundles (.npz of conventions.md) and .pcd/.ply files: round trips and bad files."""
+"""Scene files (common.scene_files): bundles (.npz of conventions.md) and .pcd/.ply clouds, round
+trips, other tools' files, bad files."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from plyfile import PlyData, PlyElement
+from pypcd4 import PointCloud as PcdCloud
 
-from stair_grasp.perception.bundle import (
+from stair_grasp.common.scene_files import (
     Bundle,
     BundleCamera,
-    BundleError,
+    SceneFileError,
     read_bundle,
     read_pcd,
     read_ply,
@@ -115,26 +118,94 @@ def test_bad_files_are_bundle_errors(tmp_path) -> None:
         "junk.pcd",
         "missing.npz",
     ):
-        with pytest.raises(BundleError):
+        with pytest.raises(SceneFileError):
             read_scene_file(tmp_path / name)
-    with pytest.raises(BundleError):
+    with pytest.raises(SceneFileError):
         read_scene_file(tmp_path / "cloud.xyz")
 
 
 def test_writing_a_bad_bundle_is_refused(tmp_path) -> None:
     b = _bundle()
-    with pytest.raises(BundleError):
+    with pytest.raises(SceneFileError):
         write_bundle(tmp_path / "x.txt", b)
-    with pytest.raises(BundleError):
+    with pytest.raises(SceneFileError):
         write_bundle(tmp_path / "x.npz", Bundle(np.full((2, 3), np.inf)))
     cam = b.cameras[0]
     odd = BundleCamera(cam.name, cam.K, cam.T_base_cam, cam.image, np.zeros((5, 5), np.float32))
-    with pytest.raises(BundleError):
+    with pytest.raises(SceneFileError):
         write_bundle(tmp_path / "x.npz", Bundle(b.points, cameras=(odd,)))
-    with pytest.raises(BundleError):
+    with pytest.raises(SceneFileError):
         write_bundle(tmp_path / "x.npz", Bundle(b.points, cameras=(cam, cam)))
-    with pytest.raises(BundleError):
+    with pytest.raises(SceneFileError):
         write_bundle(
             tmp_path / "x.npz",
             Bundle(b.points, cameras=(BundleCamera("a b", cam.K, cam.T_base_cam),)),
         )
+
+
+def test_table_plane_round_trips_and_is_optional(tmp_path) -> None:
+    b = _bundle()
+    plane = np.array([0.0, 0.0, 1.0, 0.1])
+    path = write_bundle(tmp_path / "plane.npz", Bundle(b.points, table_plane=plane))
+    np.testing.assert_array_equal(read_bundle(path).table_plane, plane)
+    assert read_bundle(write_bundle(tmp_path / "none.npz", b)).table_plane is None
+    np.savez(tmp_path / "bad.npz", points=b.points, table_plane=np.zeros(3))
+    with pytest.raises(SceneFileError, match="table_plane"):
+        read_bundle(tmp_path / "bad.npz")
+
+
+def test_nonfinite_points_kept_only_when_asked(tmp_path) -> None:
+    pts = np.array([[0.5, 0.0, 0.0], [np.nan, 0.0, 0.0], [0.6, 0.1, np.inf]], np.float32)
+    np.savez(tmp_path / "holes.npz", points=pts)
+    ply = tmp_path / "holes.ply"
+    vertex = np.array([tuple(p) for p in pts], dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
+    PlyData([PlyElement.describe(vertex, "vertex")]).write(str(ply))
+    pcd = tmp_path / "holes.pcd"
+    PcdCloud.from_xyz_points(pts).save(pcd)
+    for path in (tmp_path / "holes.npz", ply, pcd):
+        kept = read_scene_file(path, keep_nonfinite=True).points
+        assert kept.shape == (3, 3) and np.isnan(kept[1, 0]) and np.isinf(kept[2, 2])
+    for path in (tmp_path / "holes.npz", ply):
+        with pytest.raises(SceneFileError, match="NaN"):
+            read_scene_file(path)
+    np.testing.assert_array_equal(read_scene_file(pcd).points, pts[:1])
+
+
+def test_files_of_other_tools_without_xyz_are_refused(tmp_path) -> None:
+    faces = tmp_path / "faces.ply"
+    face = np.array([([0, 1, 2],)], dtype=[("vertex_indices", "i4", (3,))])
+    PlyData([PlyElement.describe(face, "face")]).write(str(faces))
+    xy = tmp_path / "xy.ply"
+    vertex = np.array([(0.0, 1.0)], dtype=[("x", "f4"), ("y", "f4")])
+    PlyData([PlyElement.describe(vertex, "vertex")]).write(str(xy))
+    rgb = tmp_path / "rgb.pcd"
+    rgb.write_text(
+        "VERSION 0.7\nFIELDS x y rgb\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\n"
+        "WIDTH 1\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 1\nDATA ascii\n0.5 0.1 0\n"
+    )
+    for path, match in ((faces, "no vertex"), (xy, "no x, y, z"), (rgb, "no z field")):
+        with pytest.raises(SceneFileError, match=match):
+            read_scene_file(path)
+
+
+@pytest.mark.parametrize(
+    "arrays",
+    [
+        {"tof_K": np.array([["a"] * 3] * 3), "tof_T_base_cam": np.eye(4)},  # K of strings
+        {"tof_K": np.eye(3), "tof_T_base_cam": np.eye(4), "tof_depth": np.array([["x"]])},
+        {"tof_K": np.eye(3), "tof_T_base_cam": np.full((4, 4), 2.0)},  # not rigid
+        {"tof_K": np.eye(3), "tof_T_base_cam": np.eye(4), "tof_depth": -np.ones((2, 2))},
+        {"tof_K": np.eye(3), "tof_T_base_cam": np.eye(4), "tof_image": np.ones((2, 2))},
+    ],
+)
+def test_bad_camera_arrays_are_scene_file_errors(tmp_path, arrays) -> None:
+    path = tmp_path / "cam.npz"
+    np.savez(path, points=np.zeros((1, 3)), cameras=np.array(["tof"]), **arrays)
+    with pytest.raises(SceneFileError, match="camera tof"):
+        read_bundle(path)
+
+
+def test_viewpoints_of_strings_are_a_scene_file_error(tmp_path) -> None:
+    np.savez(tmp_path / "v.npz", points=np.zeros((1, 3)), viewpoints=np.array([["a", "b", "c"]]))
+    with pytest.raises(SceneFileError, match="viewpoints"):
+        read_bundle(tmp_path / "v.npz")
