@@ -9,9 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import signal
 import sys
-import threading
 from pathlib import Path
 
 from stair_grasp.deploy import runtime
@@ -22,6 +20,7 @@ SERVICE_CLIS = ("simulator", "perception", "grasp_planner", "api")
 def cmd_up(args: argparse.Namespace) -> int:
     from stair_grasp.api.settings import DEFAULT_HTTP_PORT
     from stair_grasp.common.bus import DEFAULT_BUS_PORT
+    from stair_grasp.common.process import stop_event_on_signals
     from stair_grasp.deploy.launcher import Launcher, LaunchError, LaunchOptions, load_profile
 
     try:
@@ -36,17 +35,9 @@ def cmd_up(args: argparse.Namespace) -> int:
         http_port=args.http_port or DEFAULT_HTTP_PORT,
         http_host=args.host,
     )
-    stop = threading.Event()
     launcher = Launcher(options)
-
-    def on_signal(*_: object) -> None:
-        if stop.is_set():
-            launcher.hurry.set()  # a second Ctrl-C: no more waiting for services to stop
-        stop.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, on_signal)
-    return launcher.run(stop)
+    # a second Ctrl-C: no more waiting for services to stop
+    return launcher.run(stop_event_on_signals(on_repeat=launcher.hurry.set))
 
 
 def cmd_router(args: argparse.Namespace) -> int:

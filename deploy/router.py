@@ -3,22 +3,19 @@
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 
 import zenoh
 
 from stair_grasp.common.bus import BusConfig, zenoh_config
+from stair_grasp.common.process import stop_event_on_signals
 
 log = logging.getLogger(__name__)
 
 
 def run_router(config: BusConfig, stop: threading.Event | None = None) -> None:
     """Serve the bus on `config.endpoint` until SIGTERM/SIGINT (or `stop` is set)."""
-    stop = stop or threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: stop.set())
+    stop = stop_event_on_signals(stop)
     session = zenoh.open(zenoh_config(config, router=True))
     log.info("router listening on %s", config.endpoint)
     try:

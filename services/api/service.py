@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 from dataclasses import replace
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from stair_grasp.api.presence import Presence
 from stair_grasp.api.settings import ApiSettings
 from stair_grasp.api.store import JobStore
 from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.process import on_stop_signals
 
 log = logging.getLogger(__name__)
 SERVICE = "api"
@@ -59,11 +59,10 @@ def serve(settings: ApiSettings, bus_config: BusConfig | None = None) -> int:
         uvicorn.Config(build_app(parts), host=settings.host, port=settings.port, log_level="info")
     )
 
-    def stop(*_: object) -> None:
+    def stop() -> None:
         server.should_exit = True
 
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, stop)  # uvicorn takes these over while serving, then hands back
+    on_stop_signals(stop)  # uvicorn takes these over while serving, then hands back
     try:
         executive.start()
         bus.health.state = "ok"

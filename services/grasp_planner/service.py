@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import threading
 import time
 
 from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.process import stop_event_on_signals
 from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.grasp_planner.motion_service import register_motion
 from stair_grasp.grasp_planner.pipeline import Planner
@@ -121,9 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     except PlannerError as exc:
         log.error("%s", exc)
         return 2
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_event_on_signals()
     service = PlannerService(settings)
     try:
         service.run(stop)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
-import signal
 import threading
 import time
 from pathlib import Path
@@ -18,6 +17,7 @@ from pathlib import Path
 import zenoh
 
 from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.process import stop_event_on_signals
 from stair_grasp.common.scene_files import Bundle, SceneFileError, read_scene_file
 from stair_grasp.perception.capture import bundle_to_scene
 from stair_grasp.perception.errors import PerceptionError
@@ -193,9 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     except (PerceptionError, SceneFileError) as exc:
         log.error("%s", exc)
         return 2
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_event_on_signals()
     bus_config = BusConfig.from_env()
     try:
         service = PerceptionService(settings, bus_config, record=args.record)
