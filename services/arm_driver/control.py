@@ -66,6 +66,17 @@ class _Motion:
     reported: float = 0.0
 
 
+def filtered_velocity(
+    qd: np.ndarray, dq: np.ndarray, dt: float, period: float, alpha: float
+) -> np.ndarray:
+    """The velocity filter's next value: weight `alpha` on dq over dt, dt at least one control
+    period. A cycle that follows the last one sooner (catching up after a late one) would
+    otherwise divide a period's motion by a fraction of it: the simulator's lockstep moves the
+    arm one period per cycle whenever the cycle comes, and on a robot that sample is one of a
+    short burst, so the estimate dips a little instead of jumping several times over."""
+    return np.asarray(alpha * dq / max(dt, period) + (1.0 - alpha) * qd)
+
+
 class ControlLoop:
     """Runs the WAM at `settings.control_rate` on its own thread; commands arrive from others."""
 
@@ -174,8 +185,8 @@ class ControlLoop:
             self.periods.append(now - last_start)
             last_start = now
             q_new = self._read_positions()
-            if q_new is not None:  # differentiate over the time between the two samples
-                qd = alpha * (q_new - q_prev) / max(now - sampled, 1e-4) + (1 - alpha) * qd
+            if q_new is not None:
+                qd = filtered_velocity(qd, q_new - q_prev, now - sampled, period, alpha)
                 q_prev, sampled = q_new, now
             tau = self._control(now, q_prev, qd, q_new is not None)
             self._publish_state(q_prev, qd, tau, self.cycles)
