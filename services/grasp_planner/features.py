@@ -52,6 +52,8 @@ MIN_SVD_POINTS = 3
 ISOTROPIC_EPS = 1e-9
 #: Index pairs (a <= b) of the second moments: xx, xy, xz, yy, yz, zz.
 _PAIRS = tuple(zip(*np.triu_indices(3), strict=True))
+#: No finger reaches farther out along the approach than knuckle plus both links (m).
+_FINGER_SPAN = params.KNUCKLE_HEIGHT + params.PROXIMAL_LENGTH + params.DISTAL_LENGTH
 #: Proximal angles sampled to find how far out the closing fingertips reach.
 _REACH_SAMPLES = 15
 
@@ -88,8 +90,9 @@ def compute_features(
     grasp = np.zeros(len(cand), dtype=bool)
     hands, hand_of = np.unique(np.stack([spread, preshape], 1), axis=0, return_inverse=True)
     pair_hand = hand_of.reshape(-1)[cand]
+    reachable = (z > 0.0) & (z <= _FINGER_SPAN)  # the grasp region lies within this slab
     for k, (s, p) in enumerate(hands):
-        sel = np.flatnonzero(pair_hand == k)
+        sel = np.flatnonzero((pair_hand == k) & reachable)
         grasp[sel] = hand_model.points_in_grasp_region(loc[sel], float(s), float(p))
     # One weighted histogram per candidate over the pair's categories: region (local only or
     # edge too), in the grasp region or not, side of v = x (+, -, 0) and beyond the hand (+, -, no).

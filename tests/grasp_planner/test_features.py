@@ -168,3 +168,16 @@ def test_bad_input_is_refused(points, poses, spreads, preshapes) -> None:
 def test_no_candidates_give_an_empty_table() -> None:
     out = ft.compute_features(np.zeros((4, 3)), np.zeros((0, 4, 4)), [], [])
     assert out.shape == (0, 19)
+
+
+def test_the_grasp_region_count_is_the_hand_models() -> None:
+    from stair_grasp.grasp_planner import hand_model
+
+    cloud = grid(*[np.arange(-0.15, 0.151, 0.02)] * 2, np.arange(-0.06, 0.16, 0.02))
+    for spread, preshape in ((0.0, 0.35), (np.pi / 3, 1.1)):
+        f = feats(cloud, spread=spread, preshape=preshape)
+        local = np.linalg.norm(cloud - (0.0, 0.0, C), axis=1) <= ft.LOCAL_RADIUS
+        inside = hand_model.points_in_grasp_region(cloud, spread, preshape) & local
+        per_point = ft.FEATURE_VOXEL**2 * 1e4  # one point per voxel: a voxel face each
+        assert f[IDX["contact_grasp"]] == pytest.approx(inside.sum() * per_point)
+        assert f[IDX["contact_local"]] == pytest.approx(local.sum() * per_point)
