@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import platformdirs
 
 from stair_grasp.api.errors import SettingsError
+from stair_grasp.common.settings import env_values
 
 DEFAULT_HTTP_PORT = 8765
 APP_NAME = "stair-grasp"
@@ -77,35 +77,8 @@ class ApiSettings:
     def from_env(cls, env: Mapping[str, str] | None = None) -> ApiSettings:
         """Settings from STAIR_API_<FIELD> (and STAIR_EXEC_<FIELD> for the executive)."""
         source = os.environ if env is None else env
-        values = _read(cls, "STAIR_API_", source, skip=frozenset({"executive"}))
+        values = env_values(cls, "STAIR_API_", source, SettingsError)
         if "STAIR_DATA_DIR" in source and "data_dir" not in values:
             values["data_dir"] = Path(source["STAIR_DATA_DIR"])
-        values["executive"] = ExecutiveSettings(**_read(ExecutiveSettings, "STAIR_EXEC_", source))
-        return cls(**values)
-
-
-def _read(
-    cls: type, prefix: str, source: Mapping[str, str], skip: frozenset[str] = frozenset()
-) -> dict[str, Any]:
-    """Typed values of `cls`'s fields from `prefix + FIELD` variables that are set."""
-    values: dict[str, Any] = {}
-    for f in fields(cls):
-        name = prefix + f.name.upper()
-        raw = source.get(name)
-        if raw is None or f.name in skip:
-            continue
-        kind = str(f.type)
-        try:
-            if "Path" in kind:
-                values[f.name] = Path(raw)
-            elif kind.startswith("tuple"):
-                values[f.name] = tuple(s.strip() for s in raw.split(",") if s.strip())
-            elif kind == "int":
-                values[f.name] = int(raw)
-            elif kind == "float":
-                values[f.name] = float(raw)
-            else:
-                values[f.name] = raw
-        except ValueError as exc:
-            raise SettingsError(f"{name}={raw!r}: {exc}") from None
-    return values
+        executive = env_values(ExecutiveSettings, "STAIR_EXEC_", source, SettingsError)
+        return cls(**values, executive=ExecutiveSettings(**executive))

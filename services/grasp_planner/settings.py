@@ -2,19 +2,20 @@
 
 Defaults, then a TOML file (`STAIR_PLANNER_CONFIG`, sections named after the structs' fields of
 `PlannerSettings`, e.g. `[orientations] per_point = 30`), then `STAIR_PLANNER_<FIELD>` variables
-for the top-level scalars. Stages receive their own struct; none of them reads configuration.
+for the top-level values (common.settings converts them). Stages receive their own struct; none
+of them reads configuration.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import tomllib
-from dataclasses import dataclass, field, fields, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
 
 from stair_grasp.common.robot import params
+from stair_grasp.common.settings import env_values, merged, read_toml
 from stair_grasp.grasp_planner.arm_collision import DEFAULT_PADDING
 from stair_grasp.grasp_planner.errors import SettingsError
 
@@ -117,51 +118,15 @@ class PlannerSettings:
             raise SettingsError("top_k and max_candidates must be >= 1")
 
     @classmethod
-    def load(cls, env: dict[str, str] | None = None) -> PlannerSettings:
+    def load(cls, env: Mapping[str, str] | None = None) -> PlannerSettings:
         """Defaults, then the TOML file named by STAIR_PLANNER_CONFIG, then STAIR_PLANNER_*."""
         source = os.environ if env is None else env
         settings = cls()
         path = source.get("STAIR_PLANNER_CONFIG")
         if path:
             settings = settings.with_toml(Path(path))
-        values: dict[str, Any] = {}
-        for f in fields(cls):
-            raw = source.get(f"STAIR_PLANNER_{f.name.upper()}")
-            if raw is None:
-                continue
-            kind = type(getattr(settings, f.name))
-            if kind not in (int, float, str):
-                raise SettingsError(f"STAIR_PLANNER_{f.name.upper()}: set sections in the TOML")
-            try:
-                values[f.name] = kind(raw)
-            except ValueError as exc:
-                raise SettingsError(f"STAIR_PLANNER_{f.name.upper()}={raw!r}: {exc}") from None
-        return replace(settings, **values)
+        return replace(settings, **env_values(cls, "STAIR_PLANNER_", source, SettingsError))
 
     def with_toml(self, path: Path) -> PlannerSettings:
         """These settings overridden by a TOML file's keys."""
-        try:
-            table = tomllib.loads(path.read_text())
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            raise SettingsError(f"cannot read planner settings {path}: {exc}") from None
-        merged: PlannerSettings = _merge(self, table, str(path))
-        return merged
-
-
-def _merge(obj: Any, table: dict[str, Any], where: str) -> Any:
-    names = {f.name for f in fields(obj)}
-    values: dict[str, Any] = {}
-    for name, value in table.items():
-        if name not in names:
-            raise SettingsError(f"{where}: unknown setting {name!r}")
-        current = getattr(obj, name)
-        if isinstance(value, dict):
-            values[name] = _merge(current, value, f"{where}[{name}]")
-        elif isinstance(current, tuple):
-            values[name] = tuple(value)
-        else:
-            values[name] = type(current)(value)
-    try:
-        return replace(obj, **values)
-    except (TypeError, ValueError) as exc:
-        raise SettingsError(f"{where}: {exc}") from None
+        return merged(self, read_toml(path, SettingsError), str(path), SettingsError)

@@ -8,11 +8,10 @@ metres, times in seconds.
 from __future__ import annotations
 
 import os
-import tomllib
-from dataclasses import dataclass, fields
-from pathlib import Path
-from typing import Any
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 
+from stair_grasp.common.settings import env_values, merged, read_toml
 from stair_grasp.perception.errors import SettingsError
 
 ENV_PREFIX = "STAIR_PERCEPTION_"
@@ -83,33 +82,12 @@ class PerceptionSettings:
         return (self.x_min, self.y_min, self.z_min), (self.x_max, self.y_max, self.z_max)
 
     @classmethod
-    def from_mapping(cls, values: dict[str, Any], where: str) -> PerceptionSettings:
-        known = {f.name: f for f in fields(cls)}
-        out: dict[str, Any] = {}
-        for name, raw in values.items():
-            if name not in known:
-                raise SettingsError(f"{where}: unknown setting {name!r}")
-            kind = type(getattr(cls, name))
-            try:
-                out[name] = kind(raw)
-            except (TypeError, ValueError) as exc:
-                raise SettingsError(f"{where}: {name}={raw!r}: {exc}") from None
-        return cls(**out)
-
-    @classmethod
-    def load(cls, env: dict[str, str] | None = None) -> PerceptionSettings:
+    def load(cls, env: Mapping[str, str] | None = None) -> PerceptionSettings:
         """Defaults, then the TOML file of STAIR_PERCEPTION_CONFIG, then STAIR_PERCEPTION_*."""
         source = os.environ if env is None else env
-        values: dict[str, Any] = {}
+        settings = cls()
         config = source.get(f"{ENV_PREFIX}CONFIG")
         if config:
-            try:
-                table = tomllib.loads(Path(config).read_text())
-            except (OSError, tomllib.TOMLDecodeError) as exc:
-                raise SettingsError(f"{config}: {exc}") from None
-            values.update(table.get("perception", table))
-        for f in fields(cls):
-            raw = source.get(f"{ENV_PREFIX}{f.name.upper()}")
-            if raw is not None:
-                values[f.name] = raw
-        return cls.from_mapping(values, config or "environment")
+            table = read_toml(config, SettingsError)
+            settings = merged(settings, table.get("perception", table), config, SettingsError)
+        return replace(settings, **env_values(cls, ENV_PREFIX, source, SettingsError))
