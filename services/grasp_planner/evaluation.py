@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from stair_grasp.grasp_planner import training
+from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.grasp_planner.settings import PlannerSettings
 
 log = logging.getLogger(__name__)
@@ -100,11 +101,16 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
     out = []
     for t, cloud in enumerate(training.perceive(scene, seed, captures=trials)):
         settings = PlannerSettings(seed=seed * 100 + t)
-        grasps = (
-            Planner(settings, scorer=scorer)
-            .plan(cloud, hand_only=True, top_k=settings.max_candidates)
-            .grasps
-        )
+        try:
+            grasps = (
+                Planner(settings, scorer=scorer)
+                .plan(cloud, hand_only=True, top_k=settings.max_candidates)
+                .grasps
+            )
+        except (PlannerError, ValueError) as exc:  # a planner bug fails the trial, not the run
+            log.warning("scene %d trial %d: the planner failed: %s", seed, t, exc)
+            out.append(Trial(seed, kind, names, 0, False, "planner_error", 0.0, False, "no_grasp"))
+            continue
         if not grasps:
             out.append(Trial(seed, kind, names, 0, False, "no_grasp", 0.0, False, "no_grasp"))
             continue

@@ -48,6 +48,7 @@ from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
 from stair_grasp.grasp_planner.classifier import FEATURE_SCHEMA_HASH, GraspClassifier
+from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.scene_input import SceneInput
 from stair_grasp.grasp_planner.settings import PlannerSettings
@@ -214,7 +215,11 @@ def label_scene(seed: int, clutter: bool, classes: Sequence[str], grasps: int) -
     scene = make_scene(seed, clutter, classes)
     (cloud,) = perceive(scene, seed)
     clock["perceived"] = time.perf_counter()
-    found = all_candidates(cloud, training_planner_settings(seed)).grasps
+    try:
+        found = all_candidates(cloud, training_planner_settings(seed)).grasps
+    except (PlannerError, ValueError) as exc:  # a planner bug costs this scene, not the run
+        log.warning("scene %d: the planner failed, no labels from it: %s", seed, exc)
+        found = []
     clock["planned"] = time.perf_counter()
     rng = np.random.default_rng(seed)
     chosen = [found[i] for i in np.sort(rng.permutation(len(found))[:grasps])]

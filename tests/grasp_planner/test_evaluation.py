@@ -70,3 +70,14 @@ def test_one_scenes_trials_run_the_planner_and_the_baseline(tmp_path) -> None:
     assert t.kind == "single" and t.objects[0].startswith("box")
     assert t.planner_success == (t.planner_reason == "lifted")
     assert t.random_success == (t.random_reason == "lifted")
+
+
+def test_a_planner_failure_fails_its_trial_not_the_run(monkeypatch: pytest.MonkeyPatch) -> None:
+    from stair_grasp.grasp_planner import pipeline
+
+    def broken(self, *args, **kwargs):
+        raise ValueError("cannot reshape array of size 0")
+
+    monkeypatch.setattr(pipeline.Planner, "plan", broken)
+    (t,) = evaluation.evaluate_scene(50_001, False, ("box",), trials=1, model=None)
+    assert t.planner_reason == "planner_error" and not t.planner_success
