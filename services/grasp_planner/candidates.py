@@ -45,6 +45,7 @@ _RANSAC_SAMPLE = 2000  # points the plane is fitted to
 _RANSAC_TRIALS = 50  # a plane of half the points is missed with odds (1 - 0.5**3)**50 < 0.002
 _PALM = 0  # the palm's index among the hand's boxes
 _NO_POINTS = np.zeros((0, 3))
+_REJECTIONS = ("hand_collision", "approach_blocked", "arm_collision")
 #: Radius of the balls that test the palm's swept volume for cloud points (metres).
 _PRUNE_RADIUS = 0.02
 
@@ -224,28 +225,27 @@ class FingerSelector:
         q (M, 7): the arm's joints for each pose (None: hand only, the arm is not checked).
         """
         M = len(poses)
-        preshape = np.full(M, np.nan)
-        ok = np.zeros(M, bool)
-        rejected = {"hand_collision": 0, "approach_blocked": 0, "arm_collision": 0}
-        arm_q = q if self._with_arm else None
-        for i in range(M):
-            why = "hand_collision"
-            for p in self.params.preshapes:
-                if self.hand.collides(poses[i], spreads[i], p):
-                    continue
-                if not self.hand.approach_clear(poses[i], spreads[i], p):
-                    why = "approach_blocked"
-                    continue
-                if arm_q is not None and not self._arm_checker(spreads[i], p).is_valid(arm_q[i]):
-                    why = "arm_collision"
-                    continue
-                preshape[i], why = p, ""
-                break
-            if why:
-                rejected[why] += 1
-            else:
-                ok[i] = True
         spread = np.asarray(spreads, float)
+        preshape = np.full(M, np.nan)
+        why = np.full(M, "hand_collision", dtype=object)
+        arm_q = q if self._with_arm else None
+        pending = np.arange(M)
+        for p in self.params.preshapes:
+            shape = np.full(len(pending), p)
+            free = ~self.hand.collides_many(poses[pending], spread[pending], shape)
+            idx, shape = pending[free], shape[free]
+            clear = self.hand.approach_clear_many(poses[idx], spread[idx], shape)
+            why[idx[~clear]] = "approach_blocked"
+            idx = idx[clear]
+            if arm_q is not None:
+                arm_ok = [self._arm_checker(spread[i], p).is_valid(arm_q[i]) for i in idx]
+                valid = np.array(arm_ok, bool).reshape(-1)
+                why[idx[~valid]] = "arm_collision"
+                idx = idx[valid]
+            preshape[idx] = p
+            pending = pending[np.isnan(preshape[pending])]
+        ok = ~np.isnan(preshape)
+        rejected = {k: int(np.sum(why[~ok] == k)) for k in _REJECTIONS}
         return FingerChoice(spread=spread, preshape=preshape, ok=ok, rejected=rejected)
 
 

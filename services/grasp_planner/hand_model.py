@@ -37,6 +37,11 @@ SWEEP_STEP = 0.008
 #: Closure samples used to trace the volume the closing fingers sweep.
 _CLOSURE_SAMPLES = 24
 _PALM_INDEX = 0
+#: Boxes this close (metres) to touching an obstacle are left to coal.
+_MARGIN = 1e-5
+#: Pieces a box is cut into to be tested against the voxel grid; cells in its summed-area table.
+_PIECES = 64
+_MAX_CELLS = 2_000_000
 
 
 def _check_hand(spread: float, preshape: float) -> tuple[float, float]:
@@ -163,11 +168,29 @@ def _check_points(points: ArrayLike) -> np.ndarray:
 
 def _check_pose(pose: np.ndarray) -> np.ndarray:
     T = np.asarray(pose, dtype=float)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+    if T.shape != (4, 4):
         raise ValueError(f"a pose must be a finite 4x4 matrix, got shape {T.shape}")
-    if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
+    return _check_poses(T[None])[0]
+
+
+def _check_poses(poses: ArrayLike) -> np.ndarray:
+    T = np.asarray(poses, dtype=float)
+    if T.ndim != 3 or T.shape[1:] != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"poses must be finite 4x4 matrices (M, 4, 4), got shape {T.shape}")
+    R = T[:, :3, :3]
+    if not np.all(np.isclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-6)):
         raise ValueError("pose rotation is not orthonormal")
     return T
+
+
+def _check_hands(spreads: ArrayLike, preshapes: ArrayLike, count: int) -> np.ndarray:
+    """Box poses (M, 7, 4, 4) in the palm frame for M spreads and preshapes, each pair checked."""
+    s, p = np.asarray(spreads, dtype=float), np.asarray(preshapes, dtype=float)
+    if s.shape != (count,) or p.shape != (count,):
+        raise ValueError(f"need {count} spreads and preshapes, got {s.shape} and {p.shape}")
+    pairs, inverse = np.unique(np.c_[s, p], axis=0, return_inverse=True)
+    boxes = np.array([_box_poses(*_check_hand(*pair)) for pair in pairs]).reshape(-1, 7, 4, 4)
+    return boxes[inverse.reshape(-1)]
 
 
 def make_octree(points: np.ndarray, resolution: float = OCTREE_RESOLUTION) -> coal.OcTree:
@@ -176,10 +199,6 @@ def make_octree(points: np.ndarray, resolution: float = OCTREE_RESOLUTION) -> co
     if len(pts) == 0 or not np.all(np.isfinite(pts)):
         raise ValueError("an octree needs at least one point and only finite coordinates")
     return coal.makeOctree(np.ascontiguousarray(pts), float(resolution))
-
-
-def _transform(T: np.ndarray) -> coal.Transform3s:
-    return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
 
 
 def _shrunk(half: np.ndarray, by: float) -> coal.Box:
@@ -212,6 +231,7 @@ class HandCollisionChecker:
         if np.any(norms < 1e-9):
             raise ValueError("a half-space needs a non-zero normal")
         planes = planes / norms[:, None]
+        self._planes = planes
         self._halfspaces = [coal.Halfspace(p[:3], p[3]) for p in planes]
         self._request = coal.CollisionRequest()
         half = box_half_extents()
@@ -219,49 +239,183 @@ class HandCollisionChecker:
         # A larger tolerance thins the shrunk finger boxes: step finer so no surface slips by.
         voxel = 0.0 if self._octree is None else self._octree.getResolution()
         thinnest = 2 * float(np.min(half[1:] - tolerance))
-        self._step = max(min(SWEEP_STEP, thinnest + voxel), 1e-3)
+        step = max(min(SWEEP_STEP, thinnest + voxel), 1e-3)
+        offsets = np.linspace(
+            0.0, params.APPROACH_DISTANCE, int(np.ceil(params.APPROACH_DISTANCE / step)) + 1
+        )
+        self._backs = np.broadcast_to(np.eye(4), (len(offsets), 4, 4)).copy()
+        self._backs[:, 2, 3] = -offsets
         # Per obstacle: functors for the 7 boxes, then the palm box swept over the approach.
         scene = ([] if self._octree is None else [self._octree]) + self._halfspaces
         # coal's functors hold raw pointers: the shapes must live as long as the checker.
         self._shapes = [_shrunk(h, tolerance) for h in half] + [_shrunk(sweep_half, tolerance)]
+        self._halves = np.array([shape.halfSide for shape in self._shapes])
         self._functors = [
             [coal.ComputeCollision(shape, obstacle) for shape in self._shapes] for obstacle in scene
         ]
+        self._voxels = None if self._octree is None else _Voxels(self._octree)
+        self._tf, self._identity = coal.Transform3s(), coal.Transform3s()
 
     def _hits(self, index: int, T: np.ndarray) -> bool:
-        tf, identity = _transform(T), coal.Transform3s()
+        """coal's answer for shape `index` at pose T (4x4) against every obstacle."""
+        self._tf.setRotation(T[:3, :3])
+        self._tf.setTranslation(T[:3, 3])
         for functors in self._functors:
             result = coal.CollisionResult()
-            if functors[index](tf, identity, self._request, result):
+            if functors[index](self._tf, self._identity, self._request, result):
                 return True
         return False
 
-    def collides(self, palm_pose: np.ndarray, spread: float, preshape: float) -> bool:
-        """Whether the hand at this palm pose (4x4 in `base`) presses into the scene."""
-        T = _check_pose(palm_pose)
-        poses = T @ _box_poses(*_check_hand(spread, preshape))
-        return any(self._hits(k, poses[k]) for k in range(len(poses)))
+    def _any_hit(self, poses: np.ndarray, shapes: np.ndarray) -> np.ndarray:
+        """Per row of poses (M, K, 4, 4) of the shapes (K,): whether any of them hits the scene.
 
-    def approach_clear(self, palm_pose: np.ndarray, spread: float, preshape: float) -> bool:
-        """Whether the open hand can come in along +z from APPROACH_DISTANCE back to the pose.
+        Boxes that clearly press into or clearly miss every obstacle are settled in numpy;
+        coal decides the rest, one row at a time until one hits.
+        """
+        M, K = poses.shape[:2]
+        flat, kinds = poses.reshape(-1, 4, 4), np.tile(shapes, M)
+        hit, unsure = np.zeros(M * K, bool), np.zeros(M * K, bool)
+        for n, d in zip(self._planes[:, :3], self._planes[:, 3], strict=True):
+            lowest = flat[:, :3, 3] @ n - np.sum(
+                np.abs(n @ flat[:, :3, :3]) * self._halves[kinds], 1
+            )
+            hit |= lowest < d - _MARGIN
+            unsure |= np.abs(lowest - d) <= _MARGIN
+        if self._voxels is not None:
+            for k in np.unique(shapes):
+                rows = np.flatnonzero(kinds == k)
+                v_hit, v_unsure = self._voxels.classify(flat[rows], self._halves[k])
+                hit[rows] |= v_hit
+                unsure[rows] |= v_unsure
+        hit, unsure = hit.reshape(M, K), unsure.reshape(M, K)
+        found = hit.any(axis=1)
+        for m in np.flatnonzero(~found & unsure.any(axis=1)):
+            found[m] = any(self._hits(shapes[k], poses[m, k]) for k in np.flatnonzero(unsure[m]))
+        return found
+
+    def collides_many(
+        self, palm_poses: ArrayLike, spreads: ArrayLike, preshapes: ArrayLike
+    ) -> np.ndarray:
+        """Mask (M,): which hands, at palm poses (M, 4, 4) in `base` with spreads and preshapes
+        (M,), press into the scene."""
+        T = _check_poses(palm_poses)
+        boxes = _check_hands(spreads, preshapes, len(T))
+        return self._any_hit(T[:, None] @ boxes, np.arange(boxes.shape[1]))
+
+    def approach_clear_many(
+        self, palm_poses: ArrayLike, spreads: ArrayLike, preshapes: ArrayLike
+    ) -> np.ndarray:
+        """Mask (M,): which open hands can come in along +z from APPROACH_DISTANCE back.
 
         The palm box is swept exactly (one longer box); the finger boxes are tested at steps of
         at most SWEEP_STEP (finer for a large tolerance) along the approach, the final pose
         included.
         """
-        T = _check_pose(palm_pose)
-        boxes = _box_poses(*_check_hand(spread, preshape))
+        T = _check_poses(palm_poses)
+        boxes = _check_hands(spreads, preshapes, len(T))
         back = np.eye(4)
         back[2, 3] = -params.APPROACH_DISTANCE / 2
-        if self._hits(len(boxes), T @ back @ boxes[_PALM_INDEX]):
-            return False
-        steps = int(np.ceil(params.APPROACH_DISTANCE / self._step)) + 1
-        for offset in np.linspace(0.0, params.APPROACH_DISTANCE, steps):
-            back[2, 3] = -offset
-            poses = T @ back @ boxes
-            if any(self._hits(k, poses[k]) for k in range(1, len(poses))):
-                return False
-        return True
+        palm = (T @ back) @ boxes[:, _PALM_INDEX]
+        fingers = (T[:, None] @ self._backs)[:, :, None] @ boxes[:, None, 1:]
+        poses = np.concatenate(
+            [palm[:, None], fingers.reshape(len(T), fingers.shape[1] * fingers.shape[2], 4, 4)],
+            axis=1,
+        )
+        shapes = np.r_[
+            len(self._shapes) - 1, np.tile(np.arange(1, boxes.shape[1]), len(self._backs))
+        ]
+        return ~self._any_hit(poses, shapes)
+
+    def collides(self, palm_pose: np.ndarray, spread: float, preshape: float) -> bool:
+        """Whether the hand at this palm pose (4x4 in `base`) presses into the scene."""
+        return bool(self.collides_many(_check_pose(palm_pose)[None], [spread], [preshape])[0])
+
+    def approach_clear(self, palm_pose: np.ndarray, spread: float, preshape: float) -> bool:
+        """Whether the open hand can come in along +z from APPROACH_DISTANCE back to the pose
+        (`approach_clear_many` for one pose)."""
+        T = _check_pose(palm_pose)[None]
+        return bool(self.approach_clear_many(T, [spread], [preshape])[0])
+
+
+class _Voxels:
+    """An octree's occupied voxels on its grid, to settle in numpy the box queries that are far
+    from ambiguous (the rest go to coal).
+
+    Each box is cut into about _PIECES pieces: it clearly misses when no occupied voxel
+    comes within _MARGIN of any piece's bounding box (a summed-area table of the grid, coarsened
+    if the grid is large, counts them), and clearly hits when a piece's centre, well inside the
+    box, lies in an occupied voxel.
+    """
+
+    def __init__(self, octree: coal.OcTree) -> None:
+        res = float(octree.getResolution())
+        boxes = np.asarray(octree.toBoxes(), float).reshape(-1, 6)
+        boxes = boxes[boxes[:, 4] >= octree.getOccupancyThres()]
+        # A pruned node (coal's makeOctree builds none) leaves every box to coal.
+        self._leaves = bool(np.all(np.isclose(boxes[:, 3], res)))
+        occupied = np.floor(boxes[:, :3] / res).astype(np.int64)
+        self._res, self._empty = res, len(occupied) == 0 or not self._leaves
+        if self._empty:
+            return
+        self._origin = occupied.min(axis=0)
+        self._span = occupied.max(axis=0) - self._origin + 1
+        self._keys = np.sort(self._key(occupied - self._origin))
+        self._coarse = 1
+        while np.prod(-(-self._span // self._coarse) + 1) > _MAX_CELLS:
+            self._coarse *= 2
+        shape = -(-self._span // self._coarse)
+        grid = np.zeros(shape, np.int32)
+        grid[tuple(((occupied - self._origin) // self._coarse).T)] = 1
+        self._table = np.zeros(shape + 1, np.int32)
+        self._table[1:, 1:, 1:] = grid.cumsum(0).cumsum(1).cumsum(2)
+
+    def _key(self, cells: np.ndarray) -> np.ndarray:
+        return (cells[..., 0] * self._span[1] + cells[..., 1]) * self._span[2] + cells[..., 2]
+
+    def _occupied(self, points: np.ndarray) -> np.ndarray:
+        """Mask (...,) of points (..., 3) that lie in an occupied voxel."""
+        cells = np.floor(points / self._res).astype(np.int64) - self._origin
+        inside = np.all((cells >= 0) & (cells < self._span), axis=-1)
+        keys = self._key(np.where(inside[..., None], cells, 0))
+        found = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
+        return np.asarray(inside & (self._keys[found] == keys))
+
+    def _count(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Occupied (coarse) cells met by the boxes [lo, hi] (..., 3), give or take _MARGIN."""
+        shape = np.array(self._table.shape) - 1
+        first = np.floor((lo - _MARGIN) / self._res).astype(np.int64) - self._origin
+        last = np.floor((hi + _MARGIN) / self._res).astype(np.int64) - self._origin
+        i0 = np.clip(first // self._coarse, 0, shape)
+        i1 = np.maximum(np.clip(last // self._coarse + 1, 0, shape), i0)
+        strides = np.array([self._table.shape[1] * self._table.shape[2], self._table.shape[2], 1])
+        ends = [(i0[..., d] * strides[d], i1[..., d] * strides[d]) for d in range(3)]
+        t = self._table.ravel()
+        x0, x1 = ends[0]
+        total = 0
+        for sign_y, y in ((-1, ends[1][0]), (1, ends[1][1])):
+            for sign_z, z in ((-1, ends[2][0]), (1, ends[2][1])):
+                total = total + sign_y * sign_z * (t[x1 + y + z] - t[x0 + y + z])
+        return np.asarray(total)
+
+    def classify(self, poses: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per box pose (N, 4, 4) of half extents (3,): (clearly hits a voxel, neither clear)."""
+        hit, unsure = np.zeros(len(poses), bool), np.full(len(poses), not self._leaves)
+        if self._empty or len(poses) == 0:
+            return hit, unsure
+        R, c = poses[:, :3, :3], poses[:, :3, 3]
+        extent = np.abs(R) @ half
+        rows = np.flatnonzero(self._count(c - extent, c + extent) > 0)  # the rest miss
+        size = max(2 * self._res, float(np.prod(2 * half) / _PIECES) ** (1 / 3))
+        n = np.maximum(np.ceil(2 * half / size), 1).astype(int)
+        piece = half / n
+        local = (2 * np.indices(n).reshape(3, -1).T + 1) * piece - half  # (P, 3) piece centres
+        centres = c[rows, None] + np.einsum("nij,pj->npi", R[rows], local)
+        reach = (np.abs(R[rows]) @ piece)[:, None]  # (N, 1, 3) half extents of each piece's AABB
+        near = self._count(centres - reach, centres + reach) > 0  # (N, P)
+        if piece.min() > 10 * _MARGIN:
+            hit[rows] = np.any(self._occupied(centres) & near, axis=1)
+        unsure[rows] = ~hit[rows] & near.any(axis=1)
+        return hit, unsure
 
 
 def hand_collides(

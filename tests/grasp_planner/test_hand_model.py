@@ -169,3 +169,104 @@ def test_bad_input_is_refused() -> None:
         hand_model.HandCollisionChecker(None, halfspaces=np.zeros((1, 4)))
     with pytest.raises(ValueError):
         hand_model.make_octree(np.zeros((0, 3)))
+
+
+def scene_cloud(rng: np.random.Generator) -> np.ndarray:
+    """Noisy surfaces as a depth camera sees them (a box, a ball, a bar) and a solid block."""
+    half = np.array([0.03, 0.05, 0.04])
+    box = rng.uniform(-1, 1, (3000, 3)) * half
+    face, rows = rng.integers(3, size=len(box)), np.arange(len(box))
+    box[rows, face] = np.sign(box[rows, face]) * half[face]
+    v = rng.normal(size=(1500, 3))
+    ball = [0.12, 0.0, 0.04] + 0.04 * v / np.linalg.norm(v, axis=1, keepdims=True)
+    bar = np.c_[rng.uniform(-0.15, 0.15, 800), np.full(800, 0.1), rng.uniform(0.1, 0.11, 800)]
+    g = np.arange(0.0, 0.04, 0.002)
+    block = np.stack(np.meshgrid(g, g, g), -1).reshape(-1, 3) + np.array([-0.16, -0.1, 0.0])
+    cloud = np.concatenate([box + np.array([0.0, 0.0, 0.04]), ball, bar, block])
+    return cloud + rng.normal(0.0, 0.001, cloud.shape)
+
+
+def coal_reference(
+    checker: hand_model.HandCollisionChecker, octree, plane, T: np.ndarray, s: float, p: float
+) -> tuple[bool, bool]:
+    """(collides, approach clear) asked of coal box by box, one pose at a time."""
+    import coal
+
+    tol = params.COLLISION_TOLERANCE
+    scene = [
+        (octree, coal.Transform3s()),
+        (coal.Halfspace(plane[:3], plane[3]), coal.Transform3s()),
+    ]
+
+    def hits(half: np.ndarray, pose: np.ndarray) -> bool:
+        box = coal.Box(*np.maximum(2 * (half - tol), 1e-6))
+        tf = coal.Transform3s(pose[:3, :3].copy(), pose[:3, 3].copy())
+        return any(
+            coal.collide(box, tf, obstacle, at, coal.CollisionRequest(), coal.CollisionResult())
+            for obstacle, at in scene
+        )
+
+    half = hand_model.box_half_extents()
+    boxes = hand_model.box_poses(s, p)
+    collides = any(hits(h, T @ b) for h, b in zip(half, boxes, strict=True))
+    back = np.eye(4)
+    back[2, 3] = -params.APPROACH_DISTANCE / 2
+    swept = half[0] + [0.0, 0.0, params.APPROACH_DISTANCE / 2]
+    clear = not hits(swept, T @ back @ boxes[0]) and not any(
+        hits(h, T @ step @ b)
+        for step in checker._backs
+        for h, b in zip(half[1:], boxes[1:], strict=True)
+    )
+    return collides, clear
+
+
+def test_batched_checks_are_coals_answers_box_by_box() -> None:
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(11)
+    cloud = scene_cloud(rng)
+    octree = hand_model.make_octree(cloud)
+    plane = np.array([0.0, 0.0, 1.0, -0.002])  # the table, just below the objects
+    checker = hand_model.HandCollisionChecker(octree, plane[None])
+    M = 160
+    tilt = Rotation.from_rotvec(rng.normal(0.0, 0.4, (M // 2, 3)))
+    from_above = (Rotation.from_matrix(DOWN) * tilt).as_matrix()  # half of them from above
+    R = np.concatenate([from_above, Rotation.random(M - M // 2, random_state=rng).as_matrix()])
+    T = np.tile(np.eye(4), (M, 1, 1))
+    T[:, :3, :3] = R
+    T[:, :3, 3] = cloud[rng.integers(len(cloud), size=M)] - R[:, :, 2] * rng.uniform(
+        0.0, 0.12, (M, 1)
+    )
+    spread = rng.choice([0.0, np.pi / 3, 2.0], M)
+    preshape = rng.choice([0.0, 0.35, 0.7, 1.1, 2.0], M)
+    calls = []
+    coal_hits = checker._hits
+    checker._hits = lambda *a: calls.append(1) or coal_hits(*a)  # type: ignore[method-assign]
+    collides = checker.collides_many(T, spread, preshape)
+    clear = checker.approach_clear_many(T, spread, preshape)
+    expected = np.array(
+        [coal_reference(checker, octree, plane, T[i], spread[i], preshape[i]) for i in range(M)]
+    )
+    np.testing.assert_array_equal(collides, expected[:, 0])
+    np.testing.assert_array_equal(clear, expected[:, 1])
+    assert 0 < collides.sum() < M and 0 < clear.sum() < M
+    assert 0 < len(calls) < 2 * M  # coal settled the unclear boxes, numpy the rest
+    for i in range(0, M, 7):  # the one-pose forms are the batch's
+        assert checker.collides(T[i], spread[i], preshape[i]) == collides[i]
+        assert checker.approach_clear(T[i], spread[i], preshape[i]) == clear[i]
+
+
+def test_an_octree_with_pruned_nodes_leaves_every_box_to_coal() -> None:
+    class PrunedOctree:  # one occupied node twice the voxel size
+        def getResolution(self) -> float:  # noqa: N802 (coal's names)
+            return 0.005
+
+        def getOccupancyThres(self) -> float:  # noqa: N802
+            return 0.5
+
+        def toBoxes(self) -> list:  # noqa: N802
+            return [np.array([0.0, 0.0, 0.0, 0.01, 1.0, 0.5])]
+
+    voxels = hand_model._Voxels(PrunedOctree())  # type: ignore[arg-type]
+    hit, unsure = voxels.classify(np.eye(4)[None], np.array([0.01, 0.01, 0.01]))
+    assert not hit[0] and unsure[0]
