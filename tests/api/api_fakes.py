@@ -29,7 +29,7 @@ from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.robot import params
-from stair_grasp.deploy.router import run_router
+from stair_grasp.deploy.router import router_in_thread
 from stair_grasp.schemas import (
     ArmState,
     Cancel,
@@ -292,11 +292,11 @@ SETTINGS = ExecutiveSettings(
 
 @contextmanager
 def running_rig(data_dir: Path) -> Iterator[Rig]:
-    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
-    router.start()
-    time.sleep(0.2)
+    with router_in_thread() as config:
+        yield from _rig(config, data_dir)
+
+
+def _rig(config: BusConfig, data_dir: Path) -> Iterator[Rig]:
     cell = FakeCell(config)
     bus = Bus("api", config)
     published: list[GraspJob] = []
@@ -314,8 +314,6 @@ def running_rig(data_dir: Path) -> Iterator[Rig]:
         cell.close()
         bus.close()
         store.close()
-        stop.set()
-        router.join(timeout=2.0)
 
 
 class Server:

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from api_fakes import FakeCell, Server, free_port
+from api_fakes import FakeCell, Server
 
 from stair_grasp.api.demo import run_demo, table
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.deploy.router import run_router
+from stair_grasp.deploy.router import router_in_thread
 from stair_grasp.schemas import SimReset, SimStatus, keys
 
 pytestmark = pytest.mark.integration
@@ -20,14 +18,8 @@ pytestmark = pytest.mark.integration
 
 @pytest.fixture
 def bus_config() -> Iterator[BusConfig]:
-    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
-    router.start()
-    time.sleep(0.2)
-    yield config
-    stop.set()
-    router.join(timeout=2.0)
+    with router_in_thread() as config:
+        yield config
 
 
 def test_demo_lays_out_scenes_and_grasps_in_each(bus_config: BusConfig, tmp_path: Path) -> None:

@@ -5,18 +5,16 @@ from __future__ import annotations
 import shutil
 import signal
 import subprocess
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-from api_fakes import Server, free_port, wait_until
+from api_fakes import Server, wait_until
 
 from stair_grasp.api.store import JobStore
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.deploy.router import run_router
+from stair_grasp.deploy.router import router_in_thread
 
 pytestmark = pytest.mark.integration
 
@@ -25,17 +23,11 @@ SERVICES = ("perception", "grasp_planner", "arm_driver")
 
 @pytest.fixture(scope="module")
 def bus_config() -> Iterator[BusConfig]:
-    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
-    router.start()
-    time.sleep(0.2)
-    present = [Bus(name, config) for name in SERVICES]  # liveliness only: they never answer
-    yield config
-    for bus in present:
-        bus.close()
-    stop.set()
-    router.join(timeout=2.0)
+    with router_in_thread() as config:
+        present = [Bus(name, config) for name in SERVICES]  # liveliness only: they never answer
+        yield config
+        for bus in present:
+            bus.close()
 
 
 def test_a_job_running_when_the_process_died_is_aborted_at_restart(

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "arm_driver"))  # the driver tests' helpers
-from api_fakes import FakeCell, free_port, wait_until
+from api_fakes import FakeCell, wait_until
 from arm_fakes import fake_gravity, running_sim
 
 from stair_grasp.api.events import JobEvents
@@ -23,8 +23,8 @@ from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
 from stair_grasp.arm_driver.__main__ import SWITCH_INTERVAL
 from stair_grasp.arm_driver.service import ArmService
-from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.deploy.router import run_router
+from stair_grasp.common.bus import Bus
+from stair_grasp.deploy.router import router_in_thread
 from stair_grasp.schemas import ArmState, keys
 
 pytestmark = pytest.mark.integration
@@ -48,12 +48,8 @@ class Cell:
 def cell(tmp_path: Path) -> Iterator[Cell]:
     before = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL)
-    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
-    stop_router, stop_driver = threading.Event(), threading.Event()
-    router = threading.Thread(target=run_router, args=(config, stop_router), daemon=True)
-    router.start()
-    time.sleep(0.2)
-    with running_sim(Q0) as sim:
+    stop_driver = threading.Event()
+    with router_in_thread() as config, running_sim(Q0) as sim:
         driver = ArmService(sim.settings, config, gravity=fake_gravity)
         runner = threading.Thread(target=driver.run, args=(stop_driver,), daemon=True)
         runner.start()
@@ -78,8 +74,6 @@ def cell(tmp_path: Path) -> Iterator[Cell]:
             runner.join(timeout=5)
             driver.close()
             store.close()
-    stop_router.set()
-    router.join(timeout=2)
     sys.setswitchinterval(before)
 
 

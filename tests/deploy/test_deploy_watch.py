@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -12,7 +11,7 @@ import pytest
 
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.deploy import watch
-from stair_grasp.deploy.router import run_router
+from stair_grasp.deploy.router import router_in_thread
 from stair_grasp.schemas import ArmState, Heartbeat, PointCloud, encode, keys
 
 
@@ -52,17 +51,8 @@ def test_full_key() -> None:
 
 @pytest.fixture
 def bus_config() -> Iterator[BusConfig]:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    config = BusConfig(endpoint=f"tcp/127.0.0.1:{port}")
-    stop = threading.Event()
-    thread = threading.Thread(target=run_router, args=(config, stop), daemon=True)
-    thread.start()
-    time.sleep(0.2)
-    yield config
-    stop.set()
-    thread.join(timeout=2)
+    with router_in_thread() as config:
+        yield config
 
 
 @pytest.mark.integration

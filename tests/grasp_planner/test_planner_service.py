@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import socket
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import replace
@@ -13,7 +11,7 @@ import pytest
 from sklearn.linear_model import LogisticRegression
 
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.deploy.router import run_router
+from stair_grasp.deploy.router import router_in_thread
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.pipeline import Planner
 from stair_grasp.grasp_planner.service import SERVICE, PlannerService
@@ -22,12 +20,6 @@ from stair_grasp.schemas import GraspList, Health, PlanRequest, Scene, keys
 
 pytestmark = pytest.mark.integration
 TABLE_Z = -0.10
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def box_scene(seq: int, x: float = 0.6, scale: float = 1.0) -> Scene:
@@ -51,13 +43,8 @@ class FittedScorer:
 
 @pytest.fixture(scope="module")
 def bus_config() -> Iterator[BusConfig]:
-    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
-    router.start()
-    yield config
-    stop.set()
-    router.join(timeout=2.0)
+    with router_in_thread() as config:
+        yield config
 
 
 @pytest.fixture(scope="module")
