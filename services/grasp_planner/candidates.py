@@ -149,9 +149,12 @@ def palm_sweep_blocked(
     r = min(_PRUNE_RADIUS, float(half.min()))
     axes = [np.linspace(-h + r, h - r, max(1, int(np.ceil((h - r) / r)) + 1)) for h in half]
     lattice = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    balls = centres[:, None] + np.einsum("mij,kj->mki", R, lattice)
-    dist, _ = cloud.query(balls.reshape(-1, 3), k=1, distance_upper_bound=r)
-    blocked |= np.isfinite(dist).reshape(len(poses), -1).any(axis=1)
+    # Layers of balls from the palm surface back: a pose one layer blocks needs no more queries.
+    for z in np.unique(lattice[:, 2])[::-1]:
+        todo, layer = np.flatnonzero(~blocked), lattice[lattice[:, 2] == z]
+        balls = centres[todo, None] + np.einsum("mij,kj->mki", R[todo], layer)
+        dist, _ = cloud.query(balls.reshape(-1, 3), k=1, distance_upper_bound=r)
+        blocked[todo] |= np.isfinite(dist).reshape(len(todo), len(layer)).any(axis=1)
     return blocked
 
 

@@ -40,7 +40,7 @@ _PALM_INDEX = 0
 #: Boxes this close (metres) to touching an obstacle are left to coal.
 _MARGIN = 1e-5
 #: Pieces a box is cut into to be tested against the voxel grid; cells in its summed-area table.
-_PIECES = 64
+_PIECES = 8
 _MAX_CELLS = 2_000_000
 
 
@@ -385,8 +385,8 @@ class _Voxels:
         shape = np.array(self._table.shape) - 1
         first = np.floor((lo - _MARGIN) / self._res).astype(np.int64) - self._origin
         last = np.floor((hi + _MARGIN) / self._res).astype(np.int64) - self._origin
-        i0 = np.clip(first // self._coarse, 0, shape)
-        i1 = np.maximum(np.clip(last // self._coarse + 1, 0, shape), i0)
+        i0 = np.minimum(np.maximum(first // self._coarse, 0), shape)
+        i1 = np.maximum(np.minimum(last // self._coarse + 1, shape), i0)
         strides = np.array([self._table.shape[1] * self._table.shape[2], self._table.shape[2], 1])
         ends = [(i0[..., d] * strides[d], i1[..., d] * strides[d]) for d in range(3)]
         t = self._table.ravel()

@@ -161,3 +161,37 @@ def test_finger_params_are_checked(bad: dict) -> None:
 
 def test_tolerance_is_the_conventions() -> None:
     assert FingerParams().tolerance == params.COLLISION_TOLERANCE
+
+
+def test_finger_selection_is_the_first_option_passing_every_check_in_turn() -> None:
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(4)
+    n = 60
+    tilt = Rotation.from_rotvec(rng.normal(0.0, 0.5, (n, 3)))
+    R = (Rotation.from_matrix(DOWN) * tilt).as_matrix()
+    p = BOX_CENTRE + rng.uniform([-0.08, -0.08, 0.0], [0.08, 0.08, 0.12], (n, 3))
+    poses = np.array([pose(r, x) for r, x in zip(R, p, strict=True)])
+    q, found = candidates.solve_ik(poses, IKParams())
+    poses, q = poses[found], q[found]
+    spreads = rng.choice([0.0, np.pi / 3], len(poses))
+    fingers = FingerParams(preshapes=(0.7, 1.1, 0.35))
+    selector = candidates.FingerSelector(SCENE, PLANE, fingers, with_arm=True)
+    choice = selector.choose(poses, spreads, q)
+    hand, rejected = selector.hand, dict.fromkeys(choice.rejected, 0)
+    for i in range(len(poses)):  # one candidate and one check at a time, in order
+        why, chosen = "hand_collision", np.nan
+        for preshape in fingers.preshapes:
+            if hand.collides(poses[i], spreads[i], preshape):
+                continue
+            if not hand.approach_clear(poses[i], spreads[i], preshape):
+                why = "approach_blocked"
+            elif not selector._arm_checker(spreads[i], preshape).is_valid(q[i]):
+                why = "arm_collision"
+            else:
+                chosen = preshape
+                break
+        np.testing.assert_equal(choice.preshape[i], chosen)
+        rejected[why] += int(np.isnan(chosen))
+    assert choice.rejected == rejected
+    assert 0 < choice.ok.sum() < len(poses) and rejected["hand_collision"] > 0
