@@ -66,6 +66,15 @@ class _Motion:
     reported: float = 0.0
 
 
+def commanded_torques(gravity: np.ndarray, feedback: np.ndarray) -> np.ndarray:
+    """Gravity compensation plus the PID's output, the latter limited to WAM_TORQUE_LIMITS (as in
+    libbarrett, whose wam7w control_signal_limit bounds the joint position controller, gravity
+    compensation added after it): near home, J2's gravity alone is ~18 of its 20 N m. The pucks
+    saturate the sum (PUCK_TORQUE_MAX), the safety module watches it (TL1/TL2)."""
+    limit = params.WAM_TORQUE_LIMITS
+    return np.asarray(np.asarray(gravity) + np.clip(feedback, -limit, limit))
+
+
 def filtered_velocity(
     qd: np.ndarray, dq: np.ndarray, dt: float, period: float, alpha: float
 ) -> np.ndarray:
@@ -254,15 +263,14 @@ class ControlLoop:
         error = q_d - q
         if fresh and active:
             self._integral += error * self.settings.period
-        tau = self.gravity(q)
-        if fresh:
-            tau = tau + self.kp * error + self.kd * (qd_d - qd)
-        i_term = np.clip(
+        feedback = np.clip(
             self.ki * self._integral,
             -0.2 * params.WAM_TORQUE_LIMITS,
             0.2 * params.WAM_TORQUE_LIMITS,
         )
-        tau = np.clip(tau + i_term, -params.WAM_TORQUE_LIMITS, params.WAM_TORQUE_LIMITS)
+        if fresh:
+            feedback = feedback + self.kp * error + self.kd * (qd_d - qd)
+        tau = commanded_torques(self.gravity(q), feedback)
         try:
             self.wam.send_torques(tau)
         except CanLinkError as exc:

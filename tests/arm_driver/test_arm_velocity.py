@@ -1,11 +1,13 @@
-"""The control loop's velocity filter under a jittery clock (no spikes from catch-up cycles)."""
+"""The control loop's velocity filter under a jittery clock (no spikes from catch-up cycles) and
+its torque law (gravity compensation outside the PID's limits)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from stair_grasp.arm_driver.control import VELOCITY_LIMIT, filtered_velocity
+from stair_grasp.arm_driver.control import VELOCITY_LIMIT, commanded_torques, filtered_velocity
 from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.common.robot import params
 
 SETTINGS = ArmDriverSettings()
 
@@ -35,3 +37,12 @@ def test_motion_sampled_on_time_or_late_is_measured_exactly() -> None:
     dts = SETTINGS.period * rng.uniform(1.0, 3.0, n)
     qd = run(np.outer(v * dts, np.ones(7)), dts)[60:]
     np.testing.assert_allclose(qd, v, rtol=1e-6)
+
+
+def test_the_pid_output_alone_is_limited_not_the_gravity_compensation() -> None:
+    gravity = np.array([0.0, 18.0, 0.2, -9.0, 0.0, -2.0, 0.0])  # about the folded home pose
+    feedback = np.array([30.0, 10.0, -40.0, 0.0, 1.0, 0.0, -9.0])
+    tau = commanded_torques(gravity, feedback)
+    limit = params.WAM_TORQUE_LIMITS
+    np.testing.assert_allclose(tau, gravity + np.clip(feedback, -limit, limit))
+    assert tau[1] == 28.0 > limit[1]  # J2 can still lift the arm out of home
