@@ -1,12 +1,22 @@
-"""What every service process does on SIGINT/SIGTERM: stop cleanly, through one threading.Event."""
+"""What every service process does: log in one format, and stop cleanly on SIGINT/SIGTERM
+through one threading.Event."""
 
 from __future__ import annotations
 
+import logging
 import signal
 import threading
 from collections.abc import Callable
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+SERVICE_LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
+
+
+def configure_service_logging(level: int | str = logging.INFO) -> None:
+    """A service process logs on stderr: time, logger, level (a name or number), message."""
+    logging.basicConfig(
+        level=level.upper() if isinstance(level, str) else level, format=SERVICE_LOG_FORMAT
+    )
 
 
 def on_stop_signals(handler: Callable[[], None]) -> bool:

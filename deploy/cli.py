@@ -41,12 +41,11 @@ def cmd_up(args: argparse.Namespace) -> int:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    import logging
-
     from stair_grasp.common.bus import BusConfig
+    from stair_grasp.common.process import configure_service_logging
     from stair_grasp.deploy.router import run_router
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    configure_service_logging()
     config = BusConfig.from_env()
     if args.bus_port:
         config = BusConfig(robot=config.robot, endpoint=f"tcp/127.0.0.1:{args.bus_port}")

@@ -15,7 +15,7 @@ from contextlib import contextmanager
 import zenoh
 
 from stair_grasp.common.bus import BusConfig, zenoh_config
-from stair_grasp.common.process import stop_event_on_signals
+from stair_grasp.common.process import configure_service_logging, stop_event_on_signals
 
 log = logging.getLogger(__name__)
 
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--endpoint", default=BusConfig.from_env().endpoint)
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    configure_service_logging()
     run_router(BusConfig(endpoint=args.endpoint))
     return 0
 

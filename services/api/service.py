@@ -20,7 +20,7 @@ from stair_grasp.api.presence import Presence
 from stair_grasp.api.settings import ApiSettings
 from stair_grasp.api.store import JobStore
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.common.process import on_stop_signals
+from stair_grasp.common.process import configure_service_logging, on_stop_signals
 
 log = logging.getLogger(__name__)
 SERVICE = "api"
@@ -83,7 +83,7 @@ def serve(settings: ApiSettings, bus_config: BusConfig | None = None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """`python -m stair_grasp.api [--host H] [--port N] [--data-dir DIR]`."""
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    configure_service_logging()
     try:
         return serve(settings_from(_parse(argv)))
     except ApiError as exc:

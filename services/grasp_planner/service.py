@@ -15,7 +15,7 @@ import threading
 import time
 
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.common.process import stop_event_on_signals
+from stair_grasp.common.process import configure_service_logging, stop_event_on_signals
 from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.grasp_planner.motion_service import register_motion
 from stair_grasp.grasp_planner.pipeline import Planner
@@ -113,9 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m stair_grasp.grasp_planner")
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s"
-    )
+    configure_service_logging(args.log_level)
     try:
         settings = PlannerSettings.load()
     except PlannerError as exc:

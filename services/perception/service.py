@@ -17,7 +17,7 @@ from pathlib import Path
 import zenoh
 
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.common.process import stop_event_on_signals
+from stair_grasp.common.process import configure_service_logging, stop_event_on_signals
 from stair_grasp.common.scene_files import Bundle, SceneFileError, read_scene_file
 from stair_grasp.perception.capture import bundle_to_scene
 from stair_grasp.perception.errors import PerceptionError
@@ -186,7 +186,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    configure_service_logging()
     try:
         settings = PerceptionSettings.load()
         bundle = None if args.scene is None else read_scene_file(args.scene)
