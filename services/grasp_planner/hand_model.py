@@ -47,7 +47,7 @@ _MAX_CELLS = 2_000_000
 def _check_hand(spread: float, preshape: float) -> tuple[float, float]:
     s, p = float(spread), float(preshape)
     lo, hi = params.SPREAD_RANGE
-    if not (np.isfinite(s) and np.isfinite(p) and lo <= s <= hi):
+    if not (np.isfinite(s) and lo <= s <= hi):
         raise ValueError(f"spread must be in [{lo}, {hi}], got {spread}")
     if not params.PRESHAPE_RANGE[0] <= p <= params.PRESHAPE_RANGE[1]:
         raise ValueError(f"preshape must be in {params.PRESHAPE_RANGE}, got {preshape}")

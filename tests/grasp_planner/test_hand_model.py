@@ -169,6 +169,14 @@ def test_bad_input_is_refused() -> None:
         hand_model.HandCollisionChecker(None, halfspaces=np.zeros((1, 4)))
     with pytest.raises(ValueError):
         hand_model.make_octree(np.zeros((0, 3)))
+    checker, poses = hand_model.HandCollisionChecker(TABLE), np.tile(np.eye(4), (2, 1, 1))
+    with pytest.raises(ValueError, match="spreads and preshapes"):
+        checker.collides_many(poses, [0.0], [0.0, 0.0])
+    with pytest.raises(ValueError, match="preshape"):
+        checker.approach_clear_many(poses, [0.0, 0.0], [0.0, np.nan])
+    with pytest.raises(ValueError, match="orthonormal"):
+        checker.collides_many(np.zeros((2, 4, 4)), [0.0, 0.0], [0.0, 0.0])
+    assert checker.collides_many(np.zeros((0, 4, 4)), [], []).shape == (0,)
 
 
 def scene_cloud(rng: np.random.Generator) -> np.ndarray:
@@ -220,8 +228,13 @@ def coal_reference(
     return collides, clear
 
 
-def test_batched_checks_are_coals_answers_box_by_box() -> None:
+@pytest.mark.parametrize("max_cells", [hand_model._MAX_CELLS, 500])  # 500: a coarsened grid
+def test_batched_checks_are_coals_answers_box_by_box(
+    max_cells: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from scipy.spatial.transform import Rotation
+
+    monkeypatch.setattr(hand_model, "_MAX_CELLS", max_cells)
 
     rng = np.random.default_rng(11)
     cloud = scene_cloud(rng)
