@@ -1,4 +1,4 @@
-"""Cloud fusion steps: workspace crop, voxel down-sampling, outlier removal, the table plane."""
+"""Cloud fusion steps: workspace crop, outlier removal, the table plane (voxels: common.voxels)."""
 
 from __future__ import annotations
 
@@ -14,20 +14,6 @@ def crop(points: np.ndarray, lower: tuple[float, ...], upper: tuple[float, ...])
     """The points inside the axis-aligned box [lower, upper]."""
     inside = np.all((points >= np.asarray(lower)) & (points <= np.asarray(upper)), axis=1)
     return points[inside]
-
-
-def voxel_downsample(points: np.ndarray, size: float) -> np.ndarray:
-    """One point per occupied voxel of edge `size`: the mean of the points in it."""
-    if len(points) == 0:
-        return points.reshape(0, 3)
-    cells = np.floor(points / size).astype(np.int64)
-    cells -= cells.min(axis=0)
-    span = cells.max(axis=0) + 1
-    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    sums = np.column_stack([np.bincount(inverse, weights=points[:, i]) for i in range(3)])
-    means: np.ndarray = sums / counts[:, None]
-    return means
 
 
 def remove_outliers(

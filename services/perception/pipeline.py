@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stair_grasp.common.imaging import amplitude_image
+from stair_grasp.common.voxels import voxel_means
 from stair_grasp.perception import fusion
 from stair_grasp.perception.errors import FrameError, PerceptionError
 from stair_grasp.perception.geometry import backproject, register_depth, transform
@@ -101,7 +102,7 @@ class Pipeline:
         T = info.T_base_cam
         with timings.stage(f"{f.sensor}.points"):
             points = fusion.crop(transform(backproject(depth, info.K), T), *s.workspace)
-            points = fusion.voxel_downsample(points, s.voxel_size)
+            points, _ = voxel_means(points, s.voxel_size)
         with timings.stage(f"{f.sensor}.outliers"):
             points = fusion.remove_outliers(
                 points, s.outlier_neighbours, s.outlier_std, s.outlier_radius
@@ -133,7 +134,7 @@ class Pipeline:
             raise PerceptionError(f"no sensor frame to fuse ({self.failures or 'none given'})")
         with timings.stage("merge"):
             merged = np.concatenate([c.points for c in clouds])
-            points = fusion.voxel_downsample(merged, s.voxel_size)
+            points, _ = voxel_means(merged, s.voxel_size)
         with timings.stage("plane"):
             try:
                 plane = self._table.update(points)

@@ -19,16 +19,6 @@ def test_crop_keeps_the_box() -> None:
     np.testing.assert_array_equal(fusion.crop(pts, (0, -1, -0.5), (1, 1, 0.5)), pts[:1])
 
 
-def test_voxel_downsample_leaves_one_mean_per_voxel() -> None:
-    pts = np.array(
-        [[0.001, 0.001, 0.001], [0.003, 0.003, 0.003], [0.021, 0.0, 0.0], [-0.001, 0, 0]]
-    )
-    out = fusion.voxel_downsample(pts, 0.01)
-    assert len(out) == 3
-    assert any(np.allclose(p, [0.002, 0.002, 0.002]) for p in out)
-    assert fusion.voxel_downsample(np.zeros((0, 3)), 0.01).shape == (0, 3)
-
-
 def test_outlier_removal_drops_isolated_points() -> None:
     rng = np.random.default_rng(0)
     surface = np.column_stack(
