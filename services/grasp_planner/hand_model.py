@@ -13,7 +13,10 @@ can overlap it by less than the tolerance, but the approach sweep (`approach_cle
 on the way in. Give the table as a half-space where it is known: that test is exact.
 
 Use `HandCollisionChecker` to test many hand poses against one scene (it builds the octree and
-coal's cached collision functors once); `hand_collides` and `approach_clear` are one-shot forms.
+coal's cached collision functors once), best many at a time (`collides_many`,
+`approach_clear_many`): boxes that clearly miss or clearly press into the scene are settled in
+numpy (half-spaces exactly, the octree on its voxel grid), only those within _MARGIN of either
+answer go to coal, so the answers are coal's. `hand_collides` and `approach_clear` are one-shot.
 """
 
 from __future__ import annotations
@@ -170,7 +173,7 @@ def _check_pose(pose: np.ndarray) -> np.ndarray:
     T = np.asarray(pose, dtype=float)
     if T.shape != (4, 4):
         raise ValueError(f"a pose must be a finite 4x4 matrix, got shape {T.shape}")
-    return _check_poses(T[None])[0]
+    return np.asarray(_check_poses(T[None])[0])
 
 
 def _check_poses(poses: ArrayLike) -> np.ndarray:
@@ -288,7 +291,7 @@ class HandCollisionChecker:
                 hit[rows] |= v_hit
                 unsure[rows] |= v_unsure
         hit, unsure = hit.reshape(M, K), unsure.reshape(M, K)
-        found = hit.any(axis=1)
+        found = np.asarray(hit.any(axis=1))
         for m in np.flatnonzero(~found & unsure.any(axis=1)):
             found[m] = any(self._hits(shapes[k], poses[m, k]) for k in np.flatnonzero(unsure[m]))
         return found
@@ -370,7 +373,8 @@ class _Voxels:
         self._table[1:, 1:, 1:] = grid.cumsum(0).cumsum(1).cumsum(2)
 
     def _key(self, cells: np.ndarray) -> np.ndarray:
-        return (cells[..., 0] * self._span[1] + cells[..., 1]) * self._span[2] + cells[..., 2]
+        span = self._span
+        return np.asarray((cells[..., 0] * span[1] + cells[..., 1]) * span[2] + cells[..., 2])
 
     def _occupied(self, points: np.ndarray) -> np.ndarray:
         """Mask (...,) of points (..., 3) that lie in an occupied voxel."""
