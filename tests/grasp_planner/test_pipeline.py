@@ -6,8 +6,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from planner_fakes import FittedScorer
 from scipy.spatial.transform import Rotation
-from sklearn.linear_model import LogisticRegression
 
 from stair_grasp.common.robot import model
 from stair_grasp.grasp_planner import image_points
@@ -46,20 +46,6 @@ def box_scene(x: float = 0.6) -> SceneInput:
     half = np.array([0.03, 0.03, 0.05])
     pts = np.r_[table(), box([x, 0.0, TABLE_Z + half[2]], half)]
     return SceneInput(points=pts, viewpoints=VIEW)
-
-
-class FittedScorer:
-    """A small logistic model of the 19 features, fitted here: more points between the fingers
-    scores higher (a stand-in for the packaged grasp classifier)."""
-
-    def __init__(self) -> None:
-        rng = np.random.default_rng(0)
-        X = rng.normal(size=(400, len(FEATURE_NAMES))) * 20 + 20
-        y = X[:, 1] > 25
-        self.model = LogisticRegression(max_iter=1000).fit(X, y)
-
-    def predict_proba(self, features: np.ndarray) -> np.ndarray:
-        return self.model.predict_proba(features)[:, 1]
 
 
 def small(mode: str = "mixed") -> PlannerSettings:

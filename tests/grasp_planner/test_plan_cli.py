@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from planner_fakes import FittedScorer
 from plyfile import PlyData, PlyElement
 from pypcd4 import PointCloud as PcdCloud
-from sklearn.linear_model import LogisticRegression
 
 from stair_grasp.grasp_planner import cli, pipeline
 from stair_grasp.grasp_planner.errors import SceneInputError, SettingsError
@@ -41,17 +41,6 @@ def box_scene_points() -> np.ndarray:
         faces.append(np.c_[np.full(len(side), 0.6 + s), side])
         faces.append(np.c_[side[:, :1] + 0.6, np.full(len(side), s), side[:, 1:]])
     return np.concatenate([table, *faces]).astype(np.float32)
-
-
-class FittedScorer:
-    """A small logistic model of the 19 features fitted here (the packaged one's stand-in)."""
-
-    def __init__(self) -> None:
-        X = np.random.default_rng(0).normal(size=(300, len(FEATURE_NAMES))) * 20 + 20
-        self.model = LogisticRegression(max_iter=1000).fit(X, X[:, 1] > 25)
-
-    def predict_proba(self, features: np.ndarray) -> np.ndarray:
-        return self.model.predict_proba(features)[:, 1]
 
 
 @pytest.fixture(scope="module")

@@ -8,11 +8,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from sklearn.linear_model import LogisticRegression
+from planner_fakes import FittedScorer
 
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.deploy.router import router_in_thread
-from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.pipeline import Planner
 from stair_grasp.grasp_planner.service import SERVICE, PlannerService
 from stair_grasp.grasp_planner.settings import PlannerSettings
@@ -30,15 +29,6 @@ def box_scene(seq: int, x: float = 0.6, scale: float = 1.0) -> Scene:
     box = np.c_[top, np.full(len(top), TABLE_Z + 0.1)]
     points = (np.r_[table, box] * scale).astype(np.float32)
     return Scene(stamp=float(seq), seq=seq, points=points)
-
-
-class FittedScorer:
-    def __init__(self) -> None:
-        X = np.random.default_rng(0).normal(size=(300, len(FEATURE_NAMES))) * 20 + 20
-        self.model = LogisticRegression(max_iter=1000).fit(X, X[:, 1] > 25)
-
-    def predict_proba(self, features: np.ndarray) -> np.ndarray:
-        return self.model.predict_proba(features)[:, 1]
 
 
 @pytest.fixture(scope="module")
