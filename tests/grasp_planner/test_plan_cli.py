@@ -17,8 +17,8 @@ from pypcd4 import PointCloud as PcdCloud
 from stair_grasp.grasp_planner import cli, pipeline
 from stair_grasp.grasp_planner.errors import SceneInputError, SettingsError
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
-from stair_grasp.grasp_planner.scene_input import load_scene_file
-from stair_grasp.grasp_planner.settings import PlannerSettings
+from stair_grasp.grasp_planner.scene_input import checked, load_scene_file
+from stair_grasp.grasp_planner.settings import PlannerSettings, SceneChecks
 
 TABLE_Z = -0.10
 SMALL = """
@@ -125,6 +125,18 @@ def test_bundle_cameras_are_read(tmp_path: Path) -> None:
     np.savez(path, points=box_scene_points(), cameras=np.array(["tof"]), tof_K=K)
     with pytest.raises(SceneInputError, match="lacks"):
         load_scene_file(path)
+
+
+def test_bundle_holes_are_counted_and_its_table_plane_is_taken(tmp_path: Path) -> None:
+    pts = box_scene_points()
+    pts[::40] = np.nan  # an organised cloud's holes
+    path = tmp_path / "holes.npz"
+    np.savez(path, points=pts, table_plane=np.array([0.0, 0.0, 1.0, -TABLE_Z]))
+    scene = load_scene_file(path)
+    assert len(scene.points) == len(pts)  # kept for `checked`, which drops and counts them
+    np.testing.assert_array_equal(scene.table_plane, [0.0, 0.0, 1.0, -TABLE_Z])
+    ok = checked(scene, SceneChecks())
+    assert ok.dropped_nonfinite == len(pts[::40]) and np.all(np.isfinite(ok.points))
 
 
 @pytest.mark.parametrize(
