@@ -256,7 +256,7 @@ class HandCollisionChecker:
         self._functors = [
             [coal.ComputeCollision(shape, obstacle) for shape in self._shapes] for obstacle in scene
         ]
-        self._voxels = None if self._octree is None else _Voxels(self._octree)
+        self._voxels = None if self._octree is None else _Voxels(self._octree, self._halves)
         self._tf, self._identity = coal.Transform3s(), coal.Transform3s()
 
     def _hits(self, index: int, T: np.ndarray) -> bool:
@@ -285,11 +285,9 @@ class HandCollisionChecker:
             hit |= lowest < d - _MARGIN
             unsure |= np.abs(lowest - d) <= _MARGIN
         if self._voxels is not None:
-            for k in np.unique(shapes):
-                rows = np.flatnonzero(kinds == k)
-                v_hit, v_unsure = self._voxels.classify(flat[rows], self._halves[k])
-                hit[rows] |= v_hit
-                unsure[rows] |= v_unsure
+            v_hit, v_unsure = self._voxels.classify(flat, kinds)
+            hit |= v_hit
+            unsure |= v_unsure
         hit, unsure = hit.reshape(M, K), unsure.reshape(M, K)
         found = np.asarray(hit.any(axis=1))
         for m in np.flatnonzero(~found & unsure.any(axis=1)):
@@ -350,7 +348,8 @@ class _Voxels:
     box, lies in an occupied voxel.
     """
 
-    def __init__(self, octree: coal.OcTree) -> None:
+    def __init__(self, octree: coal.OcTree, halves: np.ndarray) -> None:
+        """halves: (S, 3) half extents of the boxes that will be asked about."""
         res = float(octree.getResolution())
         boxes = np.asarray(octree.toBoxes(), float).reshape(-1, 6)
         boxes = boxes[boxes[:, 4] >= octree.getOccupancyThres()]
@@ -358,6 +357,7 @@ class _Voxels:
         self._leaves = bool(np.all(np.isclose(boxes[:, 3], res)))
         occupied = np.floor(boxes[:, :3] / res).astype(np.int64)
         self._res, self._empty = res, len(occupied) == 0 or not self._leaves
+        self._halves, self._pieces = halves, [self._layout(h) for h in halves]
         if self._empty:
             return
         self._origin = occupied.min(axis=0)
@@ -371,6 +371,13 @@ class _Voxels:
         grid[tuple(((occupied - self._origin) // self._coarse).T)] = 1
         self._table = np.zeros(shape + 1, np.int32)
         self._table[1:, 1:, 1:] = grid.cumsum(0).cumsum(1).cumsum(2)
+
+    def _layout(self, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A box's pieces: their centres (P, 3) in the box frame and their half extents (3,)."""
+        size = max(2 * self._res, float(np.prod(2 * half) / _PIECES) ** (1 / 3))
+        n = np.maximum(np.ceil(2 * half / size), 1).astype(int)
+        piece = half / n
+        return (2 * np.indices(n).reshape(3, -1).T + 1) * piece - half, piece
 
     def _key(self, cells: np.ndarray) -> np.ndarray:
         span = self._span
@@ -401,24 +408,24 @@ class _Voxels:
                 total = total + sign_y * sign_z * (t[x1 + y + z] - t[x0 + y + z])
         return np.asarray(total)
 
-    def classify(self, poses: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per box pose (N, 4, 4) of half extents (3,): (clearly hits a voxel, neither clear)."""
+    def classify(self, poses: np.ndarray, kinds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per box pose (N, 4, 4) of the boxes `kinds` (N,) (indices into the half extents):
+        (clearly hits a voxel, neither clear)."""
         hit, unsure = np.zeros(len(poses), bool), np.full(len(poses), not self._leaves)
         if self._empty or len(poses) == 0:
             return hit, unsure
         R, c = poses[:, :3, :3], poses[:, :3, 3]
-        extent = np.abs(R) @ half
-        rows = np.flatnonzero(self._count(c - extent, c + extent) > 0)  # the rest miss
-        size = max(2 * self._res, float(np.prod(2 * half) / _PIECES) ** (1 / 3))
-        n = np.maximum(np.ceil(2 * half / size), 1).astype(int)
-        piece = half / n
-        local = (2 * np.indices(n).reshape(3, -1).T + 1) * piece - half  # (P, 3) piece centres
-        centres = c[rows, None] + np.einsum("nij,pj->npi", R[rows], local)
-        reach = (np.abs(R[rows]) @ piece)[:, None]  # (N, 1, 3) half extents of each piece's AABB
-        near = self._count(centres - reach, centres + reach) > 0  # (N, P)
-        if piece.min() > 10 * _MARGIN:
-            hit[rows] = np.any(self._occupied(centres) & near, axis=1)
-        unsure[rows] = ~hit[rows] & near.any(axis=1)
+        extent = np.einsum("nij,nj->ni", np.abs(R), self._halves[kinds])
+        near = np.flatnonzero(self._count(c - extent, c + extent) > 0)  # the rest miss
+        for k in np.unique(kinds[near]):
+            rows = near[kinds[near] == k]
+            local, piece = self._pieces[k]
+            centres = c[rows, None] + np.einsum("nij,pj->npi", R[rows], local)
+            reach = (np.abs(R[rows]) @ piece)[:, None]  # (N, 1, 3) half extents of piece AABBs
+            touched = self._count(centres - reach, centres + reach) > 0  # (N, P)
+            if piece.min() > 10 * _MARGIN:
+                hit[rows] = np.any(self._occupied(centres) & touched, axis=1)
+            unsure[rows] = ~hit[rows] & touched.any(axis=1)
         return hit, unsure
 
 

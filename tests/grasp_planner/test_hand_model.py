@@ -280,6 +280,6 @@ def test_an_octree_with_pruned_nodes_leaves_every_box_to_coal() -> None:
         def toBoxes(self) -> list:  # noqa: N802
             return [np.array([0.0, 0.0, 0.0, 0.01, 1.0, 0.5])]
 
-    voxels = hand_model._Voxels(PrunedOctree())  # type: ignore[arg-type]
-    hit, unsure = voxels.classify(np.eye(4)[None], np.array([0.01, 0.01, 0.01]))
+    voxels = hand_model._Voxels(PrunedOctree(), np.full((1, 3), 0.01))  # type: ignore[arg-type]
+    hit, unsure = voxels.classify(np.eye(4)[None], np.zeros(1, int))
     assert not hit[0] and unsure[0]
