@@ -9,7 +9,10 @@ per second (1000 / the time of stages 2-6), the process's CPU time for the whole
 other work on the machine does not inflate) and the classifier's best and mean score of the
 survivors.
 
-    python bench/planner.py [--repeats 3] [--hand-only]
+    python bench/planner.py [--repeats 3] [--hand-only] [--profile 25]
+
+--profile N: after the table, the N functions with the most own time over the runs of the
+mixed sampler (cProfile), to see where a stage spends it.
 
 Target (the issue): candidates + IK + collision + features + scoring <= 100 ms on 2 cores.
 """
@@ -17,11 +20,15 @@ Target (the issue): candidates + IK + collision + features + scoring <= 100 ms o
 from __future__ import annotations
 
 import argparse
+import cProfile
 import logging
+import pstats
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from stair_grasp.grasp_planner.pipeline import STAGES, Planner
 from stair_grasp.grasp_planner.scene_input import SceneInput
@@ -32,30 +39,32 @@ N_POINTS = 30_000
 TIMED = ("orientations", "ik", "fingers", "features", "score")
 
 
-def _box(rng: np.random.Generator, centre, half, n: int) -> np.ndarray:
+def _box(rng: np.random.Generator, centre: ArrayLike, half: ArrayLike, n: int) -> np.ndarray:
     """n points on the faces of an axis-aligned box above the table (no bottom face)."""
-    half = np.asarray(half, float)
-    areas = np.array([half[1] * half[2]] * 2 + [half[0] * half[2]] * 2 + [half[0] * half[1]])
+    h = np.asarray(half, float)
+    areas = np.array([h[1] * h[2]] * 2 + [h[0] * h[2]] * 2 + [h[0] * h[1]])
     face = rng.choice(5, size=n, p=areas / areas.sum())
-    p = rng.uniform(-1, 1, (n, 3)) * half
+    p = rng.uniform(-1, 1, (n, 3)) * h
     axis = np.array([0, 0, 1, 1, 2])[face]
     sign = np.array([-1, 1, -1, 1, 1])[face]
-    p[np.arange(n), axis] = sign * half[axis]
-    return p + centre
+    p[np.arange(n), axis] = sign * h[axis]
+    return np.asarray(p + centre)
 
 
-def _cylinder(rng: np.random.Generator, centre, radius: float, height: float, n: int):
+def _cylinder(
+    rng: np.random.Generator, centre: ArrayLike, radius: float, height: float, n: int
+) -> np.ndarray:
     t = rng.uniform(0, 2 * np.pi, n)
     side = np.c_[radius * np.cos(t), radius * np.sin(t), rng.uniform(0, height, n)]
     k = n // 5
     r = radius * np.sqrt(rng.uniform(0, 1, k))
     side[:k] = np.c_[r * np.cos(t[:k]), r * np.sin(t[:k]), np.full(k, height)]
-    return side + centre
+    return np.asarray(side + centre)
 
 
-def _ball(rng: np.random.Generator, centre, radius: float, n: int) -> np.ndarray:
+def _ball(rng: np.random.Generator, centre: ArrayLike, radius: float, n: int) -> np.ndarray:
     v = rng.normal(size=(n, 3))
-    return centre + radius * v / np.linalg.norm(v, axis=1, keepdims=True)
+    return np.asarray(centre + radius * v / np.linalg.norm(v, axis=1, keepdims=True))
 
 
 def fused_cloud(seed: int = 0) -> np.ndarray:
@@ -75,7 +84,7 @@ def fused_cloud(seed: int = 0) -> np.ndarray:
     return np.concatenate([table, *objects]).astype(np.float32)
 
 
-def _scorer():
+def _scorer() -> tuple[Any, str]:
     """The packaged grasp classifier, or (if it is missing) a stand-in of the same cost."""
     from stair_grasp.grasp_planner.classifier import GraspClassifier
     from stair_grasp.grasp_planner.errors import ModelError
@@ -90,7 +99,7 @@ def _scorer():
 
         class StandIn:
             def predict_proba(self, f: np.ndarray) -> np.ndarray:
-                return model.predict_proba(f)[:, 1]
+                return np.asarray(model.predict_proba(f)[:, 1])
 
         return StandIn(), f"stand-in logistic model ({exc})"
 
@@ -99,6 +108,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--hand-only", action="store_true")
+    parser.add_argument("--profile", type=int, default=0, metavar="N")
     parser.add_argument(
         "--no-table-plane",
         action="store_true",
@@ -127,11 +137,16 @@ def main() -> None:
             max_candidates=1000,
         )
         planner = Planner(s, scorer=scorer)
+        profile = cProfile.Profile() if args.profile and mode == "mixed" else None
         runs = []
         for r in range(args.repeats):
             planner.settings = replace(s, seed=r)
             t0 = time.process_time()
+            if profile is not None:
+                profile.enable()
             result = planner.plan(scene, hand_only=args.hand_only, top_k=1000)
+            if profile is not None:
+                profile.disable()
             runs.append((result, time.process_time() - t0))
         med = {k: float(np.median([r.timings.get(k, 0.0) for r, _ in runs])) for k in STAGES}
         timed = sum(med[k] for k in TIMED)
@@ -144,6 +159,9 @@ def main() -> None:
         row += f" {last.counts['ik']:>5}"
         row += f" {last.counts['collision_free']:>5} {max(scores):>5.2f} {np.mean(scores):>5.2f}"
         print(row)
+    if profile is not None:
+        print(f"\nmixed sampler, {args.repeats} plans under cProfile (times inflated by it):")
+        pstats.Stats(profile).sort_stats("tottime").print_stats(args.profile)
 
 
 if __name__ == "__main__":
