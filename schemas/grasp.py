@@ -110,13 +110,17 @@ class GraspList(Message):
 class MotionRequest(Message):
     """Plan arm motions for ranked grasps, trying them in order (the paper's fallback loop).
 
-    `planner` is "prm" or "rrtconnect". `start` is the arm's current joint vector.
+    `planner` is "prm" or "rrtconnect". `start` is the arm's current joint vector and
+    `start_hand` its current hand shape [spread, preshape]: the transit to the pre-grasp is checked
+    with that hand, the rest with the grasp's (the hand preshapes at the pre-grasp). None: the
+    grasp's hand shape throughout.
     """
 
     SCHEMA = "stair.MotionRequest"
     request_id: str
     grasps: list[Grasp]
     start: Joints
+    start_hand: Annotated[F64, Array("<f8", (2,))] | None = None
     planner: str = "prm"
     timeout: float = 1.0
     lift_height: float = 0.20
