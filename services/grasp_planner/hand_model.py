@@ -351,7 +351,7 @@ class _Voxels:
     def __init__(self, octree: coal.OcTree, halves: np.ndarray) -> None:
         """halves: (S, 3) half extents of the boxes that will be asked about."""
         res = float(octree.getResolution())
-        boxes = np.asarray(octree.toBoxes(), float).reshape(-1, 6)
+        boxes = np.array(list(octree.toBoxes()), float).reshape(-1, 6)
         boxes = boxes[boxes[:, 4] >= octree.getOccupancyThres()]
         # A pruned node (coal's makeOctree builds none) leaves every box to coal.
         self._leaves = bool(np.all(np.isclose(boxes[:, 3], res)))
