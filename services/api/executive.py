@@ -1,9 +1,11 @@
 """The job executive: runs one grasp job at a time through the bus, stage by stage.
 
 perceive (a scene newer than the job) → plan (ranked grasps, then arm motions for them, tried in
-order by the planner) → move (preshape the hand, approach) → grasp (close until the fingers
+order by the planner, the transit checked with the hand as it is) → move (to the pre-grasp, preshape
+the hand there, in free space, approach) → grasp (close until the fingers
 stall) → lift → verify (fingers still blocked, the object gone from the table) → place (the
-default: set it down, open, retreat along the approach) → done. Each stage is timed into the
+default: set it down, open, retreat along the approach, the hand back to its start shape, return)
+→ done. Each stage is timed into the
 job; any failure ends it aborted with a reason, a cancel ends it canceled, the arm holding.
 Nothing is retried or sent twice.
 """
@@ -29,9 +31,11 @@ from stair_grasp.api.events import JobEvents
 from stair_grasp.api.presence import Presence
 from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
-from stair_grasp.api.waiting import JobGuard, Latest
+from stair_grasp.api.waiting import POLL, JobGuard, Latest
 from stair_grasp.common.bus import Bus, BusError
+from stair_grasp.common.robot import params
 from stair_grasp.schemas import (
+    ArmState,
     Grasp,
     GraspJob,
     GraspList,
@@ -257,9 +261,8 @@ class Executive:
             )
             if not grasps.grasps:
                 raise JobAbortedError(f"the planner found no grasp: {grasps.reason or 'none'}")
-            start = self._arm.current(guard)
-            if start.mode != "hold":
-                raise JobAbortedError(_arm_not_ready(start.mode, start.faults))
+            start = self._holding_arm(guard)
+            start_hand = hand_shape(start.hand)
             motion = self._call(
                 guard,
                 keys.PLANNER_MOTION,
@@ -267,6 +270,7 @@ class Executive:
                     request_id=job.id,
                     grasps=grasps.grasps,
                     start=start.positions,
+                    start_hand=start_hand,
                     planner=request["planner"],
                     timeout=s.motion_planning_time,
                     lift_height=s.lift_height,
@@ -287,12 +291,14 @@ class Executive:
         grasp = motion.grasp
         self._arm.heartbeat(True)
 
-        # 3. move: preshape the hand, then bring the palm to the grasp pose
+        # 3. move: to the pre-grasp with the hand as it is, preshape it there, then bring the
+        # palm to the grasp pose
         with self._stage(guard, job.id, "move"):
+            cut = _after(approach, "pre_grasp")
+            self._moves(guard, job.id, approach[:cut])
             fingers = np.full(3, grasp.preshape)
             self._hand(guard, job.id, "preshape", spread=grasp.spread, fingers=fingers)
-            for seg in approach:
-                self._arm.move(guard, f"{job.id}-{seg.name}", seg.times, seg.positions, seg.name)
+            self._moves(guard, job.id, approach[cut:])
 
         # 4. grasp: close until the fingers stall on the object
         with self._stage(guard, job.id, "grasp"):
@@ -303,8 +309,7 @@ class Executive:
 
         # 5. lift
         with self._stage(guard, job.id, "lift"):
-            for seg in lift:
-                self._arm.move(guard, f"{job.id}-{seg.name}", seg.times, seg.positions, seg.name)
+            self._moves(guard, job.id, lift)
 
         # 6. verify: still held, and gone from where it stood
         with self._stage(guard, job.id, "verify"):
@@ -313,18 +318,34 @@ class Executive:
         # 7. place (the default: set it down, open, retreat) or hold
         if request["after"] == "place":
             with self._stage(guard, job.id, "place"):
-                for seg in place:
-                    self._arm.move(
-                        guard, f"{job.id}-{seg.name}", seg.times, seg.positions, seg.name
-                    )
+                self._moves(guard, job.id, place)
                 self._hand(guard, job.id, "open")
-                for seg in retreat:
-                    self._arm.move(
-                        guard, f"{job.id}-{seg.name}", seg.times, seg.positions, seg.name
-                    )
+                # the transit back ("return") was checked with the hand as it was at the start
+                cut = _after(retreat, "retreat")
+                self._moves(guard, job.id, retreat[:cut])
+                spread, preshape = start_hand
+                fingers = np.full(3, preshape)
+                self._hand(guard, job.id, "restore", spread=spread, fingers=fingers)
+                self._moves(guard, job.id, retreat[cut:])
+
+    def _holding_arm(self, guard: JobGuard) -> ArmState:
+        """A fresh arm state in mode hold; a fault (a reset's jump, a brief overload) is given
+        `arm_ready_timeout` to clear, an idle arm (it needs the pendant) none."""
+        deadline = time.monotonic() + self._settings.arm_ready_timeout
+        state = self._arm.current(guard)
+        while state.mode not in ("hold", "idle") and time.monotonic() < deadline:
+            time.sleep(POLL)
+            state = self._arm.current(guard)
+        if state.mode != "hold":
+            raise JobAbortedError(_arm_not_ready(state.mode, state.faults))
+        return state
+
+    def _moves(self, guard: JobGuard, job_id: str, segments: Segments) -> None:
+        for seg in segments:
+            self._arm.move(guard, f"{job_id}-{seg.name}", seg.times, seg.positions, seg.name)
 
     def _hand(self, guard: JobGuard, job_id: str, what: str, **kwargs: Any) -> None:
-        action = "move" if what == "preshape" else what
+        action = "move" if what in ("preshape", "restore") else what
         command = HandCommand(id=f"{job_id}-hand-{what}", action=action, **kwargs)
         self._arm.hand(guard, command, f"hand {what}")
 
@@ -377,6 +398,20 @@ def _split(segments: Segments, after: str) -> tuple[Segments, Segments, Segments
         raise JobAbortedError(f"the motion plan has no place segment (segments: {names})")
     put = names.index("place", cut)
     return segments[:cut], segments[cut:put], segments[put : put + 1], segments[put + 1 :]
+
+
+def _after(segments: Segments, name: str) -> int:
+    """The index just after the segment called `name` (0 if there is none)."""
+    names = [seg.name for seg in segments]
+    return names.index(name) + 1 if name in names else 0
+
+
+def hand_shape(hand: np.ndarray) -> np.ndarray:
+    """[spread, preshape] of an ArmState's hand ([F1, F2, F3, spread]): the most closed finger
+    stands for all three, as the planner's hand model has one preshape; clipped to the ranges."""
+    spread = float(np.clip(hand[3], *params.SPREAD_RANGE))
+    preshape = float(np.clip(np.max(hand[:3]), *params.PRESHAPE_RANGE))
+    return np.array([spread, preshape])
 
 
 def _arm_not_ready(mode: str, faults: list[str]) -> str:

@@ -37,6 +37,7 @@ class ExecutiveSettings:
     command_margin: float = 5.0  # beyond a trajectory's duration before it counts as stuck
     hand_timeout: float = 20.0  # for a hand command to finish (the first one initialises it)
     state_max_age: float = 0.5  # an ArmState older than this is not the arm's state
+    arm_ready_timeout: float = 3.0  # for a faulted arm (e.g. just after a reset) to hold
     heartbeat_rate: float = 20.0  # Hz while the arm moves
     top_k: int = 10  # grasps asked of the planner
     lift_height: float = 0.20

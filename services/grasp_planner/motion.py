@@ -1,8 +1,10 @@
 """Arm motions for ranked grasps: OMPL PRM or RRTConnect in the WAM's joint space, then straight
 Cartesian lines, every segment timed within the WAM's limits (the paper's Table 1, lines 15-20).
 
-For one grasp (`MotionPlanner.plan_grasp`), the hand held at the grasp's spread and preshape all
-along (the executive shapes the hand before the arm moves):
+For one grasp (`MotionPlanner.plan_grasp`), the hand held at the grasp's spread and preshape from
+the pre-grasp on, and at the start's hand shape (`start_hand`, the grasp's when None) on the
+transit to it: the executive shapes the hand at the pre-grasp, in free space, where the folded
+start pose may leave no room for it (at WAM_HOME most hand shapes put F2 into the J2 housing):
 
 1. the grasp's joints: its own `joints` when given (checked against its palm pose), else the IK
    solution nearest the start;
@@ -13,14 +15,15 @@ along (the executive shapes the hand before the arm moves):
    arm with the padded arm checker against the whole cloud, the hand against the cloud less its
    corridor and the grasped object (see `_near_checker`), so the object does not block its own
    grasp. The pre-grasp is a pose of this line at least APPROACH_DISTANCE back that is clear
-   for the transit;
+   for the transit with both hand shapes (the hand changes shape there);
 3. the lift: straight up (base +z) by `lift_height`, checked the same way;
 4. the transit, start -> pre-grasp, planned by PRM (its roadmap kept per scene and hand shape
    between queries; its goal the farthest clear pre-grasp, where the space is most open) or
-   RRTConnect (any of several pre-grasps) against the whole cloud, then shortcut;
+   RRTConnect (any of several pre-grasps) against the whole cloud with the start's hand shape,
+   then shortcut;
 5. segments: "pre_grasp" (the transit), "approach", "lift", then, for placing the object back,
    "place" (the lift reversed), "retreat" (the approach reversed) and "return" (the transit
-   reversed). Closing and opening the hand are the driver's hand commands, not segments.
+   reversed, checked with the start's hand shape: the executive restores it before). Closing and opening the hand are the driver's hand commands, not segments.
 `plan` tries the grasps best first and records why each one it drops was dropped.
 """
 
@@ -207,6 +210,25 @@ def checked_start(start: np.ndarray) -> np.ndarray:
     return np.asarray(np.clip(q, params.WAM_LOWER, params.WAM_UPPER))
 
 
+def checked_hand(hand: np.ndarray) -> tuple[float, float]:
+    """A hand shape [spread, preshape] clipped into the hand's ranges (encoder noise at an end);
+    MotionError if it is not two finite angles or far outside them."""
+    h = np.asarray(hand, dtype=float)
+    if h.shape != (2,) or not np.all(np.isfinite(h)):
+        raise MotionError(f"the start hand must be 2 finite angles, got {h}")
+    spread, preshape = (float(v) for v in h)
+    for name, v, (lo, hi) in (
+        ("spread", spread, params.SPREAD_RANGE),
+        ("preshape", preshape, params.PRESHAPE_RANGE),
+    ):
+        if not lo - START_LIMIT_SLACK <= v <= hi + START_LIMIT_SLACK:
+            raise MotionError(f"the start hand's {name} {v:.3f} rad is outside [{lo}, {hi}]")
+    return (
+        float(np.clip(spread, *params.SPREAD_RANGE)),
+        float(np.clip(preshape, *params.PRESHAPE_RANGE)),
+    )
+
+
 def palm_matrix(grasp: Grasp) -> np.ndarray:
     """The grasp's palm pose as a 4x4 matrix in `base`."""
     T = np.eye(4)
@@ -375,14 +397,19 @@ class MotionPlanner:
         planner: str = "prm",
         timeout: float = 1.0,
         lift_height: float = 0.20,
+        start_hand: np.ndarray | None = None,
     ) -> list[TrajectorySegment]:
-        """The segments for one grasp from joints `start` (7,); raises GraspRejectedError."""
+        """The segments for one grasp from joints `start` (7,), the hand at `start_hand`
+        ([spread, preshape], None: the grasp's) until the pre-grasp; raises GraspRejectedError."""
         with self._lock:
             if self._scene is None:
                 raise MotionError("no scene to plan in")
             if planner not in PLANNERS:
                 raise MotionError(f"unknown planner {planner!r}, expected one of {PLANNERS}")
-            return self._plan_grasp(self._scene, start, grasp, planner, timeout, lift_height)
+            hand = None if start_hand is None else checked_hand(start_hand)
+            return self._plan_grasp(
+                self._scene, start, grasp, planner, timeout, lift_height, hand
+            )
 
     def _plan_grasp(
         self,
@@ -392,6 +419,7 @@ class MotionPlanner:
         planner: str,
         timeout: float,
         lift_height: float,
+        start_hand: tuple[float, float] | None,
     ) -> list[TrajectorySegment]:
         cfg = self.settings
         # The message allows a hair beyond the ranges; the hand model does not.
@@ -399,9 +427,10 @@ class MotionPlanner:
         preshape = float(np.clip(grasp.preshape, *params.PRESHAPE_RANGE))
         T = palm_matrix(grasp)
         q_grasp = self._grasp_joints(grasp, T, start)
-        free = self._free(scene, spread, preshape)
-        if not free.checker.is_valid(start):
-            raise GraspRejectedError(f"the start {free.checker.why_invalid(start)}")
+        free = self._free(scene, spread, preshape)  # the hand from the pre-grasp on
+        transit = free if start_hand is None else self._free(scene, *start_hand)
+        if not transit.checker.is_valid(start):
+            raise GraspRejectedError(f"the start {transit.checker.why_invalid(start)}")
 
         # The approach line, from the grasp backwards as far as max_standoff; the transit may end
         # on any of its clear poses from APPROACH_DISTANCE back (a PRM finds an open one easier).
@@ -427,9 +456,14 @@ class MotionPlanner:
         if n_line < n_min:
             why = near.why_invalid(back[n_line + 1]) or "collides between two waypoints"
             raise GraspRejectedError(f"the approach {why}")
-        ends = [k for k in range(n_min, n_line + 1) if free.checker.is_valid(back[k])]
+        ends = [
+            k
+            for k in range(n_min, n_line + 1)
+            if free.checker.is_valid(back[k]) and transit.checker.is_valid(back[k])
+        ]
         if not ends:
-            raise GraspRejectedError(f"pre-grasp {free.checker.why_invalid(back[n_min])}")
+            why = free.checker.why_invalid(back[n_min]) or transit.checker.why_invalid(back[n_min])
+            raise GraspRejectedError(f"pre-grasp {why}")
         ends = ends[:: cfg.goal_stride][: cfg.max_goals]
 
         # The lift, straight up.
@@ -447,7 +481,7 @@ class MotionPlanner:
         # which cannot call a Python checker while the planner holds the interpreter: it gets
         # one goal, the farthest back (the most open), RRTConnect all of them.
         goals = ends if planner == "rrtconnect" else ends[-1:]
-        path, query = free.solve(planner, start, back[goals], timeout)
+        path, query = transit.solve(planner, start, back[goals], timeout)
         self.queries.append(query)
         log.info(
             "%s query %.1f ms, solved %s, %d milestones",
@@ -533,12 +567,19 @@ class MotionPlanner:
         rejections: list[str] = []
         try:
             start = checked_start(request.start)
+            if request.start_hand is not None:
+                checked_hand(request.start_hand)
         except MotionError as exc:
             return MotionPlan(request_id=request.request_id, reason=str(exc))
         for grasp in sorted(request.grasps, key=lambda g: g.rank):
             try:
                 segments = self.plan_grasp(
-                    start, grasp, request.planner, request.timeout, request.lift_height
+                    start,
+                    grasp,
+                    request.planner,
+                    request.timeout,
+                    request.lift_height,
+                    request.start_hand,
                 )
             except GraspRejectedError as exc:
                 rejections.append(f"grasp {grasp.rank}: {exc}")

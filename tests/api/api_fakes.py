@@ -135,8 +135,12 @@ class FakeCell:
         self.cancels: list[Cancel] = []
         self.beats: list[float] = []  # heartbeat arrival times
         self.statuses: list[CommandStatus] = []  # arm/status seen (with a real driver)
-        self.hand = np.zeros(4)
+        self.hand = np.array([0.1, 0.2, 0.15, 0.0])  # [F1, F2, F3, spread]
+        self.mode = "hold"  # the arm's mode in its state
+        self.mode_until = 0.0  # monotonic time until which the mode is `mode`, then hold
         self.start = np.zeros(7)  # the arm's start in the last MotionRequest
+        self.start_hand: np.ndarray | None = None  # its start_hand
+        self.hand_moves: list[tuple[str, float | None, np.ndarray | None]] = []
         self.on_table = True
         self._canceled: set[str] = set()
 
@@ -192,6 +196,7 @@ class FakeCell:
                 request_id=req.request_id, rejections=rejections, reason="no IK for any grasp"
             )
         self.start = np.asarray(req.start, dtype=float)
+        self.start_hand = req.start_hand
         segments, q = [], self.start
         for name, sign in zip(SEGMENTS, (1, 1, 1, -1, -1, -1), strict=True):
             end = q + sign * STEP  # small chained motions out and back
@@ -213,7 +218,7 @@ class FakeCell:
                 velocities=np.zeros(7),
                 torques=np.zeros(7),
                 hand=self.hand.copy(),
-                mode="hold",
+                mode=self.mode if time.monotonic() < self.mode_until else "hold",
             )
         )
 
@@ -254,6 +259,8 @@ class FakeCell:
 
     def _hand(self, msg: HandCommand) -> CommandStatus:
         self.commands.append(msg.id)
+        if msg.action == "move":
+            self.hand_moves.append((msg.id.rsplit("-", 1)[-1], msg.spread, msg.fingers))
         then = {"close": "closed", "open": "opened"}.get(msg.action, "")
         self._run(msg.id, 0.02, then)
         return self._status(msg.id, "accepted")
@@ -286,7 +293,12 @@ class Rig:
 
 
 SETTINGS = ExecutiveSettings(
-    scene_timeout=1.0, command_margin=1.0, hand_timeout=1.0, plan_timeout=2.0, motion_timeout=2.0
+    scene_timeout=1.0,
+    command_margin=1.0,
+    hand_timeout=1.0,
+    plan_timeout=2.0,
+    motion_timeout=2.0,
+    arm_ready_timeout=1.0,
 )
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 from api_fakes import CLOSED, Rig, running_rig, wait_until
 
@@ -37,17 +38,27 @@ def test_a_job_runs_every_stage_then_places_the_object(rig: Rig) -> None:
     assert job.status == "succeeded", job.reason
     assert job.stage == "done" and job.reason == ""
     assert _steps(rig, job_id) == [
-        "hand-preshape",
         "pre_grasp",
+        "hand-preshape",
         "approach",
         "hand-close",
         "lift",
         "place",
         "hand-open",
         "retreat",
+        "hand-restore",
         "return",
     ]
     assert len(set(rig.cell.commands)) == len(rig.cell.commands)  # nothing sent twice
+    # the transit is planned with the hand as it was; it preshapes at the pre-grasp and gets
+    # its start shape back (the most closed finger for all) before the transit home
+    np.testing.assert_allclose(rig.cell.start_hand, [0.0, 0.2])
+    assert [(what, spread) for what, spread, _ in rig.cell.hand_moves] == [
+        ("preshape", 0.0),
+        ("restore", 0.0),
+    ]
+    np.testing.assert_allclose(rig.cell.hand_moves[0][2], [0.6] * 3)
+    np.testing.assert_allclose(rig.cell.hand_moves[1][2], [0.2] * 3)
     assert set(job.timings) == {"perceive", "plan", "move", "grasp", "lift", "verify", "place"}
     assert job.grasp is not None and job.grasp["rank"] == 1
     assert job.rejections == ["grasp 2: collides with the table"]
@@ -62,7 +73,7 @@ def test_hold_keeps_the_object_after_the_lift(rig: Rig) -> None:
     job_id = rig.submit(after="hold")
     job = rig.finish(job_id)
     assert job.status == "succeeded", job.reason
-    assert _steps(rig, job_id) == ["hand-preshape", "pre_grasp", "approach", "hand-close", "lift"]
+    assert _steps(rig, job_id) == ["pre_grasp", "hand-preshape", "approach", "hand-close", "lift"]
     assert "place" not in job.timings
 
 
@@ -101,7 +112,7 @@ def test_a_lost_can_link_aborts_and_nothing_runs_after(rig: Rig) -> None:
     job = rig.finish(job_id)
     assert job.status == "aborted" and job.stage == "move"
     assert "lost CAN link" in job.reason
-    assert _steps(rig, job_id) == ["hand-preshape", "pre_grasp", "approach"]
+    assert _steps(rig, job_id) == ["pre_grasp", "hand-preshape", "approach"]
 
 
 def test_fingers_closing_on_nothing_abort_before_the_lift(rig: Rig) -> None:
@@ -130,3 +141,19 @@ def test_a_job_canceled_while_queued_never_runs(rig: Rig) -> None:
     assert rig.finish(first).status == "succeeded"
     time.sleep(0.2)
     assert not any(c.startswith(second) for c in rig.cell.commands)
+
+
+def test_a_briefly_faulted_arm_is_waited_for(rig: Rig) -> None:
+    rig.cell.mode, rig.cell.mode_until = "fault", time.monotonic() + 0.5  # just after a reset
+    job = rig.finish(rig.submit(after="hold"))
+    assert job.status == "succeeded", job.reason
+
+
+def test_an_arm_that_stays_faulted_aborts_the_job(rig: Rig) -> None:
+    rig.cell.mode, rig.cell.mode_until = "fault", time.monotonic() + 30.0
+    t0 = time.monotonic()
+    job = rig.finish(rig.submit())
+    assert job.status == "aborted" and job.stage == "plan"
+    assert job.reason.startswith("the arm is fault")
+    assert 1.0 <= time.monotonic() - t0 < 5.0  # arm_ready_timeout
+    assert rig.cell.commands == []

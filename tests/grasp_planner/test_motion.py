@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -324,3 +325,38 @@ def test_a_start_that_hits_the_simulated_table_is_refused(
     assert plan.grasp is None
     assert plan.rejections[0].startswith("grasp 1: the start collides: ")
     assert "scene_table" in plan.rejections[0]
+
+
+def test_the_transit_is_checked_with_the_start_hand_the_rest_with_the_grasps(
+    simulated_tabletop: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> None:
+    # At the folded home pose a spread hand puts F2 into the J2 housing: the hand, open and
+    # closed together at the start, preshapes at the pre-grasp.
+    cloud, plane, top = simulated_tabletop
+    p = MotionPlanner()
+    p.set_scene(cloud, plane, key="sim", arm_joints=params.WAM_HOME)
+    grasp = Grasp(
+        rank=1,
+        score=0.9,
+        palm_pose=Pose(position=top + np.array([0.0, 0.0, 0.03]), quaternion=DOWN),
+        spread=1.5,
+        preshape=0.3,
+    )
+    refused = p.plan(request(grasp, start=params.WAM_HOME))
+    assert refused.grasp is None
+    assert refused.rejections[0].startswith("grasp 1: the start collides: wam_link2_0 vs bh_f2")
+
+    hand = np.array([0.0, 0.0])
+    plan = p.plan(replace(request(grasp, start=params.WAM_HOME), start_hand=hand))
+    assert plan.reason == "" and plan.grasp == grasp
+    seg = {s.name: s.positions for s in plan.segments}
+    slab = table_slab(plane, cloud)
+    scene = points_above_table(cloud, plane, 0.01)
+    start_hand = ArmCollisionChecker(scene, slab, 0.0, 0.0, padding=0)
+    grasp_hand = ArmCollisionChecker(scene, slab, 1.5, 0.3, padding=0)
+    assert all(start_hand.is_valid(q) for q in seg["pre_grasp"])
+    assert grasp_hand.is_valid(seg["pre_grasp"][-1])  # the hand preshapes there
+    assert not grasp_hand.is_valid(seg["pre_grasp"][0])
+
+    bad = p.plan(replace(request(grasp, start=params.WAM_HOME), start_hand=np.array([0.0, 9.0])))
+    assert bad.grasp is None and "start hand's preshape" in bad.reason
