@@ -1,7 +1,9 @@
 """`stair-grasp demo`: grasp objects in fresh simulated scenes, one job each, and print a table.
 
 Against a running `stair-grasp up` (the sim profile): for each scene it asks the simulator for
-a new layout (`sim/reset`), waits for perception to see it, submits POST /grasp and follows the
+a new layout (`sim/reset`), waits for the arm to hold again (the reset puts it home at once,
+which the driver's safety checks see as a fault until they clear) and for perception to see the
+layout, submits POST /grasp and follows the
 job to its end. Nothing is judged here beyond what the executive reports.
 """
 
@@ -13,10 +15,12 @@ from typing import Any
 
 import httpx
 
+from stair_grasp.api.waiting import POLL, Latest
 from stair_grasp.common.bus import Bus, BusConfig, BusError
-from stair_grasp.schemas import SimReset, SimStatus, keys
+from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
 
 SETTLE = 1.5  # s for perception to publish a scene of the new layout
+ARM_HOLD_TIMEOUT = 10.0  # s for the arm to hold after a reset
 
 
 @dataclass(frozen=True)
@@ -37,15 +41,19 @@ def run_demo(
     after: str,
     job_timeout: float = 180.0,
     settle: float = SETTLE,
+    arm_timeout: float = ARM_HOLD_TIMEOUT,
 ) -> list[DemoRun]:
     """Lay out `scenes` scenes from `seed` on, grasp in each; the finished jobs."""
     runs = []
     headers = {"Authorization": f"Bearer {token}"}
     with Bus("demo", bus_config) as bus, httpx.Client(base_url=url, headers=headers) as http:
+        arm: Latest[ArmState] = Latest()
+        bus.subscribe(keys.ARM_STATE, ArmState, arm.put, latest=True)
         for s in range(seed, seed + scenes):
             status = bus.request(keys.SIM_RESET, SimReset(kind=kind, seed=s), SimStatus, 60.0)
             if not status.ok:
                 raise BusError(f"the simulator refused scene {s}: {status.reason}")
+            wait_for_hold(arm, time.monotonic(), arm_timeout)
             time.sleep(settle)
             r = http.post("/grasp", json={"after": after})
             r.raise_for_status()
@@ -59,6 +67,20 @@ def run_demo(
                 job = http.get(location).json()
             runs.append(DemoRun(seed=s, objects=status.objects, job=job))
     return runs
+
+
+def wait_for_hold(arm: Latest[ArmState], since: float, timeout: float) -> ArmState:
+    """The first arm state arrived after monotonic `since` in mode hold; TimeoutError (with the
+    last mode seen) after `timeout` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        state = arm.newer_than(since)
+        if state is not None and state.mode == "hold":
+            return state
+        if time.monotonic() > deadline:
+            mode = "no state" if state is None else f"mode {state.mode} {state.faults}"
+            raise TimeoutError(f"the arm does not hold {timeout:.0f} s after the reset ({mode})")
+        time.sleep(POLL)
 
 
 def table(runs: list[DemoRun]) -> str:

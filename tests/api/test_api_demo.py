@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 from api_fakes import FakeCell, Server
 
-from stair_grasp.api.demo import run_demo, table
+from stair_grasp.api.demo import run_demo, table, wait_for_hold
+from stair_grasp.api.waiting import Latest
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.deploy.router import router_in_thread
-from stair_grasp.schemas import SimReset, SimStatus, keys
+from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
 
 pytestmark = pytest.mark.integration
 
@@ -24,10 +27,12 @@ def bus_config() -> Iterator[BusConfig]:
 
 def test_demo_lays_out_scenes_and_grasps_in_each(bus_config: BusConfig, tmp_path: Path) -> None:
     resets: list[SimReset] = []
+    fault = 0.3
 
     def reset(req: SimReset) -> SimStatus:
         resets.append(req)
         cell.on_table = True  # a new layout: an object on the table again
+        cell.mode, cell.mode_until = "fault", time.monotonic() + fault  # the arm jumped home
         return SimStatus(ok=True, objects=[f"box_{req.seed}"])
 
     cell = FakeCell(bus_config)
@@ -47,3 +52,23 @@ def test_demo_lays_out_scenes_and_grasps_in_each(bus_config: BusConfig, tmp_path
     assert [run.job["status"] for run in runs] == ["succeeded", "succeeded"], table(runs)
     text = table(runs)
     assert "box_4" in text and "box_5" in text and text.endswith("2 of 2 grasps succeeded")
+
+
+def state(mode: str) -> ArmState:
+    z = np.zeros(7)
+    return ArmState(
+        stamp=0.0, seq=0, positions=z, velocities=z, torques=z, hand=np.zeros(4), mode=mode
+    )
+
+
+def test_the_demo_waits_for_the_arm_to_hold_after_a_reset() -> None:
+    arm: Latest[ArmState] = Latest()
+    arm.put(state("hold"))  # from before the reset: not taken
+    since = time.monotonic()
+    with pytest.raises(TimeoutError, match="does not hold 0 s after the reset"):
+        wait_for_hold(arm, since, 0.1)
+    arm.put(state("fault"))
+    with pytest.raises(TimeoutError, match="mode fault"):
+        wait_for_hold(arm, since, 0.1)
+    arm.put(state("hold"))
+    assert wait_for_hold(arm, since, 0.1).mode == "hold"
