@@ -3,8 +3,11 @@
 The robot comes from the shared URDF (`stair_grasp.common.robot.urdf.wam_urdf`) through
 `mujoco.MjSpec.from_string`; its root `base` is MuJoCo's world origin, so every pose here is in
 `base` (DH frame 0 at the shoulder; the mount plate is WAM_BASE_HEIGHT below). Added here:
-- seven torque motors on the arm joints, limited only by WAM_TORQUE_LIMITS (the virtual pucks
-  send torques; gravity compensation is the driver's job, as on the real arm);
+- seven torque motors on the arm joints, limited only by what the pucks can produce at their
+  saturation (`PUCK_JOINT_TORQUE_LIMITS`; the virtual pucks saturate the torques they are sent,
+  the controller's WAM_TORQUE_LIMITS are the driver's, and the URDF's effort, which MuJoCo reads
+  as the joints' actuator force range, is replaced by the same); gravity compensation is the
+  driver's job, as on the real arm;
 - the hand's actuators and TorqueSwitch drive (hand.py);
 - idle brakes: while idle, the arm joints get BRAKE_DAMPING (the shorted windings of real pucks);
 - a site 350 mm past the elbow on the forearm, whose speed the safety module watches;
@@ -60,6 +63,9 @@ MAX_LAG = 0.1
 LOCKSTEP_MODES = ("period", "elapsed", "off")
 #: The point the safety module watches, on the forearm (link 5), past the elbow.
 SAFETY_POINT_DISTANCE = 0.35
+#: The largest joint torques (7,), N m, the WAM's pucks can produce: joint torque =
+#: J2MPᵀ · (puck torque / IPNM) with each puck torque within ±PUCK_TORQUE_MAX (barrett-wam.md 4).
+PUCK_JOINT_TORQUE_LIMITS = np.abs(params.WAM_J2MP.T) @ (params.PUCK_TORQUE_MAX / params.WAM_IPNM)
 
 
 class StopFlag(Protocol):
@@ -123,7 +129,8 @@ class World:
             j = spec.joint(name)
             j.damping = [s.joint_damping, 0.0, 0.0]
             j.armature = s.joint_armature
-        for name, limit in zip(ARM_JOINTS, params.WAM_TORQUE_LIMITS, strict=True):
+        for name, limit in zip(ARM_JOINTS, PUCK_JOINT_TORQUE_LIMITS, strict=True):
+            spec.joint(name).actfrcrange = [-float(limit), float(limit)]
             a = spec.add_actuator(
                 name=f"{name}_motor", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
             )

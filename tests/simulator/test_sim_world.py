@@ -12,7 +12,7 @@ from stair_grasp.common.robot import params
 from stair_grasp.common.robot.model import gravity_torques
 from stair_grasp.simulator import pucks, pucks_hand, scenes
 from stair_grasp.simulator.errors import CommandError, ModelError
-from stair_grasp.simulator.world import MAX_BURST, World, WorldSettings
+from stair_grasp.simulator.world import MAX_BURST, PUCK_JOINT_TORQUE_LIMITS, World, WorldSettings
 
 
 @pytest.fixture
@@ -53,12 +53,23 @@ def test_without_torques_the_arm_falls_and_the_brakes_slow_it(world: World) -> N
     assert free > 0.1 and braked < free / 5
 
 
-def test_torques_are_clipped_at_the_limits(world: World) -> None:
-    world.reset_state(params.WAM_READY)
-    world.set_joint_torques(np.full(7, 1e3))
-    world.step()
-    force = world.data.actuator_force[world._arm_act]
-    assert np.allclose(force, params.WAM_TORQUE_LIMITS)
+def test_torques_are_clipped_where_the_pucks_saturate(world: World) -> None:
+    # Saturated pucks (each ±PUCK_TORQUE_MAX, signed to add up) give each joint its limit.
+    puck = np.sign(params.WAM_J2MP) * params.PUCK_TORQUE_MAX
+    for j in range(params.N_JOINTS):
+        joint = params.WAM_J2MP.T @ (puck[:, j] / params.WAM_IPNM)
+        assert joint[j] == pytest.approx(PUCK_JOINT_TORQUE_LIMITS[j])
+    # Above the controller's limits (J2 needs about as much as its limit against gravity alone)
+    # torques reach the joints; beyond the pucks' they are clipped, by the motors and the joints.
+    for tau, expected in [
+        (1.5 * params.WAM_TORQUE_LIMITS, 1.5 * params.WAM_TORQUE_LIMITS),
+        (np.full(7, 1e3), PUCK_JOINT_TORQUE_LIMITS),
+    ]:
+        world.reset_state(params.WAM_READY)
+        world.set_joint_torques(tau)
+        world.step()
+        assert np.allclose(world.data.actuator_force[world._arm_act], expected)
+        assert np.allclose(world.data.qfrc_actuator[world._arm_dadr], expected)
 
 
 def test_fingers_follow_commands_and_stop(world: World) -> None:
