@@ -2,8 +2,11 @@
 
 Each cycle: group GET P and the 7 replies; velocity by filtered differencing; joint PID around the
 setpoint (a trajectory sample, or the held position) plus gravity compensation; torque limits;
-two packed-torque frames. Every few cycles the safety module's MODE is polled: until it is ACTIVE
-the setpoint follows the arm, so activation is bumpless. The `Watchdog` decides hold and idle.
+two packed-torque frames. A trajectory's time is the wall clock's since it started or, with
+`trajectory_clock` "cycles" (a lockstep simulator), the period times the cycles run since (the
+velocity then differenced over cycles too). Every few cycles the safety module's MODE is polled:
+until it is ACTIVE the setpoint follows the arm, so activation is bumpless. The `Watchdog`
+decides hold and idle, on the wall clock.
 """
 
 from __future__ import annotations
@@ -64,6 +67,7 @@ class _Motion:
     started: float
     max_error: float = 0.0
     reported: float = 0.0
+    cycles: int = 0  # control cycles run since it started
 
 
 def commanded_torques(gravity: np.ndarray, feedback: np.ndarray) -> np.ndarray:
@@ -186,8 +190,10 @@ class ControlLoop:
 
     def _run(self, q: np.ndarray) -> None:
         period, alpha = self.settings.period, self.settings.velocity_filter
+        by_cycles = self.settings.trajectory_clock == "cycles"
         q_prev, qd = q, np.zeros_like(q)
         last_start = sampled = deadline = time.monotonic()
+        sampled_cycle = -1
         while not self._stop.is_set():
             deadline += period
             now = time.monotonic()
@@ -195,8 +201,9 @@ class ControlLoop:
             last_start = now
             q_new = self._read_positions()
             if q_new is not None:
-                qd = filtered_velocity(qd, q_new - q_prev, now - sampled, period, alpha)
-                q_prev, sampled = q_new, now
+                dt = (self.cycles - sampled_cycle) * period if by_cycles else now - sampled
+                qd = filtered_velocity(qd, q_new - q_prev, dt, period, alpha)
+                q_prev, sampled, sampled_cycle = q_new, now, self.cycles
             tau = self._control(now, q_prev, qd, q_new is not None)
             self._publish_state(q_prev, qd, tau, self.cycles)
             self.cycles += 1
@@ -283,7 +290,11 @@ class ControlLoop:
         if motion is None:
             assert self._hold_q is not None
             return self._hold_q, np.zeros_like(q)
-        t = now - motion.started
+        if self.settings.trajectory_clock == "cycles":
+            t = motion.cycles * self.settings.period
+            motion.cycles += 1
+        else:
+            t = now - motion.started
         q_d, qd_d, _ = motion.trajectory.sample(t)
         error = float(np.max(np.abs(q_d - q)))
         motion.max_error = (

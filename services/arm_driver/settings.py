@@ -15,6 +15,7 @@ from stair_grasp.common.barrett import SOCKETCAND_PORT
 
 #: Interfaces whose bit rate is not python-can's to set (`ip link` sets SocketCAN's).
 _BITRATE_SET_ELSEWHERE = ("socketcan", "virtual")
+TRAJECTORY_CLOCKS = ("wall", "cycles")
 
 
 @dataclass(frozen=True)
@@ -50,12 +51,22 @@ class ArmDriverSettings:
     velocity_filter: float = 0.3  # weight of the new difference in the velocity filter
     safety_poll_every: int = 25  # cycles between polls of the safety module's MODE
     state_rate: float = 125.0  # ArmState publications per second
+    #: How a trajectory's time advances: "wall", with the loop's clock (a robot, whose physics
+    #: runs in real time); "cycles", one period per completed control cycle, as a fixed-period
+    #: discrete controller counts it (a lockstep simulator, whose physics advances one period
+    #: per cycle, so a slow loop slows the world and the trajectory alike). The watchdog's
+    #: deadlines stay on the wall clock either way.
+    trajectory_clock: str = "wall"
 
     def __post_init__(self) -> None:
         if self.control_rate <= 0 or self.state_rate <= 0:
             raise SettingsError("control_rate and state_rate must be positive")
         if not 0 < self.velocity_filter <= 1:
             raise SettingsError("velocity_filter must be in (0, 1]")
+        if self.trajectory_clock not in TRAJECTORY_CLOCKS:
+            raise SettingsError(
+                f"trajectory_clock {self.trajectory_clock!r} is not one of {TRAJECTORY_CLOCKS}"
+            )
         if self.reply_timeout >= 1.0 / self.control_rate:
             raise SettingsError("reply_timeout must be shorter than one control period")
 

@@ -1,0 +1,52 @@
+"""The trajectory clock: wall time on a robot, one period per control cycle in lockstep."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stair_grasp.arm_driver.control import ControlLoop, _Motion
+from stair_grasp.arm_driver.errors import SettingsError
+from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.arm_driver.trajectory import plan
+from stair_grasp.common.robot import params
+
+
+def loop_and_motion(clock: str) -> tuple[ControlLoop, _Motion]:
+    settings = ArmDriverSettings(trajectory_clock=clock)
+    loop = ControlLoop(None, None, settings, lambda q: np.zeros_like(q))  # type: ignore[arg-type]
+    q0 = params.WAM_READY
+    goal = q0 + 0.3
+    trajectory = plan(
+        np.array([0.0, 1.0]),
+        np.stack([q0, goal]),
+        params.WAM_MAX_VELOCITY,
+        params.WAM_MAX_ACCELERATION,
+    )
+    return loop, _Motion("m", trajectory, started=100.0, reported=100.0)
+
+
+def test_with_the_cycle_clock_each_cycle_advances_one_period_however_late() -> None:
+    loop, motion = loop_and_motion("cycles")
+    period = loop.settings.period
+    # cycles 0.1 s apart on the wall clock (a loaded machine): the target moves 2 ms per cycle
+    for k in range(5):
+        q_d, qd_d = loop._setpoint(100.0 + 0.1 * k, params.WAM_READY, motion)
+        expected, expected_v, _ = motion.trajectory.sample(k * period)
+        np.testing.assert_allclose(q_d, expected)
+        np.testing.assert_allclose(qd_d, expected_v)
+    assert motion.cycles == 5
+
+
+def test_with_the_wall_clock_the_target_follows_the_time_since_the_start() -> None:
+    loop, motion = loop_and_motion("wall")
+    q_d, _ = loop._setpoint(100.4, params.WAM_READY, motion)
+    np.testing.assert_allclose(q_d, motion.trajectory.sample(0.4)[0])
+
+
+def test_the_clock_is_a_setting() -> None:
+    assert ArmDriverSettings().trajectory_clock == "wall"
+    env = {"STAIR_ARM_TRAJECTORY_CLOCK": "cycles"}
+    assert ArmDriverSettings.from_env(env).trajectory_clock == "cycles"
+    with pytest.raises(SettingsError, match="trajectory_clock"):
+        ArmDriverSettings(trajectory_clock="sundial")
