@@ -56,7 +56,7 @@ def register(subparsers: Any) -> None:
         help="lift-test the planner's grasps on novel objects and clutter in simulation",
         description=(
             "Floating-hand lift tests on simulated scenes of classes not used in training, "
-            "single objects and clutter, several trials per scene: success with Wilson 95%% "
+            "single objects and clutter, several trials per scene: success with Wilson 95% "
             "intervals beside a random-grasp baseline and the paper's numbers."
         ),
     )
