@@ -23,7 +23,8 @@ start pose may leave no room for it (at WAM_HOME most hand shapes put F2 into th
    then shortcut;
 5. segments: "pre_grasp" (the transit), "approach", "lift", then, for placing the object back,
    "place" (the lift reversed), "retreat" (the approach reversed) and "return" (the transit
-   reversed, checked with the start's hand shape: the executive restores it before). Closing and opening the hand are the driver's hand commands, not segments.
+   reversed, checked with the start's hand shape: the executive restores it before). Closing
+   and opening the hand are the driver's hand commands, not segments.
 `plan` tries the grasps best first and records why each one it drops was dropped.
 """
 
@@ -407,9 +408,7 @@ class MotionPlanner:
             if planner not in PLANNERS:
                 raise MotionError(f"unknown planner {planner!r}, expected one of {PLANNERS}")
             hand = None if start_hand is None else checked_hand(start_hand)
-            return self._plan_grasp(
-                self._scene, start, grasp, planner, timeout, lift_height, hand
-            )
+            return self._plan_grasp(self._scene, start, grasp, planner, timeout, lift_height, hand)
 
     def _plan_grasp(
         self,
