@@ -29,9 +29,13 @@ whatever the load on the simulator, and `run_realtime` only waits. How far one c
   steps, the remainder carried over, at most MAX_BURST steps: real time against the CAN clock.
   Under load its bursts after late cycles delay the next replies (more missed deadlines);
 - "off": cycles are ignored, the physics thread alone keeps real time.
-After `lockstep_idle` of wall time with no cycle (arm idle or braked, driver gone), `run_realtime`
+After `lockstep_idle` of wall time with no cycle while the arm is idle or braked, `run_realtime`
 steps in real time again, from where the physics is (no catching up), so objects settle and
-fingers move. `clock()` is the simulated time, continuous across resets: the pucks' clock.
+fingers move. While the host commands torques, a stalled host (a loaded machine) stops the world
+instead, for up to `lockstep_torque_idle` of wall time: stepping on under its last torques would
+move the arm uncontrolled; beyond that the host is taken to be gone and real time resumes (the
+pucks' heartbeat, on simulated time, then idles the arm). `clock()` is the simulated time,
+continuous across resets: the pucks' clock.
 """
 
 from __future__ import annotations
@@ -85,6 +89,7 @@ class WorldSettings:
     lockstep: str = "period"  # how host control cycles clock the physics: period | elapsed | off
     control_period: float = 0.002  # s per host control cycle ("period"; a multiple of TIMESTEP)
     lockstep_idle: float = 0.05  # s of wall time without a cycle before real-time stepping resumes
+    lockstep_torque_idle: float = 1.0  # the same while the arm is under torque control
 
 
 class World:
@@ -102,6 +107,7 @@ class World:
         self._prepare = prepare
         self._clock_offset = 0.0  # simulated time before the last reset, s
         self._last_cycle = -np.inf  # time.monotonic() of the last control cycle
+        self._torqued = False  # torques commanded since the arm was last idled
         self.cycles = 0  # control cycles stepped in lockstep
         self._owed = 0.0  # s of host time not yet stepped ("elapsed": less than one step)
         self.skipped = 0.0  # s of real time run_realtime could not simulate (skipped ahead)
@@ -229,7 +235,9 @@ class World:
     @property
     def lockstepped(self) -> bool:
         """True while host control cycles clock the physics."""
-        return time.monotonic() - self._last_cycle < self.settings.lockstep_idle
+        s = self.settings
+        idle = s.lockstep_torque_idle if self._torqued else s.lockstep_idle
+        return time.monotonic() - self._last_cycle < idle
 
     def run_realtime(self, stop: StopFlag, factor: float | None = None) -> None:
         """Until `stop` is set: step in real time (times `factor`) unless host control cycles
@@ -292,11 +300,13 @@ class World:
         with self.lock:
             self.model.dof_damping[self._arm_dadr] = self.settings.joint_damping
             self.data.ctrl[self._arm_act] = t
+            self._torqued = True
 
     def set_idle(self, braked: bool) -> None:
         """No motor torque; with `braked`, the joints get the shorted windings' damping."""
         with self.lock:
             self.data.ctrl[self._arm_act] = 0.0
+            self._torqued = False
             s = self.settings
             self.model.dof_damping[self._arm_dadr] = s.brake_damping if braked else s.joint_damping
 

@@ -150,6 +150,25 @@ def test_a_control_cycle_steps_one_period_and_holds_off_real_time() -> None:
         physics.join()
 
 
+def test_a_stalled_host_stops_the_world_while_it_commands_torques() -> None:
+    settings = WorldSettings(lockstep_idle=0.02, lockstep_torque_idle=0.3)
+    world = World(settings=settings)
+    world.reset_state(params.WAM_READY)
+    world.control_cycle()
+    time.sleep(0.05)
+    assert not world.lockstepped  # braked: real time resumes at once, objects settle
+    world.set_joint_torques(gravity_torques(world.joint_positions()))
+    world.control_cycle()
+    time.sleep(0.05)
+    assert world.lockstepped  # a late cycle under torque control: the world waits for it
+    time.sleep(0.3)
+    assert not world.lockstepped  # the host is gone
+    world.control_cycle()
+    world.set_idle(braked=True)
+    time.sleep(0.05)
+    assert not world.lockstepped
+
+
 def test_elapsed_cycles_step_the_hosts_time_at_most_a_burst_each() -> None:
     world = World(settings=WorldSettings(lockstep="elapsed", lockstep_idle=0.5))
     world.control_cycle()  # the first cycle: one period
