@@ -19,6 +19,8 @@ from stair_grasp.common.robot import params
 from stair_grasp.simulator import lift, objects, physics, scenes, shapes
 from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
 from stair_grasp.simulator.scenes import PlacedObject, Scene
+from stair_grasp.simulator.sensors import default_rig
+from stair_grasp.simulator.textures import apply_textures
 from stair_grasp.simulator.world import World
 
 
@@ -167,8 +169,31 @@ def lockstep_cycle(quick: bool) -> Row:
 
 CAN: list[Callable[[bool], Row]] = [lockstep_cycle]
 
-# --- sensors (ToF, stereo rendering): add row functions here --------------------------------------
-SENSORS: list[Callable[[bool], Row]] = []
+# --- sensors (ToF, stereo rendering) ------------------------------------------------------------
+
+
+def _camera_rate(which: str, quick: bool) -> Row:
+    """Frames per second one camera of the default rig renders, alone on one core."""
+    world = World(scenes.clutter_scene(1), prepare=apply_textures)
+    rig = default_rig(world.model)
+    camera = rig.tof if which == "tof" else rig.stereo
+    camera.capture(world.data)  # the first frame sets the renderer up
+    n = 10 if quick else 40
+    t = _timed(lambda: camera.capture(world.data), n)
+    rig.close()
+    size = "176x144 depth + amplitude" if which == "tof" else "2 x 640x480 RGB"
+    return Row(f"{which} capture ({size})", 1.0 / t, "frames/s", f"{t * 1e3:.1f} ms a frame")
+
+
+def tof_rate(quick: bool) -> Row:
+    return _camera_rate("tof", quick)
+
+
+def stereo_rate(quick: bool) -> Row:
+    return _camera_rate("stereo", quick)
+
+
+SENSORS: list[Callable[[bool], Row]] = [tof_rate, stereo_rate]
 
 SECTIONS = {"physics": PHYSICS, "can": CAN, "sensors": SENSORS}
 
