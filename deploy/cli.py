@@ -1,8 +1,9 @@
 """The `stair-grasp` command: up, status, token, watch, router, and each service's commands.
 
-Each service with a `stair_grasp.<svc>.cli` module adds its subcommands through
-`register(subparsers)`; a service that has none is skipped. Client commands find the running
-instance from --data-dir (runtime.json); --bus-port/--http-port override it.
+Each service with a `stair_grasp.<svc>.cli` module, and the offline laboratory
+(`stair_grasp.lab.cli`: train, eval), adds its subcommands through `register(subparsers)`; a
+service that has none is skipped. Client commands find the running instance from --data-dir
+(runtime.json); --bus-port/--http-port override it.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from pathlib import Path
 
 from stair_grasp.deploy import runtime
 
-SERVICE_CLIS = ("simulator", "perception", "grasp_planner", "api")
+#: Packages whose `cli.register` adds commands: the services, and the offline laboratory.
+SERVICE_CLIS = ("simulator", "perception", "grasp_planner", "api", "lab")
 
 
 def cmd_up(args: argparse.Namespace) -> int:

@@ -1,7 +1,7 @@
 """`stair-grasp plan`: ranked grasps for a scene file, offline (no bus, no running services).
 
 Only light modules at the top: the planner (NumPy, coal, Pinocchio, scikit-learn) loads when
-a command runs. `register` also adds the trainer's `train` and `eval` (trainer_cli).
+a command runs. (`train` and `eval` drive the simulator: they are the laboratory's, `lab/cli.py`.)
 """
 
 from __future__ import annotations
@@ -11,14 +11,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from stair_grasp.grasp_planner import trainer_cli  # light too: argparse only at its top
-
 #: Exit codes of `plan`: grasps printed; no grasp (the reason on stderr); unusable input.
 EXIT_OK, EXIT_NO_GRASP, EXIT_BAD_INPUT = 0, 1, 2
 
 
 def register(subparsers: Any) -> None:
-    """Add `plan`, and the trainer's `train` and `eval`."""
+    """Add `plan`."""
     plan = subparsers.add_parser(
         "plan",
         help="rank grasps on a scene file (.npz bundle, .pcd or .ply, metres in `base`)",
@@ -43,7 +41,6 @@ def register(subparsers: Any) -> None:
     plan.add_argument("--settings", type=Path, default=None, help="planner settings TOML file")
     plan.add_argument("--seed", type=int, default=None, help="random seed (default 0)")
     plan.set_defaults(func=cmd_plan)
-    trainer_cli.register(subparsers)
 
 
 def cmd_plan(args: argparse.Namespace) -> int:

@@ -6,27 +6,25 @@ edge filters, a Laplacian for texture), each averaged over the patch and over a 
 window; a scikit-learn pipeline (scaling + logistic regression) gives the probability that the
 patch's pixel is a good grasp point. The registered depth turns kept pixels into points in `base`.
 
-Training data come from simulated views whose pixels are labelled by lift tests: the caller
-passes `lift(point) -> bool` (the trainer wraps the simulator's lift tester), so this module
-needs no simulator (`simulated_training_set` drives it, importing it only when called). The
-fitted model is stored with skops (no pickle) and loaded only with scikit-learn/numpy types.
+Training data come from views whose pixels are labelled by lift tests: the caller passes
+`lift(point) -> bool`, so this module needs no simulator (the offline laboratory's
+`stair_grasp.lab.image_point_training` wraps the simulator's lift tester). The fitted model is
+stored with skops (no pickle) and loaded only with scikit-learn/numpy types.
 
-The packaged point_classifier.skops is `fit(*simulated_training_set(40, 160, 0))`: 6400
-pixels of 40 scenes, 4.1 % of them lifted. Fitted on the first 30 scenes, on the last 10 it
-has a ROC AUC of 0.77, and 14 % of its top 5 % of pixels lift (5.0 % of all). On six perceived
-scenes (4 single, 2 clutter; seeds from 70000), 7 of its 33 points above the table lifted with
-one of the 18 test grasps, against 7 of 60 points sampled from the cloud: a weak but real
-signal, so the pipeline takes at most half its grasp points from images, the rest sampled.
+The packaged point_classifier.skops is `fit(*simulated_training_set(40, 160, 0))` (of
+`lab.image_point_training`): 6400 pixels of 40 scenes, 4.1 % of them lifted. Fitted on the
+first 30 scenes, on the last 10 it has a ROC AUC of 0.77, and 14 % of its top 5 % of pixels
+lift (5.0 % of all). On six perceived scenes (4 single, 2 clutter; seeds from 70000), 7 of its
+33 points above the table lifted with one of the 18 test grasps, against 7 of 60 points sampled
+from the cloud: a weak but real signal, so the pipeline takes at most half its grasp points
+from images, the rest sampled.
 """
 
 from __future__ import annotations
 
-import logging
-import os
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
@@ -34,12 +32,9 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.pipeline import Pipeline, make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from stair_grasp.common.imaging import amplitude_image
 from stair_grasp.grasp_planner.errors import ModelError
 from stair_grasp.grasp_planner.settings import PointParams
 from stair_grasp.schemas import CameraView
-
-log = logging.getLogger(__name__)
 
 #: Gaussian scales (pixels) of the filter bank.
 SCALES = (1.0, 2.0, 4.0)
@@ -194,77 +189,6 @@ def training_examples(
     if not feats:
         raise ValueError("no view had both an image and a depth map")
     return np.concatenate(feats), np.concatenate(labels)
-
-
-def simulated_training_set(
-    n_scenes: int, per_view: int = 160, seed: int = 0
-) -> tuple[np.ndarray, np.ndarray]:
-    """Training data from the simulator (an offline tool: it imports the simulator when called).
-
-    Scenes: single objects, every third one clutter (seeds from `seed`), textured, in the
-    simulator's world (the robot in view). View: the mast ToF camera, its amplitude as the 8-bit
-    image (as perception makes it). A pixel is good when one
-    of the grasps `_lift_grasps` tries at its point lifts an object in the lift tester.
-    """
-    from stair_grasp.simulator import scenes
-
-    rng = np.random.default_rng(seed)
-    feats, labels = [], []
-    for k in range(n_scenes):
-        make = scenes.clutter_scene if k % 3 == 2 else scenes.single_object_scene
-        X, y = _scene_examples(make(seed + k), per_view, rng, seed + k)
-        feats.append(X)
-        labels.append(y)
-        log.info("scene %d: %d pixels, %.2f lifted", k, len(y), y.mean())
-    return np.concatenate(feats), np.concatenate(labels)
-
-
-def _scene_examples(
-    scene: Any, per_view: int, rng: np.random.Generator, seed: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """One simulator scene's ToF view (textures and sensor noise from `seed`), its pixels
-    labelled by lift tests."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    import mujoco
-
-    from stair_grasp.simulator import lift, sensors, textures
-    from stair_grasp.simulator.world import World
-
-    # The world the service sees: the robot in view, the objects and table textured.
-    world = World(scene, prepare=lambda spec, sc: textures.apply_textures(spec, sc, seed))
-    mujoco.mj_forward(world.model, world.data)
-    pose = sensors.look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT)
-    camera = sensors.ToFCamera(world.model, pose, sensors.ToFSettings(seed=seed))
-    try:
-        frame, info = camera.capture(world.data), camera.info()
-    finally:
-        camera.close()
-    image = amplitude_image(frame.amplitude, frame.depth)
-    view = CameraView(name="tof", K=info.K, T_base_cam=pose, image=image, depth=frame.depth)
-    tester = lift.LiftTester(scene)
-    top = scene.table.top_z
-
-    def lifted(p: np.ndarray) -> bool:
-        grasps = _lift_grasps(p, p - pose[:3, 3])
-        return p[2] > top + 0.005 and any(tester.trial(T, 0.0, g).success for T, g in grasps)
-
-    return training_examples([view], lifted, per_view, rng, lambda pts: pts[:, 2] > top + 0.01)
-
-
-def _lift_grasps(point: np.ndarray, ray: np.ndarray) -> Iterator[tuple[np.ndarray, float]]:
-    """The grasps tried at a point, lazily: down with the fingers closing along base x or y,
-    and along the camera ray; preshapes 0.35 and 0.8; the point 1, 3 or 5 cm before the palm."""
-    down = np.array([0.0, 0.0, -1.0])
-    along = ray / np.linalg.norm(ray)
-    for z, y_hint in ((down, (1.0, 0.0, 0.0)), (down, (0.0, 1.0, 0.0)), (along, (0.0, 0.0, 1.0))):
-        y = np.asarray(y_hint) - np.dot(y_hint, z) * z
-        y /= np.linalg.norm(y)
-        R = np.stack([np.cross(y, z), y, z], axis=1)
-        for standoff in (0.01, 0.03, 0.05):
-            for preshape in (0.35, 0.8):
-                T = np.eye(4)
-                T[:3, :3], T[:3, 3] = R, point - z * standoff
-                yield T, preshape
 
 
 def image_points(

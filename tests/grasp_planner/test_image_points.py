@@ -127,20 +127,3 @@ def test_packaged_model_loads_and_scores() -> None:
     view, _ = scene_view(np.random.default_rng(3))
     p = clf.predict_proba(image_points.patch_features(view.image, np.array([[10, 10], [80, 60]])))
     assert p.shape == (2,) and np.all((p >= 0) & (p <= 1))
-
-
-def test_lift_grasps_put_the_point_in_front_of_the_palm() -> None:
-    point = np.array([0.6, 0.1, -0.05])
-    grasps = list(image_points._lift_grasps(point, point - [-0.15, 0.0, 0.62]))
-    assert len(grasps) == 18
-    for T, preshape in grasps:
-        R = T[:3, :3]
-        assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.linalg.det(R), 1.0)
-        local = R.T @ (point - T[:3, 3])
-        assert np.allclose(local[:2], 0.0) and 0.0 < local[2] <= 0.05 and preshape in (0.35, 0.8)
-
-
-def test_simulated_training_set_labels_pixels_by_lift_tests() -> None:
-    X, y = image_points.simulated_training_set(1, per_view=8, seed=1)
-    assert X.shape == (len(y), image_points.N_FEATURES) and 0 < len(y) <= 8
-    assert y.dtype == bool and np.all(np.isfinite(X))

@@ -1,18 +1,16 @@
-"""Training: balancing, the classifier comparison, the report and model, one labelled scene."""
+"""Learning on labelled arrays: balancing, the classifier comparison, refitting, the report."""
 
 from __future__ import annotations
-
-import argparse
 
 import numpy as np
 import pytest
 
-from stair_grasp.grasp_planner import trainer_cli, training
+from stair_grasp.grasp_planner import training
 from stair_grasp.grasp_planner.classifier import FEATURE_SCHEMA_HASH, GraspClassifier
-from stair_grasp.grasp_planner.training import LabelledSet, TrainingSettings
+from stair_grasp.grasp_planner.training import LabelledSet
 
 
-def _separable(n: int = 240, positives: float = 0.25, seed: int = 0) -> LabelledSet:
+def separable(n: int = 240, positives: float = 0.25, seed: int = 0) -> LabelledSet:
     rng = np.random.default_rng(seed)
     y = (rng.random(n) < positives).astype(int)
     X = rng.normal(size=(n, 19))
@@ -21,14 +19,14 @@ def _separable(n: int = 240, positives: float = 0.25, seed: int = 0) -> Labelled
 
 
 def test_balancing_keeps_every_success_and_as_many_failures() -> None:
-    data = _separable()
+    data = separable()
     out = training.balanced(data, seed=0)
     assert out.y.sum() == data.y.sum() == len(out.y) - out.y.sum()
     assert len({tuple(r) for r in out.X}) == len(out.X)
 
 
 def test_the_comparison_measures_every_classifier_under_both_splits() -> None:
-    data = training.balanced(_separable(), seed=0)
+    data = training.balanced(separable(), seed=0)
     result = training.compare(data, ["logistic", "svm"], folds=3, seed=0)
     assert set(result) == {"logistic", "svm"}
     for row in result.values():
@@ -38,7 +36,7 @@ def test_the_comparison_measures_every_classifier_under_both_splits() -> None:
 
 
 def test_the_best_by_roc_auc_is_refitted() -> None:
-    data = training.balanced(_separable(), seed=0)
+    data = training.balanced(separable(), seed=0)
     comparison = {
         "logistic": {"stratified": {"roc_auc": [0.7, 0.1]}},
         "svm": {"stratified": {"roc_auc": [0.9, 0.1]}},
@@ -47,32 +45,30 @@ def test_the_best_by_roc_auc_is_refitted() -> None:
     assert name == "svm" and model.predict_proba(data.X).shape == (len(data.y), 2)
 
 
-def test_train_writes_a_model_with_its_report(tmp_path) -> None:
-    data = _separable()
-    settings = TrainingSettings(folds=3, classifiers=("logistic", "svm"), workers=1)
-    model, report, raw = training.train(settings, data)
+def test_learn_gives_a_model_with_its_report(tmp_path) -> None:
+    data = separable()
+    model, report = training.learn(data, ("logistic", "svm"), folds=3, seed=0)
     n_ok = int(data.y.sum())
-    assert raw is data and report["outcomes"] == {"lifted": n_ok, "dropped": len(data.y) - n_ok}
-    assert report["chosen"] in ("logistic", "svm")
-    assert report["balanced"] == 2 * data.y.sum() and report["feature_schema_hash"]
+    assert report["outcomes"] == {"lifted": n_ok, "dropped": len(data.y) - n_ok}
+    assert report["chosen"] in ("logistic", "svm") and report["folds"] == 3
+    assert report["balanced"] == 2 * n_ok and report["labelled"] == len(data.y)
+    assert report["scenes"] == len(np.unique(data.groups))
     loaded = GraspClassifier.load(model.save(tmp_path / "m.skops"))
     assert loaded.report["comparison"].keys() == {"logistic", "svm"}
-    assert loaded.schema_hash == FEATURE_SCHEMA_HASH
+    assert loaded.schema_hash == report["feature_schema_hash"] == FEATURE_SCHEMA_HASH
     pick = report["chosen_top_pick"]
     assert pick["top1_success"] > pick["random_success"]  # contact separates the classes here
-    text = trainer_cli.format_training(report)
-    assert "paper: 85%" in text and "logistic" in text
 
 
 def test_one_outcome_only_is_a_clear_error() -> None:
-    data = _separable()
+    data = separable()
     data = LabelledSet(data.X, np.zeros_like(data.y), data.groups, data.reasons)
     with pytest.raises(ValueError, match="only one outcome"):
-        training.train(TrainingSettings(workers=1), data)
+        training.learn(data, ("logistic",), folds=10, seed=0)
 
 
 def test_a_labelled_set_round_trips_through_a_plain_npz(tmp_path) -> None:
-    data = _separable(40)
+    data = separable(40)
     data.save(tmp_path / "d.npz")
     back = LabelledSet.load(tmp_path / "d.npz")
     np.testing.assert_array_equal(back.X, data.X)
@@ -82,36 +78,3 @@ def test_a_labelled_set_round_trips_through_a_plain_npz(tmp_path) -> None:
         LabelledSet.load(tmp_path / "other.npz")
     with pytest.raises(ValueError):
         LabelledSet.load(tmp_path / "missing.npz")
-
-
-@pytest.mark.parametrize(
-    "kwargs",
-    [{"scenes": 0}, {"folds": 1}, {"clutter_fraction": 1.5}, {"classifiers": ("tree",)}],
-)
-def test_bad_training_settings_are_refused(kwargs) -> None:
-    with pytest.raises(ValueError):
-        TrainingSettings(**kwargs)
-
-
-def test_train_and_eval_are_registered_on_the_command_line() -> None:
-    parser = argparse.ArgumentParser()
-    trainer_cli.register(parser.add_subparsers())
-    args = parser.parse_args(["train", "--scenes", "3", "--output", "x.skops"])
-    assert args.func is trainer_cli.cmd_train and args.scenes == 3
-    args = parser.parse_args(["eval", "--trials", "2", "--json"])
-    assert args.func is trainer_cli.cmd_eval and args.trials == 2 and args.json
-
-
-def test_a_simulated_scene_gives_lift_labels_for_planner_candidates() -> None:
-    # a real chain: simulator scene and cameras, perception, the planner's candidates, lift tests
-    labels = training.label_scene(10_004, clutter=False, classes=("block",), grasps=4)
-    assert labels.features.shape == (len(labels.labels), 19) and 0 < len(labels.labels) <= 4
-    assert labels.candidates >= len(labels.labels)
-    assert set(labels.reasons) <= {
-        "lifted",
-        "dropped",
-        "nothing_grasped",
-        "collision_at_pose",
-        "collision_at_approach",
-    }
-    assert list(labels.labels) == [r == "lifted" for r in labels.reasons]

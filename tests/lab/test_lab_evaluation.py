@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from sklearn.linear_model import LogisticRegression
 
-from stair_grasp.grasp_planner import evaluation
 from stair_grasp.grasp_planner.classifier import GraspClassifier
-from stair_grasp.grasp_planner.evaluation import EvalSettings, Trial
+from stair_grasp.lab import evaluation
+from stair_grasp.lab.evaluation import EvalSettings, Trial
 
 
 @pytest.mark.parametrize(

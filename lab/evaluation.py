@@ -7,8 +7,7 @@ planner's best grasp (the packaged classifier's, or --model's) is tried with the
 random-grasp baseline tries a uniformly random candidate of the same run: same candidates, no
 learning. Success rates carry Wilson 95 % intervals and sit beside the paper's numbers.
 
-Offline tool: like training it drives the simulator and perception in-process, imported inside
-the functions (training.py's chain).
+Like training, it drives the simulator and perception in-process (`lab.scenes`).
 """
 
 from __future__ import annotations
@@ -22,13 +21,18 @@ from typing import Any
 
 import numpy as np
 
-from stair_grasp.grasp_planner import training
+from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.errors import PlannerError
+from stair_grasp.grasp_planner.motion import palm_matrix
+from stair_grasp.grasp_planner.pipeline import Planner
 from stair_grasp.grasp_planner.settings import PlannerSettings
+from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
+from stair_grasp.simulator.lift import LiftTester
+from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
 
 log = logging.getLogger(__name__)
 
-#: Scene seeds of evaluation start here (training's are at training.TRAIN_SEED_BASE).
+#: Scene seeds of evaluation start here (training's are at lab.training.TRAIN_SEED_BASE).
 EVAL_SEED_BASE = 50_000
 #: What the paper (and the systems named in algorithm.md) report, as success rates.
 PAPER = {
@@ -88,18 +92,14 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
 def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int,
                    model: str | None) -> list[Trial]:  # fmt: skip
     """All trials of one scene."""
-    from stair_grasp.grasp_planner.classifier import GraspClassifier
-    from stair_grasp.grasp_planner.pipeline import Planner
-    from stair_grasp.simulator.lift import LiftTester
-
-    scene = training.make_scene(seed, clutter, classes)
+    scene = make_scene(seed, clutter, classes)
     names = tuple(p.obj.name for p in scene.objects)
     kind = "clutter" if clutter else "single"
     scorer = GraspClassifier.load(model)
     tester = LiftTester(scene)
     rng = np.random.default_rng(seed)
     out = []
-    for t, cloud in enumerate(training.perceive(scene, seed, captures=trials)):
+    for t, cloud in enumerate(perceive(scene, seed, captures=trials)):
         settings = PlannerSettings(seed=seed * 100 + t)
         try:
             grasps = (
@@ -115,8 +115,8 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
             out.append(Trial(seed, kind, names, 0, False, "no_grasp", 0.0, False, "no_grasp"))
             continue
         best, other = grasps[0], grasps[int(rng.integers(len(grasps)))]
-        mine = tester.trial(training.palm_matrix(best), best.spread, best.preshape)
-        rand = tester.trial(training.palm_matrix(other), other.spread, other.preshape)
+        mine = tester.trial(palm_matrix(best), best.spread, best.preshape)
+        rand = tester.trial(palm_matrix(other), other.spread, other.preshape)
         out.append(
             Trial(
                 seed,
@@ -166,9 +166,6 @@ def summarise(trials: Sequence[Trial]) -> dict[str, Any]:
 
 def evaluate(settings: EvalSettings) -> dict[str, Any]:
     """Run every scene's trials; the summary, the settings and every trial (JSON-ready)."""
-    from stair_grasp.grasp_planner.classifier import GraspClassifier
-    from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
-
     model = None if settings.model is None else str(Path(settings.model))
     loaded = GraspClassifier.load(model)  # a missing or refused model fails here, not in workers
     trained_on = set(TRAIN_CLASSES) | set(loaded.report.get("settings", {}).get("classes", ()))
@@ -180,7 +177,7 @@ def evaluate(settings: EvalSettings) -> dict[str, Any]:
          tuple(classes), settings.trials, model)
         for k in range(settings.single_scenes + settings.clutter_scenes)
     ]  # fmt: skip
-    trials = [t for scene in training.run_scenes(jobs, _scene_job, settings.workers) for t in scene]
+    trials = [t for scene in run_scenes(jobs, _scene_job, settings.workers) for t in scene]
     return {
         "summary": summarise(trials),
         "settings": {**asdict(settings), "classes": list(classes)},

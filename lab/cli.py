@@ -1,4 +1,4 @@
-"""`stair-grasp train` and `stair-grasp eval`: the offline learning and evaluation tools.
+"""`stair-grasp train` and `stair-grasp eval`: the laboratory's learning and evaluation tools.
 
 Only argparse at the top: training, the simulator and perception load when a command runs.
 """
@@ -80,15 +80,15 @@ def _setup_logging() -> None:
     import logging
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    for name in ("training", "evaluation"):  # progress of the long runs
-        logging.getLogger(f"stair_grasp.grasp_planner.{name}").setLevel(logging.INFO)
+    logging.getLogger("stair_grasp.lab").setLevel(logging.INFO)  # progress of the long runs
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     import json
 
     from stair_grasp.grasp_planner.errors import PlannerError
-    from stair_grasp.grasp_planner.training import LabelledSet, TrainingSettings, train
+    from stair_grasp.grasp_planner.training import LabelledSet
+    from stair_grasp.lab.training import TrainingSettings, train
 
     _setup_logging()
     try:
@@ -153,7 +153,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     import json
 
     from stair_grasp.grasp_planner.errors import PlannerError
-    from stair_grasp.grasp_planner.evaluation import EvalSettings, evaluate, format_report
+    from stair_grasp.lab.evaluation import EvalSettings, evaluate, format_report
 
     _setup_logging()
     try:

@@ -1,0 +1,187 @@
+"""`stair-grasp train`: label candidates in simulation, compare classifiers, write the model.
+
+1. Scenes of the training classes (the simulator's TRAIN_CLASSES: the paper's plates, bowls and
+   blocks), single objects and a share of clutter, drawn by the simulator from seeds.
+2. Each scene is perceived as the robot perceives it (`lab.scenes.perceive`: the simulator's
+   time-of-flight and stereo cameras, fused by perception into a cloud with the table plane).
+3. The planner's own pipeline (hand-only: no arm IK, as for the floating hand) makes the
+   collision-free candidates and their 19 features; a random sample of them per scene is tried
+   with the simulator's floating-hand lift test, and the outcome is the label.
+4. The planner's learning (`grasp_planner.training.learn`) balances the set, compares the
+   classifiers by k-fold cross-validation and refits the best by ROC-AUC, with its report.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from stair_grasp.grasp_planner.classifier import GraspClassifier
+from stair_grasp.grasp_planner.errors import PlannerError
+from stair_grasp.grasp_planner.features import FEATURE_NAMES
+from stair_grasp.grasp_planner.motion import palm_matrix
+from stair_grasp.grasp_planner.pipeline import Planner
+from stair_grasp.grasp_planner.scene_input import SceneInput
+from stair_grasp.grasp_planner.settings import PlannerSettings
+from stair_grasp.grasp_planner.training import CLASSIFIERS, LabelledSet, learn
+from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
+from stair_grasp.schemas import Grasp, GraspList
+from stair_grasp.simulator.lift import LiftTester
+from stair_grasp.simulator.objects import TRAIN_CLASSES
+
+log = logging.getLogger(__name__)
+
+#: Scene seeds of training start here (evaluation draws its own, from another range).
+TRAIN_SEED_BASE = 10_000
+
+
+@dataclass(frozen=True)
+class TrainingSettings:
+    """How much data `train` makes and how it compares classifiers."""
+
+    scenes: int = 48
+    clutter_fraction: float = 0.25  # share of the scenes that are clutter of the training classes
+    grasps_per_scene: int = 50  # candidates lift-tested per scene (fewer if fewer exist)
+    classes: tuple[str, ...] = ()  # () = the simulator's training classes
+    folds: int = 10
+    seed: int = 0
+    workers: int = 2
+    classifiers: tuple[str, ...] = ("logistic", "svm", "boosting", "forest")
+
+    def __post_init__(self) -> None:
+        if self.scenes < 1 or self.grasps_per_scene < 1 or self.folds < 2 or self.workers < 1:
+            raise ValueError("scenes, grasps_per_scene, workers must be >= 1 and folds >= 2")
+        if not 0.0 <= self.clutter_fraction <= 1.0:
+            raise ValueError("clutter_fraction must be in [0, 1]")
+        unknown = set(self.classifiers) - set(CLASSIFIERS)
+        if unknown or not self.classifiers:
+            raise ValueError(f"classifiers must be among {sorted(CLASSIFIERS)}, got {unknown}")
+
+    @property
+    def object_classes(self) -> tuple[str, ...]:
+        """The classes scenes are drawn from."""
+        return tuple(self.classes or TRAIN_CLASSES)
+
+
+class ConstantScorer:
+    """Scores every candidate 0.5: the planner's ranking then leaves them in candidate order."""
+
+    def predict_proba(self, features: np.ndarray) -> np.ndarray:
+        return np.full(len(features), 0.5)
+
+
+def features_of(grasps: Sequence[Grasp]) -> np.ndarray:
+    """The grasps' features (G, 19) in FEATURE_NAMES order."""
+    return np.array([[g.features[n] for n in FEATURE_NAMES] for g in grasps]).reshape(-1, 19)
+
+
+def all_candidates(
+    scene_input: SceneInput, settings: PlannerSettings, hand_only: bool = True
+) -> GraspList:
+    """Every candidate the planner's pipeline keeps on the scene, unscored (score 0.5)."""
+    planner = Planner(settings, scorer=ConstantScorer())
+    return planner.plan(scene_input, hand_only=hand_only, top_k=settings.max_candidates)
+
+
+def training_planner_settings(seed: int) -> PlannerSettings:
+    """The planner's defaults with more grasp points and orientations: more candidates to label
+    per scene (thin objects flat on the table leave few that do not touch it)."""
+    base = PlannerSettings()
+    return replace(
+        base,
+        seed=seed,
+        max_candidates=3000,
+        points=replace(base.points, count=100),
+        orientations=replace(base.orientations, per_point=30),
+    )
+
+
+@dataclass(frozen=True)
+class SceneLabels:
+    """What one training scene gave: features (G, 19), labels (G,), lift outcomes, timings."""
+
+    seed: int
+    kind: str
+    features: np.ndarray
+    labels: np.ndarray
+    reasons: tuple[str, ...]
+    candidates: int
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def label_scene(seed: int, clutter: bool, classes: Sequence[str], grasps: int) -> SceneLabels:
+    """Make, perceive and plan on one scene; lift-test up to `grasps` random candidates."""
+    clock = {"start": time.perf_counter()}
+    scene = make_scene(seed, clutter, classes)
+    (cloud,) = perceive(scene, seed)
+    clock["perceived"] = time.perf_counter()
+    try:
+        found = all_candidates(cloud, training_planner_settings(seed)).grasps
+    except (PlannerError, ValueError) as exc:  # a planner bug costs this scene, not the run
+        log.warning("scene %d: the planner failed, no labels from it: %s", seed, exc)
+        found = []
+    clock["planned"] = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    chosen = [found[i] for i in np.sort(rng.permutation(len(found))[:grasps])]
+    tester = LiftTester(scene)
+    results = [tester.trial(palm_matrix(g), g.spread, g.preshape) for g in chosen]
+    clock["lifted"] = time.perf_counter()
+    steps = list(clock.values())
+    names = ("perceive", "plan", "lift")
+    return SceneLabels(
+        seed=seed,
+        kind="clutter" if clutter else "single",
+        features=features_of(chosen),
+        labels=np.array([r.success for r in results], dtype=int),
+        reasons=tuple(r.reason for r in results),
+        candidates=len(found),
+        seconds={n: b - a for n, a, b in zip(names, steps, steps[1:], strict=False)},
+    )
+
+
+def _label_job(job: tuple[int, bool, tuple[str, ...], int]) -> SceneLabels:
+    logging.basicConfig(level=logging.WARNING)
+    return label_scene(*job)
+
+
+def generate(settings: TrainingSettings) -> tuple[LabelledSet, list[SceneLabels]]:
+    """Label candidates on settings.scenes simulated scenes of the training classes."""
+    n_clutter = round(settings.scenes * settings.clutter_fraction)
+    jobs = [
+        (
+            TRAIN_SEED_BASE + settings.seed * 1000 + k,
+            k < n_clutter,
+            settings.object_classes,
+            settings.grasps_per_scene,
+        )
+        for k in range(settings.scenes)
+    ]
+    scenes = run_scenes(jobs, _label_job, settings.workers)
+    X = np.concatenate([s.features for s in scenes]).reshape(-1, len(FEATURE_NAMES))
+    y = np.concatenate([s.labels for s in scenes]).astype(int)
+    groups = np.concatenate([np.full(len(s.labels), s.seed) for s in scenes])
+    reasons = np.array([r for s in scenes for r in s.reasons], dtype=str)
+    return LabelledSet(X, y, groups, reasons), scenes
+
+
+def train(
+    settings: TrainingSettings, raw: LabelledSet | None = None
+) -> tuple[GraspClassifier, dict[str, Any], LabelledSet]:
+    """`stair-grasp train` but writing the file: the model, its report and the labelled set
+    (generated unless given)."""
+    t0 = time.perf_counter()
+    if raw is None:
+        raw, _ = generate(settings)
+    t_data = time.perf_counter() - t0
+    model, _ = learn(raw, settings.classifiers, settings.folds, settings.seed)
+    model.report.update(
+        settings={**asdict(settings), "classes": list(settings.object_classes)},
+        seconds={"data": t_data, "total": time.perf_counter() - t0},
+        trained_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    )
+    return model, model.report, raw

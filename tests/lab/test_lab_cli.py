@@ -1,0 +1,63 @@
+"""`stair-grasp train` and `eval`: registered by the laboratory, run from a saved labelled set."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from stair_grasp.deploy.cli import build_parser
+from stair_grasp.grasp_planner import cli as planner_cli
+from stair_grasp.grasp_planner.classifier import GraspClassifier
+from stair_grasp.grasp_planner.training import LabelledSet
+from stair_grasp.lab import cli
+
+
+def test_train_and_eval_are_registered_on_the_command_line() -> None:
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    args = parser.parse_args(["train", "--scenes", "3", "--output", "x.skops"])
+    assert args.func is cli.cmd_train and args.scenes == 3
+    args = parser.parse_args(["eval", "--trials", "2", "--json"])
+    assert args.func is cli.cmd_eval and args.trials == 2 and args.json
+
+
+def test_the_stair_grasp_command_has_them_from_the_lab_not_the_planner() -> None:
+    args = build_parser().parse_args(["train", "--folds", "4"])
+    assert args.func is cli.cmd_train and args.folds == 4
+    assert build_parser().parse_args(["eval"]).func is cli.cmd_eval
+    parser = argparse.ArgumentParser()
+    planner_cli.register(parser.add_subparsers())
+    with pytest.raises(SystemExit):
+        parser.parse_args(["train"])
+
+
+def test_train_from_saved_data_writes_the_model(tmp_path, capsys) -> None:
+    rng = np.random.default_rng(0)
+    y = (rng.random(120) < 0.4).astype(int)
+    X = rng.normal(size=(120, 19))
+    X[:, 0] += 3.0 * y
+    LabelledSet(X, y, np.arange(120) // 6, np.where(y == 1, "lifted", "dropped")).save(
+        tmp_path / "d.npz"
+    )
+    out = tmp_path / "m.skops"
+    argv = ["train", "--from-data", str(tmp_path / "d.npz"), "--output", str(out)]
+    args = build_parser().parse_args([*argv, "--folds", "3", "--classifiers", "logistic"])
+    assert args.func(args) == cli.EXIT_OK
+    text = capsys.readouterr().out
+    assert "paper: 85%" in text and "logistic" in text and "* chosen" in text
+    assert GraspClassifier.load(out).report["chosen"] == "logistic"
+    args = build_parser().parse_args([*argv, "--json", "--folds", "3", "--classifiers", "logistic"])
+    assert args.func(args) == cli.EXIT_OK
+    assert json.loads(capsys.readouterr().out)["labelled"] == 120
+
+
+def test_unusable_input_is_a_clear_failure(tmp_path, capsys) -> None:
+    args = build_parser().parse_args(["train", "--from-data", str(tmp_path / "none.npz")])
+    assert args.func(args) == cli.EXIT_FAILED
+    assert "not a labelled set" in capsys.readouterr().err
+    args = build_parser().parse_args(["eval", "--trials", "0"])
+    assert args.func(args) == cli.EXIT_FAILED
+    assert "trials" in capsys.readouterr().err

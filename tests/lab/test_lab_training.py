@@ -1,0 +1,70 @@
+"""The laboratory's training: settings, `train` on a given set, one really labelled scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stair_grasp.grasp_planner.classifier import GraspClassifier
+from stair_grasp.grasp_planner.training import LabelledSet
+from stair_grasp.lab import training
+from stair_grasp.lab.training import TrainingSettings
+from stair_grasp.simulator.objects import TRAIN_CLASSES
+
+
+def labelled(n: int = 160, seed: int = 0) -> LabelledSet:
+    """Lift labels that the first feature separates (successes had more contact)."""
+    rng = np.random.default_rng(seed)
+    y = (rng.random(n) < 0.3).astype(int)
+    X = rng.normal(size=(n, 19))
+    X[:, 0] += 3.0 * y
+    return LabelledSet(X, y, np.arange(n) // 8, np.where(y == 1, "lifted", "dropped"))
+
+
+def test_train_on_a_given_set_reports_its_settings_and_time(tmp_path) -> None:
+    data = labelled()
+    settings = TrainingSettings(folds=3, classifiers=("logistic",), workers=1)
+    model, report, raw = training.train(settings, data)
+    assert raw is data and report is model.report and report["chosen"] == "logistic"
+    assert report["settings"]["classes"] == list(TRAIN_CLASSES)
+    assert report["settings"]["folds"] == 3 and report["seconds"]["total"] >= 0.0
+    assert report["labelled"] == len(data.y) and report["trained_at"].endswith("Z")
+    loaded = GraspClassifier.load(model.save(tmp_path / "m.skops"))
+    assert loaded.report["settings"]["classes"] == list(TRAIN_CLASSES)
+
+
+def test_one_outcome_only_is_a_clear_error() -> None:
+    data = labelled()
+    data = LabelledSet(data.X, np.zeros_like(data.y), data.groups, data.reasons)
+    with pytest.raises(ValueError, match="only one outcome"):
+        training.train(TrainingSettings(workers=1), data)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"scenes": 0}, {"folds": 1}, {"clutter_fraction": 1.5}, {"classifiers": ("tree",)}],
+)
+def test_bad_training_settings_are_refused(kwargs) -> None:
+    with pytest.raises(ValueError):
+        TrainingSettings(**kwargs)
+
+
+def test_given_classes_replace_the_training_classes() -> None:
+    assert TrainingSettings(classes=("block",)).object_classes == ("block",)
+    assert TrainingSettings().object_classes == tuple(TRAIN_CLASSES)
+
+
+def test_a_simulated_scene_gives_lift_labels_for_planner_candidates() -> None:
+    # a real chain: simulator scene and cameras, perception, the planner's candidates, lift tests
+    labels = training.label_scene(10_004, clutter=False, classes=("block",), grasps=4)
+    assert labels.features.shape == (len(labels.labels), 19) and 0 < len(labels.labels) <= 4
+    assert labels.candidates >= len(labels.labels)
+    assert set(labels.reasons) <= {
+        "lifted",
+        "dropped",
+        "nothing_grasped",
+        "collision_at_pose",
+        "collision_at_approach",
+    }
+    assert list(labels.labels) == [r == "lifted" for r in labels.reasons]
+    assert set(labels.seconds) == {"perceive", "plan", "lift"}
