@@ -8,7 +8,7 @@ patch's pixel is a good grasp point. The registered depth turns kept pixels into
 
 Training data come from views whose pixels are labelled by lift tests: the caller passes
 `lift(point) -> bool`, so this module needs no simulator (the offline laboratory's
-`stair_grasp.lab.image_point_training` wraps the simulator's lift tester). The fitted model is
+`lab/image_point_training.py` wraps the simulator's lift tester). The fitted model is
 stored with skops (no pickle) and loaded only with scikit-learn/numpy types.
 
 The packaged point_classifier.skops is `fit(*simulated_training_set(40, 160, 0))` (of

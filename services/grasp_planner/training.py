@@ -1,6 +1,6 @@
 """Stage 6 learning: fit and compare grasp classifiers on a labelled set of the 19 features.
 
-The labels come from elsewhere (the offline laboratory, `stair_grasp.lab.training`, makes them
+The labels come from elsewhere (the offline laboratory, `lab/training.py`, makes them
 with the simulator's lift tester); here only arrays: balancing (as many failures as successes,
 like the paper's 300), k-fold cross-validation of several classifiers (accuracy and ROC-AUC),
 the first-ranked candidate's success on held-out scenes, and the best by ROC-AUC refitted on
