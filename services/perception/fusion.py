@@ -10,10 +10,16 @@ from sklearn.linear_model import RANSACRegressor
 from stair_grasp.perception.errors import PerceptionError
 
 
+def inside(points: np.ndarray, lower: tuple[float, ...], upper: tuple[float, ...]) -> np.ndarray:
+    """Which points (..., 3) lie inside the axis-aligned box [lower, upper]."""
+    mask: np.ndarray = np.all((points >= np.asarray(lower)) & (points <= np.asarray(upper)), -1)
+    return mask
+
+
 def crop(points: np.ndarray, lower: tuple[float, ...], upper: tuple[float, ...]) -> np.ndarray:
     """The points inside the axis-aligned box [lower, upper]."""
-    inside = np.all((points >= np.asarray(lower)) & (points <= np.asarray(upper)), axis=1)
-    return points[inside]
+    kept: np.ndarray = points[inside(points, lower, upper)]
+    return kept
 
 
 def remove_outliers(
@@ -31,13 +37,56 @@ def remove_outliers(
     dist: np.ndarray = tree.query(
         points, k=neighbours + 1, distance_upper_bound=radius, workers=-1
     )[0]
+    kept: np.ndarray = points[_inliers(dist[:, 1:], std_ratio)]
+    return kept
+
+
+def organised_inliers(
+    points: np.ndarray,
+    valid: np.ndarray,
+    neighbours: int,
+    std_ratio: float,
+    radius: float = np.inf,
+    window: int = 5,
+) -> np.ndarray:
+    """`valid` (H, W) less the outliers of an organised cloud `points` (H, W, 3), by the test
+    of `remove_outliers`, with each pixel's nearest points sought among the valid pixels of
+    its `window` x `window` neighbourhood instead of a k-d tree: on a depth camera's pixel grid
+    the nearest points of a surface point are its neighbouring pixels.
+    """
+    h, w = valid.shape
+    r = window // 2
+    if valid.sum() <= neighbours or window**2 - 1 < neighbours:
+        return valid.copy()
+    grid = np.full((h + 2 * r, w + 2 * r, 3), np.nan, np.float32)
+    grid[r : r + h, r : r + w] = np.where(valid[..., None], points, np.nan)
+    x, y, z = (grid[..., i] for i in range(3))
+    cx, cy, cz = (c[r : r + h, r : r + w] for c in (x, y, z))
+    squared = [
+        (x[dv : dv + h, du : du + w] - cx) ** 2
+        + (y[dv : dv + h, du : du + w] - cy) ** 2
+        + (z[dv : dv + h, du : du + w] - cz) ** 2
+        for dv in range(window)
+        for du in range(window)
+        if (dv, du) != (r, r)
+    ]
+    dist = np.sqrt(np.stack(squared, axis=-1)[valid])
+    dist[~(dist <= radius)] = np.inf  # NaN: no valid pixel there
+    nearest = np.partition(dist, neighbours - 1, axis=1)[:, :neighbours]
+    keep = np.zeros_like(valid)
+    keep[valid] = _inliers(nearest, std_ratio)
+    return keep
+
+
+def _inliers(dist: np.ndarray, std_ratio: float) -> np.ndarray:
+    """The statistical test on each point's distances (N, k) to its k nearest (inf: none
+    within the radius): all k found, and their mean within `std_ratio` deviations of the mean."""
     near = np.all(np.isfinite(dist), axis=1)
-    mean = dist[:, 1:].mean(axis=1)
+    mean = dist.mean(axis=1)
     keep = near.copy()
     if near.any():
         keep &= mean <= mean[near].mean() + std_ratio * mean[near].std()
-    kept: np.ndarray = points[keep]
-    return kept
+    return keep
 
 
 def fit_table_plane(

@@ -13,15 +13,24 @@ def _window(size: int) -> np.ndarray:
 def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """Camera-frame points (M, 3) of the pixels with depth > 0, in row-major pixel order."""
     v, u = np.nonzero(depth > 0)
-    z = depth[v, u].astype(np.float64)
+    return _rays(u, v, depth[v, u].astype(np.float64), K)
+
+
+def backproject_image(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """The organised cloud: camera-frame point (H, W, 3) of every pixel (0 where depth is 0)."""
+    v, u = np.indices(depth.shape)
+    return _rays(u, v, depth.astype(np.float64), K)
+
+
+def _rays(u: np.ndarray, v: np.ndarray, z: np.ndarray, K: np.ndarray) -> np.ndarray:
     x = (u - K[0, 2]) / K[0, 0] * z
     y = (v - K[1, 2]) / K[1, 1] * z
-    points: np.ndarray = np.column_stack([x, y, z])
+    points: np.ndarray = np.stack([x, y, z], axis=-1)
     return points
 
 
 def transform(points: np.ndarray, T: np.ndarray) -> np.ndarray:
-    """Apply the 4x4 rigid transform T to points (N, 3)."""
+    """Apply the 4x4 rigid transform T to points (..., 3)."""
     out: np.ndarray = points @ T[:3, :3].T + T[:3, 3]
     return out
 

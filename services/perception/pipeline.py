@@ -2,10 +2,12 @@
 
 Per sensor (cached per frame, so a slower sensor's last frame is not recomputed): depth in its
 camera frame (ToF: filtered depth; stereo: SGBM), points through the extrinsic into `base`, the
-workspace crop, voxel down-sampling and statistical outlier removal (each sensor's outliers
-against its own density). Then the union on the voxel grid, the table plane (RANSAC, then
-tracked by least squares while it holds), and per camera a depth image registered to its image
-(its own depth, filled where it has none with the fused cloud seen from that camera).
+workspace crop, statistical outlier removal (each sensor's outliers against its own density) and
+voxel down-sampling: ToF outliers on its pixel grid before down-sampling, stereo outliers by a
+k-d tree after it (a stereo pair has several pixels per voxel). Then the union on the voxel
+grid, the table plane (RANSAC, then tracked by least squares while it holds), and per camera
+a depth image registered to its image (its own depth, filled where it has none with the fused
+cloud seen from that camera).
 """
 
 from __future__ import annotations
@@ -22,7 +24,12 @@ from stair_grasp.common.imaging import amplitude_image
 from stair_grasp.common.voxels import voxel_means
 from stair_grasp.perception import fusion
 from stair_grasp.perception.errors import FrameError, PerceptionError
-from stair_grasp.perception.geometry import backproject, register_depth, transform
+from stair_grasp.perception.geometry import (
+    backproject,
+    backproject_image,
+    register_depth,
+    transform,
+)
 from stair_grasp.perception.inputs import SensorFrame
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.perception.stereo import StereoMatcher
@@ -100,17 +107,37 @@ class Pipeline:
                 pair = self._stereo.depth(frame.left, frame.right, info.K[0, 0], info.baseline)
                 depth, image = pair.depth, frame.left
         T = info.T_base_cam
-        with timings.stage(f"{f.sensor}.points"):
-            points = fusion.crop(transform(backproject(depth, info.K), T), *s.workspace)
-            points, _ = voxel_means(points, s.voxel_size)
-        with timings.stage(f"{f.sensor}.outliers"):
-            points = fusion.remove_outliers(
-                points, s.outlier_neighbours, s.outlier_std, s.outlier_radius
-            )
+        if isinstance(frame, DepthImage):
+            points = self._organised_points(f.sensor, depth, info, timings)
+        else:
+            with timings.stage(f"{f.sensor}.points"):
+                points = fusion.crop(transform(backproject(depth, info.K), T), *s.workspace)
+                points, _ = voxel_means(points, s.voxel_size)
+            with timings.stage(f"{f.sensor}.outliers"):
+                points = fusion.remove_outliers(
+                    points, s.outlier_neighbours, s.outlier_std, s.outlier_radius
+                )
         view = CameraView(name=f.sensor, K=info.K, T_base_cam=T, image=image, depth=depth)
         cloud = SensorCloud(f.sensor, points, view, T[:3, 3].copy())
         self._cache[f.sensor] = (f, cloud)
         return cloud
+
+    def _organised_points(
+        self, sensor: str, depth: np.ndarray, info: CameraInfo, timings: Timings
+    ) -> np.ndarray:
+        """A depth camera's cleaned points: outliers found on its pixel grid (cheaper than a
+        k-d tree, and its pixels are about a voxel apart), then voxel down-sampling."""
+        s = self.settings
+        with timings.stage(f"{sensor}.points"):
+            grid = transform(backproject_image(depth, info.K), info.T_base_cam)
+            valid = (depth > 0) & fusion.inside(grid, *s.workspace)
+        with timings.stage(f"{sensor}.outliers"):
+            keep = fusion.organised_inliers(
+                grid, valid, s.outlier_neighbours, s.outlier_std, s.outlier_radius
+            )
+        with timings.stage(f"{sensor}.points"):
+            points, _ = voxel_means(grid[keep], s.voxel_size)
+        return points
 
     def run(
         self, frames: dict[str, SensorFrame], missing: list[str], seq: int = 0

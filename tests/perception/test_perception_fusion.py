@@ -7,7 +7,13 @@ import pytest
 
 from stair_grasp.perception import fusion
 from stair_grasp.perception.errors import PerceptionError
-from stair_grasp.perception.geometry import backproject, drop_depth_edges, register_depth, transform
+from stair_grasp.perception.geometry import (
+    backproject,
+    backproject_image,
+    drop_depth_edges,
+    register_depth,
+    transform,
+)
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.perception.tof import filter_tof_depth
 
@@ -28,6 +34,25 @@ def test_outlier_removal_drops_isolated_points() -> None:
     kept = fusion.remove_outliers(np.vstack([surface, stray]), 6, 2.0, radius=0.02)
     assert len(kept) >= 0.95 * len(surface)
     assert not np.any(kept[:, 2] > 0.1)
+
+
+def test_organised_outlier_removal_is_the_k_d_tree_test_on_the_pixel_grid() -> None:
+    rng = np.random.default_rng(3)
+    depth = np.full((80, 100), 1.0, np.float32)
+    depth[:, 50:] = 0.8  # a box face in front of the plane
+    depth += rng.normal(0, 0.003, depth.shape).astype(np.float32)
+    depth[20, 20] = 0.7  # a stray return in mid-air
+    depth[60:, :] = 0.0  # no return
+    depth[70, 70] = 1.0  # an isolated return
+    depth[10, 30:40] = 0.0  # a gap
+    grid = backproject_image(depth, K)
+    valid = depth > 0
+    keep = fusion.organised_inliers(grid, valid, 6, 2.0, radius=0.02)
+    assert not keep[20, 20] and not keep[70, 70] and not keep[~valid].any()
+    assert keep.sum() > 0.9 * valid.sum()
+    # exactly the points the k-d tree test keeps
+    kept_by_tree = {tuple(p) for p in fusion.remove_outliers(grid[valid], 6, 2.0, radius=0.02)}
+    assert [tuple(p) in kept_by_tree for p in grid[valid]] == list(keep[valid])
 
 
 def test_table_plane_is_found_among_objects_and_outliers() -> None:
