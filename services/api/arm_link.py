@@ -33,6 +33,9 @@ log = logging.getLogger(__name__)
 
 FINISHED = frozenset({"succeeded", "aborted", "canceled"})
 CANCEL_WAIT = 2.0
+#: How the arm driver's reason for a motion it ended blocked short of its goal begins
+#: (stair_grasp.arm_driver.control.NOT_REACHED; a test keeps the two the same).
+BLOCKED = "did not reach the goal"
 
 
 class ArmLink:
@@ -67,16 +70,25 @@ class ArmLink:
     # --- commands --------------------------------------------------------------------------
 
     def move(
-        self, guard: JobGuard, command_id: str, times: np.ndarray, positions: np.ndarray, what: str
+        self,
+        guard: JobGuard,
+        command_id: str,
+        times: np.ndarray,
+        positions: np.ndarray,
+        what: str,
+        blocked_ok: bool = False,
     ) -> None:
-        """Run one joint trajectory to its end."""
+        """Run one joint trajectory to its end; with `blocked_ok` (setting an object down), one
+        the driver ends blocked short of its goal counts as done."""
         msg = JointTrajectory(id=command_id, times=times, positions=positions)
         limit = float(times[-1]) + self._settings.command_margin
-        self._command(guard, keys.ARM_TRAJECTORY, msg, command_id, limit, what)
+        self._command(guard, keys.ARM_TRAJECTORY, msg, command_id, limit, what, blocked_ok)
 
     def hand(self, guard: JobGuard, command: HandCommand, what: str) -> None:
         """Run one hand command to its end (`close` ends when the fingers stall)."""
-        self._command(guard, keys.ARM_HAND, command, command.id, self._settings.hand_timeout, what)
+        self._command(
+            guard, keys.ARM_HAND, command, command.id, self._settings.hand_timeout, what, False
+        )
 
     def stop(self, reason: str) -> None:
         """Stop whatever the arm and hand run and hold (never raises)."""
@@ -99,7 +111,14 @@ class ArmLink:
     # --- internals -------------------------------------------------------------------------
 
     def _command(
-        self, guard: JobGuard, topic: str, msg: Message, command_id: str, limit: float, what: str
+        self,
+        guard: JobGuard,
+        topic: str,
+        msg: Message,
+        command_id: str,
+        limit: float,
+        what: str,
+        blocked_ok: bool,
     ) -> None:
         statuses: queue.Queue[CommandStatus] = queue.Queue()
         with self._lock:
@@ -112,7 +131,7 @@ class ArmLink:
                 raise JobAbortedError(f"arm_driver did not take the {what}: {exc}") from None
             if reply.state == "refused":
                 raise JobAbortedError(f"arm_driver refused the {what}: {reply.reason}")
-            self._follow(guard, statuses, command_id, limit, what)
+            self._follow(guard, statuses, command_id, limit, what, blocked_ok)
         finally:
             with self._lock:
                 self._waiting.pop(command_id, None)
@@ -124,6 +143,7 @@ class ArmLink:
         command_id: str,
         limit: float,
         what: str,
+        blocked_ok: bool,
     ) -> None:
         deadline = time.monotonic() + limit
         while True:
@@ -148,6 +168,9 @@ class ArmLink:
             # progress keeps it alive: a trajectory the driver had to slow down takes longer
             deadline = max(deadline, time.monotonic() + self._settings.command_margin)
             if status.state == "succeeded":
+                return
+            if blocked_ok and status.state == "aborted" and status.reason.startswith(BLOCKED):
+                log.info("the %s stopped short, blocked: %s", what, status.reason)
                 return
             if status.state in FINISHED:
                 raise JobAbortedError(f"the arm driver {status.state} the {what}: {status.reason}")

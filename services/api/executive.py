@@ -318,7 +318,8 @@ class Executive:
         # 7. place (the default: set it down, open, retreat) or hold
         if request["after"] == "place":
             with self._stage(guard, job.id, "place"):
-                self._moves(guard, job.id, place)
+                # the object may meet the table before the plan's pose: set down there
+                self._moves(guard, job.id, place, blocked_ok=True)
                 self._hand(guard, job.id, "open")
                 # the transit back ("return") was checked with the hand as it was at the start
                 cut = _after(retreat, "retreat")
@@ -340,9 +341,20 @@ class Executive:
             raise JobAbortedError(_arm_not_ready(state.mode, state.faults))
         return state
 
-    def _moves(self, guard: JobGuard, job_id: str, segments: Segments) -> None:
+    def _moves(
+        self, guard: JobGuard, job_id: str, segments: Segments, blocked_ok: bool = False
+    ) -> None:
+        """Run the segments in turn. Each starts where the arm is, when that is within
+        `rebase_tolerance` of its first waypoint: contacts (closing fingers, an object set down)
+        push the arm a little off the plan."""
         for seg in segments:
-            self._arm.move(guard, f"{job_id}-{seg.name}", seg.times, seg.positions, seg.name)
+            positions = np.array(seg.positions, dtype=float)
+            q = self._arm.current(guard).positions
+            if np.max(np.abs(positions[0] - q)) <= self._settings.rebase_tolerance:
+                positions[0] = q
+            self._arm.move(
+                guard, f"{job_id}-{seg.name}", seg.times, positions, seg.name, blocked_ok
+            )
 
     def _hand(self, guard: JobGuard, job_id: str, what: str, **kwargs: Any) -> None:
         action = "move" if what in ("preshape", "restore") else what

@@ -35,6 +35,8 @@ SETTLE_TOLERANCE = 0.02  # rad: a trajectory is done when every joint is this cl
 SETTLE_TIME = 1.0  # s after the trajectory's end to get there
 PROGRESS_PERIOD = 0.1  # s between progress updates
 VELOCITY_LIMIT = 1.5 * params.WAM_MAX_VELOCITY  # beyond this the watchdog holds
+#: How the reason of a motion that ended blocked short of its goal begins (the API reads it).
+NOT_REACHED = "did not reach the goal"
 
 
 @dataclass(frozen=True)
@@ -313,15 +315,18 @@ class ControlLoop:
         return q_d, qd_d
 
     def _finish(self, motion: _Motion, final_error: float) -> None:
+        """End the motion: hold at its goal when reached, else where the arm stopped (something
+        blocks it: pressing on toward the goal would only push harder)."""
+        reached = final_error < SETTLE_TOLERANCE
         with self._lock:
             if self._motion is not motion:
                 return
             self._motion = None
-            self._hold_q = motion.trajectory.positions[-1].copy()
-        if final_error < SETTLE_TOLERANCE:
+            self._hold_q = motion.trajectory.positions[-1].copy() if reached else None
+        if reached:
             self.on_update(CommandUpdate(motion.id, "succeeded", 1.0, max_error=motion.max_error))
         else:
-            reason = f"did not reach the goal: {final_error:.3f} rad off after settling"
+            reason = f"{NOT_REACHED}: {final_error:.3f} rad off after settling"
             self.on_update(CommandUpdate(motion.id, "aborted", 1.0, reason, motion.max_error))
 
     def _supervise(self, now: float, lateness: float, fresh: bool, qd: np.ndarray) -> None:

@@ -128,6 +128,8 @@ class FakeCell:
         self.no_grasps = False  # the planner finds none
         self.unreachable = False  # the motion planner rejects every grasp
         self.abort_segment = ""  # the driver aborts this segment (a lost CAN link)
+        self.abort_reason = "lost CAN link: no position replies from pucks 1-7"
+        self.trajectories: dict[str, np.ndarray] = {}  # positions sent, by segment name
         self.closed_fingers = (1.2, 1.25, 1.1)  # where the fingers stall on the object
         self.object_lifts = True  # the object leaves the table when the lift ends
         self.publish_scenes = True
@@ -249,11 +251,8 @@ class FakeCell:
     def _trajectory(self, msg: JointTrajectory) -> CommandStatus:
         self.commands.append(msg.id)
         name = msg.id.rsplit("-", 1)[-1]
-        reason = (
-            "lost CAN link: no position replies from pucks 1-7"
-            if name == self.abort_segment
-            else ""
-        )
+        self.trajectories[name] = np.asarray(msg.positions, dtype=float)
+        reason = self.abort_reason if name == self.abort_segment else ""
         self._run(msg.id, float(msg.times[-1]), "lifted" if name == "lift" else "", reason)
         return self._status(msg.id, "accepted")
 
@@ -299,6 +298,7 @@ SETTINGS = ExecutiveSettings(
     plan_timeout=2.0,
     motion_timeout=2.0,
     arm_ready_timeout=1.0,
+    rebase_tolerance=0.03,
 )
 
 

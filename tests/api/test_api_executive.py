@@ -10,7 +10,10 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from api_fakes import CLOSED, Rig, running_rig, wait_until
+from api_fakes import CLOSED, STEP, Rig, running_rig, wait_until
+
+from stair_grasp.api.arm_link import BLOCKED
+from stair_grasp.arm_driver.control import NOT_REACHED
 
 pytestmark = pytest.mark.integration
 
@@ -157,3 +160,29 @@ def test_an_arm_that_stays_faulted_aborts_the_job(rig: Rig) -> None:
     assert job.reason.startswith("the arm is fault")
     assert 1.0 <= time.monotonic() - t0 < 5.0  # arm_ready_timeout
     assert rig.cell.commands == []
+
+
+def test_segments_start_where_the_arm_is_when_it_is_near(rig: Rig) -> None:
+    # The fake arm stays at zero; each fake segment moves 0.02 rad on from the previous one.
+    job = rig.finish(rig.submit(after="hold"))
+    assert job.status == "succeeded", job.reason
+    sent = rig.cell.trajectories
+    np.testing.assert_allclose(sent["approach"][0], 0.0)  # 0.02 off: started from the arm
+    np.testing.assert_allclose(sent["approach"][-1], 2 * STEP)
+    np.testing.assert_allclose(sent["lift"][0], 2 * STEP)  # 0.04 off: beyond the tolerance
+
+
+def test_an_object_set_down_early_ends_the_place_not_the_job(rig: Rig) -> None:
+    rig.cell.abort_segment = "place"
+    rig.cell.abort_reason = f"{NOT_REACHED}: 0.036 rad off after settling"
+    job = rig.finish(rig.submit())
+    assert job.status == "succeeded", job.reason
+    assert _steps(rig, job.id)[-4:] == ["hand-open", "retreat", "hand-restore", "return"]
+
+
+def test_a_lift_blocked_short_of_its_goal_aborts(rig: Rig) -> None:
+    rig.cell.abort_segment = "lift"
+    rig.cell.abort_reason = f"{NOT_REACHED}: 0.036 rad off after settling"
+    job = rig.finish(rig.submit())
+    assert job.status == "aborted" and job.stage == "lift"
+    assert BLOCKED == NOT_REACHED  # the API reads the driver's reason
