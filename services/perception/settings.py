@@ -32,6 +32,7 @@ class PerceptionSettings:
     min_disparity: int = 32
     num_disparities: int = 64  # a multiple of 16
     block_size: int = 5
+    stereo_downsample: int = 1  # SGBM on the pair shrunk this many times (see stereo.py)
     uniqueness_ratio: int = 10
     speckle_window: int = 100
     speckle_range: int = 2
@@ -62,6 +63,12 @@ class PerceptionSettings:
     def __post_init__(self) -> None:
         if self.num_disparities <= 0 or self.num_disparities % 16:
             raise SettingsError("num_disparities must be a positive multiple of 16")
+        k = self.stereo_downsample
+        if k < 1 or self.num_disparities % (16 * k) or self.min_disparity % k:
+            raise SettingsError(
+                "stereo_downsample must be positive and divide min_disparity and "
+                "num_disparities / 16"
+            )
         if self.block_size < 1 or self.block_size % 2 == 0:
             raise SettingsError("block_size must be odd and positive")
         if not (self.x_min < self.x_max and self.y_min < self.y_max and self.z_min < self.z_max):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from stair_grasp.common.imaging import amplitude_image
-from stair_grasp.perception.errors import FrameError
+from stair_grasp.perception.errors import FrameError, SettingsError
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.perception.stereo import StereoMatcher
 
@@ -66,3 +66,16 @@ def test_a_pair_too_small_to_match_is_a_frame_error() -> None:
     for shape in ((8, 8), (480, 64)):
         with pytest.raises(FrameError):
             matcher.depth(np.zeros(shape, np.uint8), np.zeros(shape, np.uint8), FOCAL, BASELINE)
+
+
+def test_matching_a_shrunk_pair_gives_full_resolution_depth() -> None:
+    left, right = _pair(_texture(240, 640, seed=3), 48)
+    settings = PerceptionSettings(stereo_downsample=2)
+    out = StereoMatcher(settings).depth(left, right, FOCAL, BASELINE)
+    assert out.depth.shape == out.disparity.shape == left.shape
+    valid = out.depth > 0
+    assert valid[:, 300:600].mean() > 0.7
+    error = np.abs(out.depth[valid] / (FOCAL * BASELINE / 48) - 1.0)
+    assert np.median(error) < 0.005 and np.percentile(error, 99) < 0.03
+    with pytest.raises(SettingsError):
+        PerceptionSettings(stereo_downsample=3)  # 64 disparities are not 3 x 16 n
