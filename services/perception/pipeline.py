@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -74,6 +75,12 @@ class Timings(dict[str, float]):
         finally:
             self[name] = self.get(name, 0.0) + time.perf_counter() - t0
             self.cpu[name] = self.cpu.get(name, 0.0) + time.process_time() - c0
+
+    def add(self, other: Timings) -> None:
+        """Count another run's stages in this one."""
+        for name, seconds in other.items():
+            self[name] = self.get(name, 0.0) + seconds
+            self.cpu[name] = self.cpu.get(name, 0.0) + other.cpu[name]
 
 
 class Pipeline:
@@ -151,12 +158,14 @@ class Pipeline:
         timings = Timings()
         self.failures = {}
         clouds, used = [], []
-        for name, f in sorted(frames.items()):
-            try:
-                clouds.append(self.sensor_cloud(f, timings))
+        done = self._sensor_clouds(frames)
+        for (name, f), (cloud, own) in zip(sorted(frames.items()), done, strict=True):
+            timings.add(own)
+            if isinstance(cloud, FrameError):
+                self.failures[name] = str(cloud)
+            else:
+                clouds.append(cloud)
                 used.append(f)
-            except FrameError as exc:
-                self.failures[name] = str(exc)
         if not clouds:
             raise PerceptionError(f"no sensor frame to fuse ({self.failures or 'none given'})")
         with timings.stage("merge"):
@@ -181,6 +190,26 @@ class Pipeline:
             sensors_missing=sorted({*missing, *self.failures}),
         )
         return scene, timings
+
+    def _sensor_clouds(
+        self, frames: dict[str, SensorFrame]
+    ) -> list[tuple[SensorCloud | FrameError, Timings]]:
+        """Each frame's cloud (or why it has none) with its stage timings, in sensor order;
+        with `parallel_sensors`, each sensor in its own thread (OpenCV, scipy and most of
+        numpy release the GIL), so a stage's CPU time there includes the other sensor's."""
+
+        def one(f: SensorFrame) -> tuple[SensorCloud | FrameError, Timings]:
+            timings = Timings()
+            try:
+                return self.sensor_cloud(f, timings), timings
+            except FrameError as exc:
+                return exc, timings
+
+        ordered = [f for _, f in sorted(frames.items())]
+        if not self.settings.parallel_sensors or len(ordered) < 2:
+            return [one(f) for f in ordered]
+        with ThreadPoolExecutor(len(ordered), thread_name_prefix="sensor") as pool:
+            return list(pool.map(one, ordered))
 
     @staticmethod
     def _registered(cloud: SensorCloud, points: np.ndarray) -> CameraView:

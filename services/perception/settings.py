@@ -27,6 +27,7 @@ class PerceptionSettings:
     sensor_timeout: float = 1.0  # a sensor with no frame for this long has stopped
     info_timeout: float = 10.0  # camera info (the extrinsic) older than this is stale
     max_rate: float = 15.0  # scenes per second at most
+    parallel_sensors: bool = True  # each sensor's frame processed in its own thread
     # --- stereo (OpenCV SGBM on the rectified pair)
     # disparities [32, 96) at f 493 px, B 0.12 m: depths 0.62-1.85 m, the mast's view of the table
     min_disparity: int = 32

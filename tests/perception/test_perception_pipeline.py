@@ -141,3 +141,13 @@ def test_an_empty_depth_frame_gives_an_empty_scene_not_an_error(sim) -> None:
     blank = dataclasses.replace(f.frame, depth=np.zeros_like(f.frame.depth))
     scene, _ = Pipeline(PerceptionSettings()).run({"tof": dataclasses.replace(f, frame=blank)}, [])
     assert scene.points.shape == (0, 3) and scene.table_plane is None
+
+
+def test_sensors_in_parallel_threads_give_the_scene_of_sensors_in_turn(sim, fused) -> None:
+    _, scene, _ = fused
+    serial, timings = Pipeline(PerceptionSettings(parallel_sensors=False)).run(sim.frames, [])
+    np.testing.assert_array_equal(serial.points, scene.points)
+    np.testing.assert_array_equal(serial.table_plane, scene.table_plane)
+    for a, b in zip(serial.cameras, scene.cameras, strict=True):
+        np.testing.assert_array_equal(a.depth, b.depth)
+    assert set(timings) == set(fused[2])
