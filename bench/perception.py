@@ -3,7 +3,8 @@ frame-in to cloud-out latency over the bus (real Zenoh router, encode and decode
 
 Frames come from the simulator's cameras (default rig) on a seeded clutter scene, rendered once
 (several frames, each with its own noise). Three measurements:
-1. stages: every frame new for both sensors (the worst case: SGBM on every cycle);
+1. stages: every frame new for both sensors (the worst case: SGBM on every cycle), per stage
+   with the sensors in turn, in total also with each sensor in its own thread;
 2. steady: ToF at 10 Hz and stereo at 5 Hz, so SGBM runs on every second cycle;
 3. bus: the service fed over Zenoh at those rates; latency = Scene received - frame sent.
 
@@ -86,7 +87,9 @@ HEADER = f"{'stage':<16} {'median':>8} {'p90':>8} {'max':>8} {'cpu med':>8}"
 
 
 def bench_stages(frames: list[dict[str, SensorFrame]], cycles: int) -> None:
-    pipeline = Pipeline(PerceptionSettings())
+    """Per stage with the sensors in turn (a stage's CPU is its own), then the total with each
+    sensor in its own thread (as the service runs)."""
+    pipeline = Pipeline(PerceptionSettings(parallel_sensors=False))
     wall: dict[str, list[float]] = {}
     cpu: dict[str, list[float]] = {}
     totals, total_cpu = [], []
@@ -106,7 +109,24 @@ def bench_stages(frames: list[dict[str, SensorFrame]], cycles: int) -> None:
     for k, v in wall.items():
         print(row(k, v, cpu[k]))
     print(row("total", totals, total_cpu))
-    print(f"rate if every frame pair were new: {1.0 / np.median(totals):.1f} Hz")
+    parallel, parallel_cpu = cycle_times(Pipeline(PerceptionSettings()), frames, cycles)
+    print(row("total, threads", parallel, parallel_cpu) + "  (each sensor in its own thread)")
+    print(f"rate if every frame pair were new: {1.0 / np.median(parallel):.1f} Hz")
+
+
+def cycle_times(
+    pipeline: Pipeline, frames: list[dict[str, SensorFrame]], cycles: int
+) -> tuple[list[float], list[float]]:
+    """Wall and CPU seconds of each cycle with both sensors' frames new (after a warm-up)."""
+    wall, cpu = [], []
+    for i in range(cycles + 1):
+        fresh = {k: _new(f) for k, f in frames[i % len(frames)].items()}
+        t0, c0 = time.perf_counter(), time.process_time()
+        pipeline.run(fresh, [])
+        if i:
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+    return wall, cpu
 
 
 def bench_steady(frames: list[dict[str, SensorFrame]], cycles: int) -> None:
