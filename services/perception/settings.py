@@ -30,10 +30,14 @@ class PerceptionSettings:
     parallel_sensors: bool = True  # each sensor's frame processed in its own thread
     # --- stereo (OpenCV SGBM on the rectified pair)
     # disparities [32, 96) at f 493 px, B 0.12 m: depths 0.62-1.85 m, the mast's view of the table
+    # (the workspace's farthest point at 1.44 m is 41 px; the top of a 0.22 m object at its near
+    # edge, 0.64 m, is 92 px: a narrower multiple of 16 would miss one or the other)
     min_disparity: int = 32
     num_disparities: int = 64  # a multiple of 16
     block_size: int = 5
-    stereo_downsample: int = 1  # SGBM on the pair shrunk this many times (see stereo.py)
+    # SGBM on the pair shrunk this many times (stereo.py): 2 costs ~1/6 the CPU but doubles the
+    # stereo points' error (median 3.8 mm against 1.9 mm on the test scene)
+    stereo_downsample: int = 1
     uniqueness_ratio: int = 10
     speckle_window: int = 100
     speckle_range: int = 2
