@@ -87,8 +87,8 @@ HEADER = f"{'stage':<16} {'median':>8} {'p90':>8} {'max':>8} {'cpu med':>8}"
 
 
 def bench_stages(frames: list[dict[str, SensorFrame]], cycles: int) -> None:
-    """Per stage with the sensors in turn (a stage's CPU is its own), then the total with each
-    sensor in its own thread (as the service runs)."""
+    """Per stage with the sensors in turn (as the service runs), then the total with each
+    sensor in its own thread (settings.parallel_sensors)."""
     pipeline = Pipeline(PerceptionSettings(parallel_sensors=False))
     wall: dict[str, list[float]] = {}
     cpu: dict[str, list[float]] = {}
@@ -109,9 +109,10 @@ def bench_stages(frames: list[dict[str, SensorFrame]], cycles: int) -> None:
     for k, v in wall.items():
         print(row(k, v, cpu[k]))
     print(row("total", totals, total_cpu))
-    parallel, parallel_cpu = cycle_times(Pipeline(PerceptionSettings()), frames, cycles)
+    threaded = Pipeline(PerceptionSettings(parallel_sensors=True))
+    parallel, parallel_cpu = cycle_times(threaded, frames, cycles)
     print(row("total, threads", parallel, parallel_cpu) + "  (each sensor in its own thread)")
-    print(f"rate if every frame pair were new: {1.0 / np.median(parallel):.1f} Hz")
+    print(f"rate if every frame pair were new: {1.0 / np.median(totals):.1f} Hz (in turn)")
 
 
 def cycle_times(

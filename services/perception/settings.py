@@ -27,7 +27,9 @@ class PerceptionSettings:
     sensor_timeout: float = 1.0  # a sensor with no frame for this long has stopped
     info_timeout: float = 10.0  # camera info (the extrinsic) older than this is stale
     max_rate: float = 15.0  # scenes per second at most
-    parallel_sensors: bool = True  # each sensor's frame processed in its own thread
+    # each sensor's frame processed in its own thread: off, as on 2 busy cores it took ~10 %
+    # more wall and CPU time than in turn (SGBM and the k-d tree are multi-threaded already)
+    parallel_sensors: bool = False
     # --- stereo (OpenCV SGBM on the rectified pair)
     # disparities [32, 96) at f 493 px, B 0.12 m: depths 0.62-1.85 m, the mast's view of the table
     # (the workspace's farthest point at 1.44 m is 41 px; the top of a 0.22 m object at its near

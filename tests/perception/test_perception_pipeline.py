@@ -145,9 +145,9 @@ def test_an_empty_depth_frame_gives_an_empty_scene_not_an_error(sim) -> None:
 
 def test_sensors_in_parallel_threads_give_the_scene_of_sensors_in_turn(sim, fused) -> None:
     _, scene, _ = fused
-    serial, timings = Pipeline(PerceptionSettings(parallel_sensors=False)).run(sim.frames, [])
-    np.testing.assert_array_equal(serial.points, scene.points)
-    np.testing.assert_array_equal(serial.table_plane, scene.table_plane)
-    for a, b in zip(serial.cameras, scene.cameras, strict=True):
+    threaded, timings = Pipeline(PerceptionSettings(parallel_sensors=True)).run(sim.frames, [])
+    np.testing.assert_array_equal(threaded.points, scene.points)
+    np.testing.assert_array_equal(threaded.table_plane, scene.table_plane)
+    for a, b in zip(threaded.cameras, scene.cameras, strict=True):
         np.testing.assert_array_equal(a.depth, b.depth)
     assert set(timings) == set(fused[2])
