@@ -106,8 +106,8 @@ def bench_stages(frames: list[dict[str, SensorFrame]], cycles: int) -> None:
             cpu.setdefault(k, []).append(timings.cpu[k])
     print(f"\n1. both sensors new every cycle ({cycles} cycles), ms (wall; cpu = process CPU)")
     print(HEADER)
-    for k, v in wall.items():
-        print(row(k, v, cpu[k]))
+    for k, stage_wall in wall.items():
+        print(row(k, stage_wall, cpu[k]))
     print(row("total", totals, total_cpu))
     threaded = Pipeline(PerceptionSettings(parallel_sensors=True))
     parallel, parallel_cpu = cycle_times(threaded, frames, cycles)
@@ -230,7 +230,9 @@ def main() -> None:
     load = os.getloadavg()[0]
     print(f"machine: {os.cpu_count()} cores, load average {load:.1f} (wall times grow with it)")
     frames = render_frames(args.seed, 4)
-    n = len(frames[0]["tof"].frame.depth.nonzero()[0])
+    tof = frames[0]["tof"].frame
+    assert isinstance(tof, DepthImage)
+    n = int(np.count_nonzero(tof.depth))
     print(f"scene: clutter seed {args.seed}; ToF 176x144 ({n} valid pixels), stereo 640x480")
     bench_stages(frames, args.cycles)
     bench_steady(frames, args.cycles)

@@ -83,7 +83,7 @@ def _inliers(dist: np.ndarray, std_ratio: float) -> np.ndarray:
     within the radius): all k found, and their mean within `std_ratio` deviations of the mean."""
     near = np.all(np.isfinite(dist), axis=1)
     mean = dist.mean(axis=1)
-    keep = near.copy()
+    keep: np.ndarray = near.copy()
     if near.any():
         keep &= mean <= mean[near].mean() + std_ratio * mean[near].std()
     return keep

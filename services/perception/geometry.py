@@ -18,8 +18,8 @@ def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 def backproject_image(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """The organised cloud: camera-frame point (H, W, 3) of every pixel (0 where depth is 0)."""
-    v, u = np.indices(depth.shape)
-    return _rays(u, v, depth.astype(np.float64), K)
+    pixels = np.indices(depth.shape)
+    return _rays(pixels[1], pixels[0], depth.astype(np.float64), K)
 
 
 def _rays(u: np.ndarray, v: np.ndarray, z: np.ndarray, K: np.ndarray) -> np.ndarray:

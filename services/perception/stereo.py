@@ -87,7 +87,8 @@ class StereoMatcher:
         """Full-resolution disparities (float32 pixels; below min_disparity where none)."""
         k = self.scale
         if k == 1:
-            return self._sgbm.compute(gl, gr).astype(np.float32) / 16.0
+            disparity: np.ndarray = self._sgbm.compute(gl, gr).astype(np.float32) / 16.0
+            return disparity
         h, w = gl.shape
         small = (w // k, h // k)
         shrunk = [cv2.resize(g, small, interpolation=cv2.INTER_AREA) for g in (gl, gr)]
