@@ -1,8 +1,11 @@
-"""`stair-grasp sim ...`: the simulator's offline commands (no bus, no running services).
+"""`stair-grasp sim ...`: the simulator's commands.
 
+Offline (no running services):
 - `sim scene OUT.json [--kind clutter --seed 3]`: lay out and settle a scene, save it as JSON;
 - `sim snapshot OUT.png [--scene clutter --seed 3]`: render the cell with the robot;
-- `sim evaluate SCENE.json GRASPS.json`: try a plan's grasps with the lift tester.
+- `sim lift SCENE.json GRASPS.json`: try a plan's grasps with the floating-hand lift tester.
+Against the running simulator (a bus request, for tests, evaluation and demos):
+- `sim reset [--scene single|clutter] [--seed N]`: lay out a new scene, the arm home.
 Only argparse at the top: MuJoCo loads when a command runs.
 """
 
@@ -17,6 +20,8 @@ KINDS = ("single", "clutter")
 
 def register(subparsers: Any) -> None:
     """Add `sim` and its subcommands to the `stair-grasp` parser."""
+    from stair_grasp.deploy import runtime
+
     sim = subparsers.add_parser("sim", help="simulator tools: scenes, snapshots, lift tests")
     sub = sim.add_subparsers(dest="sim_command", required=True)
 
@@ -32,9 +37,17 @@ def register(subparsers: Any) -> None:
     snap.add_argument("args", nargs=argparse.REMAINDER, help="OUT.png [--scene ... --joints ...]")
     snap.set_defaults(func=cmd_snapshot)
 
-    ev = sub.add_parser("evaluate", help="lift-test a grasp JSON (plan --json) on a scene JSON")
+    ev = sub.add_parser("lift", help="lift-test a grasp JSON (plan --json) on a scene JSON")
     ev.add_argument("args", nargs=argparse.REMAINDER, help="SCENE.json GRASPS.json [--json]")
-    ev.set_defaults(func=cmd_evaluate)
+    ev.set_defaults(func=cmd_lift)
+
+    reset = sub.add_parser("reset", help="lay out a new scene in the running simulator")
+    reset.add_argument("--scene", choices=(*KINDS, "file"), default="single")
+    reset.add_argument("--seed", type=int, default=0)
+    reset.add_argument("--scene-file", default="", help="with --scene file: a scene JSON")
+    reset.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for it")
+    runtime.add_client_args(reset)
+    reset.set_defaults(func=cmd_reset)
 
 
 def cmd_scene(args: argparse.Namespace) -> int:
@@ -62,7 +75,26 @@ def cmd_snapshot(args: argparse.Namespace) -> int:
     return snapshot.main(args.args)
 
 
-def cmd_evaluate(args: argparse.Namespace) -> int:
+def cmd_lift(args: argparse.Namespace) -> int:
     from stair_grasp.simulator import evaluate
 
     return evaluate.main(args.args)
+
+
+def cmd_reset(args: argparse.Namespace) -> int:
+    from stair_grasp.common.bus import Bus, BusError
+    from stair_grasp.deploy import runtime
+    from stair_grasp.schemas import SimReset, SimStatus, keys
+
+    request = SimReset(kind=args.scene, seed=args.seed, scene_file=args.scene_file)
+    try:
+        with Bus("cli_sim", runtime.bus_config(args)) as bus:
+            status = bus.request(keys.SIM_RESET, request, SimStatus, timeout=args.timeout)
+    except BusError as exc:
+        print(f"error: {exc}")
+        return 2
+    if not status.ok:
+        print(f"refused: {status.reason}")
+        return 1
+    print(f"new {args.scene} scene (seed {args.seed}): {', '.join(status.objects)}")
+    return 0
