@@ -150,9 +150,17 @@ class HandDrive:
         self.speed[:] = v
 
     def stop(self) -> None:
-        """Stop every motor where its set-point is (a stalled finger keeps its squeeze)."""
+        """Stop every motor; a stalled finger keeps a squeeze of at most BREAKAWAY_LAG.
+
+        The set-point is brought back to within BREAKAWAY_LAG of where the motor really is, as a
+        real motor's would: otherwise a later OPEN first unwinds a set-point far past the finger,
+        the finger does not move for the stall time, and the puck ends the move at once.
+        """
+        at = self.motor_positions()
+        np.clip(self.setpoint, at - BREAKAWAY_LAG, at + BREAKAWAY_LAG, out=self.setpoint)
         self.target[:] = self.setpoint
         self.speed[:] = 0.0
+        self._write_ctrl()
 
     def motor_positions(self) -> np.ndarray:
         """Motor angles (4,): F1, F2, F3 on the proximal scale (module docstring), spread."""

@@ -74,6 +74,19 @@ def test_opening_re_engages_the_torqueswitch() -> None:
     assert np.allclose(drive.motor_positions()[:3], 0.0, atol=0.02)
 
 
+def test_a_stop_brings_a_run_ahead_set_point_back_to_the_finger() -> None:
+    model, data, drive = _hand_with_obstacle()
+    drive.command(np.array([2.0, 2.0, 2.0, 0.0]), np.array([1.5, 1.5, 1.5, 0.0]))
+    _run(model, data, drive, 0.6)
+    drive.setpoint[2] = drive.motor_positions()[2] + 1.0  # the motor ran far past a blocked finger
+    drive.stop()
+    assert drive.setpoint[2] - drive.motor_positions()[2] <= hand.BREAKAWAY_LAG + 1e-9
+    before = drive.motor_positions()[2]
+    drive.command(np.zeros(4), np.array([2.0, 2.0, 2.0, 0.0]))
+    _run(model, data, drive, 0.05)  # within the puck's 50 ms stall time, the finger moves
+    assert drive.motor_positions()[2] < before - 0.02
+
+
 def test_spread_turns_both_fingers() -> None:
     model, data, drive = _hand_with_obstacle()
     drive.command(np.array([0.0, 0.0, 0.0, 1.2]), np.array([0.0, 0.0, 0.0, 2.0]))
