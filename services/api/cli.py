@@ -6,8 +6,16 @@ Only argparse at import time; the HTTP client is imported when a command runs.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
+import subprocess
 import sys
+import time
+from collections.abc import Iterator
 from typing import Any
+
+#: Seconds `demo` waits for a system it started itself to be ready (/readyz 200).
+UP_TIMEOUT = 180.0
 
 
 def _client_args(parser: argparse.ArgumentParser) -> None:
@@ -86,6 +94,65 @@ def cmd_cancel(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+
+    try:
+        with _instance(args):
+            return _demo(args)
+    except (RuntimeError, TimeoutError) as exc:
+        print(f"stair-grasp demo: {exc}", file=sys.stderr)
+        return 2
+
+
+@contextlib.contextmanager
+def _instance(args: argparse.Namespace) -> Iterator[None]:
+    """The running instance of --data-dir, or a simulated one started here and stopped after."""
+    import httpx
+
+    from stair_grasp.deploy import runtime
+
+    data_dir = runtime.data_dir(args)
+    if runtime.running(data_dir) is not None:
+        yield
+        return
+    cmd = [sys.executable, "-m", "stair_grasp.deploy.cli", "up", "--data-dir", str(data_dir)]
+    for flag in ("bus_port", "http_port"):
+        if getattr(args, flag, None):
+            cmd += [f"--{flag.replace('_', '-')}", str(getattr(args, flag))]
+    data_dir.mkdir(parents=True, exist_ok=True)
+    log_path = data_dir / "demo-up.log"
+    print(f"stair-grasp demo: starting the simulated system (log: {log_path})", file=sys.stderr)
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + UP_TIMEOUT
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"`stair-grasp up` ended with {proc.returncode}; see {log_path}")
+            if time.monotonic() > deadline:
+                raise TimeoutError(
+                    f"the system was not ready in {UP_TIMEOUT:.0f} s; see {log_path}"
+                )
+            if runtime.running(data_dir) is not None:
+                try:
+                    if (
+                        httpx.get(f"{runtime.http_url(args)}/readyz", timeout=2.0).status_code
+                        == 200
+                    ):
+                        break
+                except httpx.HTTPError:
+                    pass
+            time.sleep(0.5)
+        yield
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _demo(args: argparse.Namespace) -> int:
     import httpx
 
     from stair_grasp.api.demo import run_demo, table
@@ -93,12 +160,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from stair_grasp.common.bus import BusError
     from stair_grasp.deploy import runtime
 
-    if runtime.running(runtime.data_dir(args)) is None:
-        print(
-            "stair-grasp demo: no running instance here; start `stair-grasp up` first",
-            file=sys.stderr,
-        )
-        return 2
     try:
         url, headers = _connect(args)
         runs = run_demo(
@@ -129,7 +190,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     c.add_argument("job_id")
     _client_args(c)
     c.set_defaults(func=cmd_cancel)
-    d = subparsers.add_parser("demo", help="grasp in fresh simulated scenes (needs `up`)")
+    d = subparsers.add_parser(
+        "demo", help="grasp in fresh simulated scenes (starts `up` when none runs)"
+    )
     d.add_argument("--scenes", type=int, default=3)
     d.add_argument("--seed", type=int, default=0, help="first scene's seed")
     d.add_argument("--kind", choices=("single", "clutter"), default="single")
