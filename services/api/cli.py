@@ -170,6 +170,7 @@ def _demo(args: argparse.Namespace) -> int:
             seed=args.seed,
             kind=args.kind,
             after=args.after,
+            job_timeout=args.job_timeout,
         )
     except (SettingsError, BusError, httpx.HTTPError, TimeoutError) as exc:
         print(f"stair-grasp demo: {exc}", file=sys.stderr)
@@ -197,5 +198,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     d.add_argument("--seed", type=int, default=0, help="first scene's seed")
     d.add_argument("--kind", choices=("single", "clutter"), default="single")
     d.add_argument("--after", choices=("place", "hold"), default="place")
+    d.add_argument(
+        "--job-timeout",
+        type=float,
+        default=900.0,
+        help="seconds a job may take (the simulated world waits for the control loop)",
+    )
     _client_args(d)
     d.set_defaults(func=cmd_demo)
