@@ -259,10 +259,13 @@ def test_a_raw_packed_torque_turns_joint_1_the_way_the_transmission_says(sim_bus
         bus.send(msg)
         assert sim_bus.pucks.press_activate()
         q0 = sim_bus.arm.joint_positions()
-        for _ in range(25):
+        deadline = time.monotonic() + 3.0  # a loaded machine runs the fake arm's thread late
+        while True:
             bus.send(msg)
             time.sleep(0.004)
-        moved = sim_bus.arm.joint_positions() - q0
+            moved = sim_bus.arm.joint_positions() - q0
+            if abs(moved[0]) > 0.005 or time.monotonic() > deadline:
+                break
     expected = params.WAM_J2MP.T @ (np.array([1000, 0, 0, 0, 0, 0, 0]) / params.WAM_IPNM)
     assert np.allclose(sim_bus.arm.tau, expected)  # -42 * 1000 / 2700 N m on J1 alone
     assert moved[0] < -0.005  # the fake J1 feels no gravity: only that torque moved it
