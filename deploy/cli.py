@@ -13,16 +13,16 @@ import importlib
 import sys
 from pathlib import Path
 
-from stair_grasp.deploy import runtime
+from stair_grasp.common import runtime
 
 #: Packages whose `cli.register` adds commands: the services, and the offline laboratory.
 SERVICE_CLIS = ("simulator", "perception", "grasp_planner", "api", "lab")
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from stair_grasp.api.settings import DEFAULT_HTTP_PORT
     from stair_grasp.common.bus import DEFAULT_BUS_PORT
     from stair_grasp.common.process import stop_event_on_signals
+    from stair_grasp.common.runtime import DEFAULT_HTTP_PORT
     from stair_grasp.deploy.launcher import Launcher, LaunchError, LaunchOptions, load_profile
 
     try:

@@ -24,9 +24,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from stair_grasp.common import runtime
 from stair_grasp.common.barrett import SOCKETCAND_PORT
 from stair_grasp.common.bus import BusConfig
-from stair_grasp.deploy import runtime, watch
+from stair_grasp.deploy import watch
 from stair_grasp.schemas import keys
 
 PROFILES = Path(__file__).parent / "profiles"

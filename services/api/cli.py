@@ -19,14 +19,14 @@ UP_TIMEOUT = 180.0
 
 
 def _client_args(parser: argparse.ArgumentParser) -> None:
-    from stair_grasp.deploy import runtime
+    from stair_grasp.common import runtime
 
     runtime.add_client_args(parser)
 
 
 def _connect(args: argparse.Namespace) -> tuple[str, dict[str, str]]:
     from stair_grasp.api.auth import read_token
-    from stair_grasp.deploy import runtime
+    from stair_grasp.common import runtime
 
     token = read_token(runtime.data_dir(args) / "token")
     return runtime.http_url(args), {"Authorization": f"Bearer {token}"}
@@ -108,7 +108,7 @@ def _instance(args: argparse.Namespace) -> Iterator[None]:
     """The running instance of --data-dir, or a simulated one started here and stopped after."""
     import httpx
 
-    from stair_grasp.deploy import runtime
+    from stair_grasp.common import runtime
 
     data_dir = runtime.data_dir(args)
     if runtime.running(data_dir) is not None:
@@ -157,8 +157,8 @@ def _demo(args: argparse.Namespace) -> int:
 
     from stair_grasp.api.demo import run_demo, table
     from stair_grasp.api.errors import SettingsError
+    from stair_grasp.common import runtime
     from stair_grasp.common.bus import BusError
-    from stair_grasp.deploy import runtime
 
     try:
         url, headers = _connect(args)

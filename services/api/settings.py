@@ -11,18 +11,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import platformdirs
-
 from stair_grasp.api.errors import SettingsError
+from stair_grasp.common.runtime import DEFAULT_HTTP_PORT, default_data_dir
 from stair_grasp.common.settings import env_values
-
-DEFAULT_HTTP_PORT = 8765
-APP_NAME = "stair-grasp"
-
-
-def default_data_dir() -> Path:
-    """The user's data directory for stair-grasp (STAIR_DATA_DIR overrides it)."""
-    return Path(os.environ.get("STAIR_DATA_DIR") or platformdirs.user_data_dir(APP_NAME))
 
 
 @dataclass(frozen=True)

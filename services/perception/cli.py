@@ -17,7 +17,7 @@ EXIT_OK, EXIT_NO_SCENE, EXIT_BAD_INPUT = 0, 1, 2
 
 def register(subparsers: Any) -> None:
     """Add `capture`."""
-    from stair_grasp.deploy import runtime
+    from stair_grasp.common import runtime
 
     cap = subparsers.add_parser(
         "capture",
@@ -36,8 +36,8 @@ def register(subparsers: Any) -> None:
 
 
 def cmd_capture(args: argparse.Namespace) -> int:
+    from stair_grasp.common import runtime
     from stair_grasp.common.scene_files import SceneFileError, write_bundle
-    from stair_grasp.deploy import runtime
     from stair_grasp.perception.capture import (
         CaptureError,
         capture_scene,

@@ -20,7 +20,7 @@ KINDS = ("single", "clutter")
 
 def register(subparsers: Any) -> None:
     """Add `sim` and its subcommands to the `stair-grasp` parser."""
-    from stair_grasp.deploy import runtime
+    from stair_grasp.common import runtime
 
     sim = subparsers.add_parser("sim", help="simulator tools: scenes, snapshots, lift tests")
     sub = sim.add_subparsers(dest="sim_command", required=True)
@@ -82,8 +82,8 @@ def cmd_lift(args: argparse.Namespace) -> int:
 
 
 def cmd_reset(args: argparse.Namespace) -> int:
+    from stair_grasp.common import runtime
     from stair_grasp.common.bus import Bus, BusError
-    from stair_grasp.deploy import runtime
     from stair_grasp.schemas import SimReset, SimStatus, keys
 
     request = SimReset(kind=args.scene, seed=args.seed, scene_file=args.scene_file)

@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from stair_grasp.api.errors import SettingsError
-from stair_grasp.api.settings import DEFAULT_HTTP_PORT, ApiSettings
+from stair_grasp.api.settings import ApiSettings
+from stair_grasp.common.runtime import DEFAULT_HTTP_PORT
 
 
 def test_defaults_bind_loopback_on_the_documented_port(tmp_path: Path) -> None:

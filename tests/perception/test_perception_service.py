@@ -16,9 +16,9 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import pytest
 
+from stair_grasp.common import runtime
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.scene_files import read_bundle, write_ply
-from stair_grasp.deploy import runtime
 from stair_grasp.perception import cli
 from stair_grasp.perception.recording import read_recording
 from stair_grasp.perception.service import PerceptionService

@@ -7,7 +7,7 @@ import os
 import subprocess
 from pathlib import Path
 
-from stair_grasp.deploy import runtime
+from stair_grasp.common import runtime
 
 
 def _args(parser_args: list[str]) -> argparse.Namespace:

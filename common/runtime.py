@@ -13,8 +13,18 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from stair_grasp.api.settings import DEFAULT_HTTP_PORT, default_data_dir
+import platformdirs
+
 from stair_grasp.common.bus import DEFAULT_BUS_PORT, BusConfig
+
+APP_NAME = "stair-grasp"
+DEFAULT_HTTP_PORT = 8765
+
+
+def default_data_dir() -> Path:
+    """The user's data directory for stair-grasp (STAIR_DATA_DIR overrides it)."""
+    return Path(os.environ.get("STAIR_DATA_DIR") or platformdirs.user_data_dir(APP_NAME))
+
 
 RUNTIME_FILE = "runtime.json"
 
