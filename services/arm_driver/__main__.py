@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import logging
-import signal
 import sys
-import threading
 
 from stair_grasp.arm_driver.service import ArmService
 from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.common.process import stop_event_on_signals
 
 #: GIL switch interval of the driver's process: a thread that wakes for its control cycle waits
 #: at most this long for another busy thread (Python's default, 5 ms, is 2.5 control periods).
@@ -19,9 +18,7 @@ def main() -> int:
     """Read the settings from the environment, serve the arm on the bus, stop on a signal."""
     sys.setswitchinterval(SWITCH_INTERVAL)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_event_on_signals()
     service = ArmService(ArmDriverSettings.from_env())
     try:
         service.run(stop)

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
 import threading
 import time
@@ -26,6 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from stair_grasp.common.barrett import SOCKETCAND_PORT
 from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.process import stop_event_on_signals
 from stair_grasp.schemas import keys
 from stair_grasp.schemas.grasp import Pose
 from stair_grasp.schemas.simulator import (
@@ -238,10 +238,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SimulatorError as exc:
         log.error("simulator cannot start: %s", exc)
         return 2
-    done = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
-    done.wait()
+    stop_event_on_signals().wait()
     service.stop()
     return 0
 
