@@ -16,6 +16,7 @@ import time
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stair_grasp.common.voxels import voxel_means
 from stair_grasp.grasp_planner import features
 
 
@@ -68,7 +69,7 @@ def main() -> None:
             t0 = time.perf_counter()
             features.compute_features(cloud, T, spreads, preshapes)
             times.append(time.perf_counter() - t0)
-        centroids, _ = features._voxelised(cloud)
+        centroids, _ = voxel_means(cloud, features.FEATURE_VOXEL)
         centres = T[:, :3, 3] + features.HAND_CENTRE_DEPTH * T[:, :3, 2]
         pairs = int(features._local_pairs(centres, centroids)[0][-1])
         mark = " (default)" if voxel == default else ""

@@ -40,6 +40,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from stair_grasp.common.robot import params
+from stair_grasp.common.voxels import voxel_means
 from stair_grasp.grasp_planner import hand_model
 
 FEATURES_VERSION = 1
@@ -77,7 +78,8 @@ def compute_features(
     """
     pts, T, spread, preshape = _check(points_base, palm_poses, spreads, preshapes)
     m = len(T)
-    centroids, weights = _voxelised(pts)
+    centroids, counts = voxel_means(pts, FEATURE_VOXEL)
+    weights = counts.astype(float)
     area = _area_per_point(weights) * 1e4  # cm^2
     R, origin = T[:, :3, :3], T[:, :3, 3]
     start, idx = _local_pairs(origin + HAND_CENTRE_DEPTH * R[:, :, 2], centroids)
@@ -152,19 +154,6 @@ def _check(
     if not np.all((p >= params.PRESHAPE_RANGE[0]) & (p <= params.PRESHAPE_RANGE[1])):
         raise ValueError(f"preshapes must be in {params.PRESHAPE_RANGE}")
     return pts, T, s, p
-
-
-def _voxelised(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centroids (K, 3) of the occupied FEATURE_VOXEL voxels and their point counts (K,)."""
-    if len(pts) == 0:
-        return np.zeros((0, 3)), np.zeros(0)
-    cells = np.floor(pts / FEATURE_VOXEL).astype(np.int64)
-    cells -= cells.min(axis=0)
-    span = cells.max(axis=0) + 1
-    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    sums = np.stack([np.bincount(inverse, weights=pts[:, k]) for k in range(3)], axis=1)
-    return sums / counts[:, None], counts.astype(float)
 
 
 def _area_per_point(counts: np.ndarray) -> float:
