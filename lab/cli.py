@@ -15,6 +15,8 @@ EXIT_OK, EXIT_FAILED = 0, 2
 
 def register(subparsers: Any) -> None:
     """Add `train` and `eval` to the `stair-grasp` command tree."""
+    from stair_grasp.common import runtime
+
     train = subparsers.add_parser(
         "train",
         help="label simulated grasps with the lift tester, compare classifiers, write a model",
@@ -57,18 +59,30 @@ def register(subparsers: Any) -> None:
         description=(
             "Floating-hand lift tests on simulated scenes of classes not used in training, "
             "single objects and clutter, several trials per scene: success with Wilson 95% "
-            "intervals beside a random-grasp baseline and the paper's numbers."
+            "intervals beside a random-grasp baseline and the paper's numbers. With "
+            "--full-system: one grasp per scene through the HTTP API of the running simulated "
+            "system (started here when none runs): success, time per grasp and where the "
+            "failures came from."
         ),
     )
     ev.add_argument("--model", type=Path, default=None, help="model file (the packaged one)")
-    ev.add_argument("--single", type=int, default=26, help="single-object scenes (26)")
-    ev.add_argument("--clutter", type=int, default=10, help="clutter scenes (10)")
+    ev.add_argument("--single", type=int, default=None,
+                    help="single-object scenes (26; --full-system: 10)")  # fmt: skip
+    ev.add_argument("--clutter", type=int, default=None,
+                    help="clutter scenes (10; --full-system: 5)")  # fmt: skip
     ev.add_argument("--trials", type=int, default=4, help="trials per scene (4)")
     ev.add_argument("--classes", default="", help="comma-separated object classes (default: "
                     "the novel classes the model was not trained on)")  # fmt: skip
     ev.add_argument("--workers", type=int, default=2, help="worker processes (2)")
     ev.add_argument("--seed", type=int, default=0, help="random seed (0)")
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
+    ev.add_argument("--full-system", action="store_true",
+                    help="grasp through the HTTP API of the running simulated system")  # fmt: skip
+    ev.add_argument("--after", choices=("place", "hold"), default="hold",
+                    help="--full-system: what follows a verified lift (hold)")  # fmt: skip
+    ev.add_argument("--job-timeout", type=float, default=900.0,
+                    help="--full-system: seconds before a job is canceled (900)")  # fmt: skip
+    runtime.add_client_args(ev)
     ev.set_defaults(func=cmd_eval)
 
 
@@ -155,11 +169,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from stair_grasp.grasp_planner.errors import PlannerError
     from stair_grasp.lab.evaluation import EvalSettings, evaluate, format_report
 
+    if args.full_system:
+        return cmd_eval_full_system(args)
     _setup_logging()
     try:
         settings = EvalSettings(
-            single_scenes=args.single,
-            clutter_scenes=args.clutter,
+            single_scenes=26 if args.single is None else args.single,
+            clutter_scenes=10 if args.clutter is None else args.clutter,
             trials=args.trials,
             classes=_names(args.classes),
             workers=args.workers,
@@ -170,5 +186,50 @@ def cmd_eval(args: argparse.Namespace) -> int:
     except (ValueError, PlannerError) as exc:
         print(f"stair-grasp eval: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    print(json.dumps(result, indent=2) if args.json else format_report(result))
+    return EXIT_OK
+
+
+def cmd_eval_full_system(args: argparse.Namespace) -> int:
+    """`eval --full-system`: against the running instance of --data-dir, or one started here."""
+    import json
+
+    import httpx
+
+    from stair_grasp.api.auth import read_token
+    from stair_grasp.api.cli import instance
+    from stair_grasp.api.errors import SettingsError
+    from stair_grasp.common import runtime
+    from stair_grasp.common.bus import BusError
+    from stair_grasp.lab.full_system import (
+        FullSystemSettings,
+        format_outcome,
+        format_report,
+        run_full_system,
+    )
+
+    _setup_logging()
+    try:
+        settings = FullSystemSettings(
+            single=10 if args.single is None else args.single,
+            clutter=5 if args.clutter is None else args.clutter,
+            seed=args.seed,
+            classes=_names(args.classes),
+            after=args.after,
+            job_timeout=args.job_timeout,
+        )
+        with instance(args, command="eval"):
+            token = read_token(runtime.data_dir(args) / "token")
+            result = run_full_system(
+                settings,
+                runtime.bus_config(args),
+                runtime.http_url(args),
+                token,
+                on_outcome=lambda o: print(format_outcome(o), file=sys.stderr, flush=True),
+            )
+    except (RuntimeError, TimeoutError, ValueError, SettingsError, BusError, httpx.HTTPError) as e:
+        print(f"stair-grasp eval: {e}", file=sys.stderr)
+        return EXIT_FAILED
+
     print(json.dumps(result, indent=2) if args.json else format_report(result))
     return EXIT_OK

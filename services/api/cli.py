@@ -96,7 +96,7 @@ def cmd_cancel(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
 
     try:
-        with _instance(args):
+        with instance(args):
             return _demo(args)
     except (RuntimeError, TimeoutError) as exc:
         print(f"stair-grasp demo: {exc}", file=sys.stderr)
@@ -104,8 +104,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 @contextlib.contextmanager
-def _instance(args: argparse.Namespace) -> Iterator[None]:
-    """The running instance of --data-dir, or a simulated one started here and stopped after."""
+def instance(args: argparse.Namespace, command: str = "demo") -> Iterator[None]:
+    """The running instance of --data-dir, or a simulated one started here and stopped after
+    (its log `<command>-up.log` in the data dir)."""
     import httpx
 
     from stair_grasp.common import runtime
@@ -119,8 +120,9 @@ def _instance(args: argparse.Namespace) -> Iterator[None]:
         if getattr(args, flag, None):
             cmd += [f"--{flag.replace('_', '-')}", str(getattr(args, flag))]
     data_dir.mkdir(parents=True, exist_ok=True)
-    log_path = data_dir / "demo-up.log"
-    print(f"stair-grasp demo: starting the simulated system (log: {log_path})", file=sys.stderr)
+    log_path = data_dir / f"{command}-up.log"
+    print(f"stair-grasp {command}: starting the simulated system (log: {log_path})",
+          file=sys.stderr)  # fmt: skip
     with open(log_path, "wb") as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
     try:

@@ -10,6 +10,7 @@ job to its end. Nothing is judged here beyond what the executive reports.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,13 +22,18 @@ from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
 
 SETTLE = 1.5  # s for perception to publish a scene of the new layout
 ARM_HOLD_TIMEOUT = 10.0  # s for the arm to hold after a reset
+CANCEL_GRACE = 60.0  # s a timed-out job is given to end canceled when timeouts are recorded
+FINISHED = ("succeeded", "canceled", "aborted")
 
 
 @dataclass(frozen=True)
 class DemoRun:
+    """One scene's job as it ended; `timed_out`: canceled here after the job timeout."""
+
     seed: int
     objects: list[str]
     job: dict[str, Any]
+    timed_out: bool = False
 
 
 def run_demo(
@@ -42,15 +48,21 @@ def run_demo(
     job_timeout: float = 180.0,
     settle: float = SETTLE,
     arm_timeout: float = ARM_HOLD_TIMEOUT,
+    classes: Sequence[str] = (),
+    on_run: Callable[[DemoRun], None] | None = None,
+    record_timeouts: bool = False,
 ) -> list[DemoRun]:
-    """Lay out `scenes` scenes from `seed` on, grasp in each; the finished jobs."""
+    """Lay out `scenes` scenes from `seed` on (of `classes`, () the simulator's all), grasp in
+    each; the finished jobs, each also given to `on_run` as it ends. A job over `job_timeout` is
+    canceled, then raises TimeoutError, or with `record_timeouts` is waited for and recorded."""
     runs = []
     headers = {"Authorization": f"Bearer {token}"}
     with Bus("demo", bus_config) as bus, httpx.Client(base_url=url, headers=headers) as http:
         arm: Latest[ArmState] = Latest()
         bus.subscribe(keys.ARM_STATE, ArmState, arm.put, latest=True)
         for s in range(seed, seed + scenes):
-            status = bus.request(keys.SIM_RESET, SimReset(kind=kind, seed=s), SimStatus, 60.0)
+            reset = SimReset(kind=kind, seed=s, classes=list(classes))
+            status = bus.request(keys.SIM_RESET, reset, SimStatus, 60.0)
             if not status.ok:
                 raise BusError(f"the simulator refused scene {s}: {status.reason}")
             wait_for_hold(arm, time.monotonic(), arm_timeout)
@@ -58,14 +70,20 @@ def run_demo(
             r = http.post("/grasp", json={"after": after})
             r.raise_for_status()
             location, deadline = r.headers["location"], time.monotonic() + job_timeout
-            job = r.json()
-            while job["status"] not in ("succeeded", "canceled", "aborted"):
-                if time.monotonic() > deadline:
+            job, timed_out = r.json(), False
+            while job["status"] not in FINISHED:
+                if time.monotonic() > deadline and not timed_out:
                     http.post(f"{location}/cancel")
-                    raise TimeoutError(f"job {job['id']} did not finish in {job_timeout:.0f} s")
+                    if not record_timeouts:
+                        raise TimeoutError(f"job {job['id']} did not finish in {job_timeout:.0f} s")
+                    timed_out, deadline = True, time.monotonic() + CANCEL_GRACE
+                elif time.monotonic() > deadline:
+                    raise TimeoutError(f"job {job['id']} still runs after its cancel")
                 time.sleep(0.2)
                 job = http.get(location).json()
-            runs.append(DemoRun(seed=s, objects=status.objects, job=job))
+            runs.append(DemoRun(seed=s, objects=status.objects, job=job, timed_out=timed_out))
+            if on_run is not None:
+                on_run(runs[-1])
     return runs
 
 

@@ -1,0 +1,328 @@
+"""`stair-grasp eval --full-system`: grasps through the HTTP API of a running simulated system.
+
+Where `stair-grasp eval` lift-tests the planner's grasps in-process, this drives every real
+part: for each scene the simulator lays out novel-class objects (a single one, or clutter) from an
+evaluation seed, then one POST /grasp runs sensors → perception → planner → OMPL → arm driver over
+CAN → physics, and the job's record says how it ended. The scene loop is `stair-grasp demo`'s
+(`api.demo.run_demo`); what is added here is the judging of the finished jobs.
+
+Success is the executive's own verdict (`succeeded`: the fingers hold something and the cloud
+after the lift no longer shows it on the table). A failed job is put in one bucket, from its
+stage, reason and the motion planner's rejections (see `failure_bucket`). Times come from the job
+record: POST to end is `updated - created`; POST to first arm motion (when the job reached the
+move stage) is the time before the first stage (the queue) plus the perceive and plan stages.
+"""
+
+from __future__ import annotations
+
+import logging
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from stair_grasp.api.demo import DemoRun, run_demo
+from stair_grasp.common.bus import BusConfig
+from stair_grasp.lab.evaluation import EVAL_SEED_BASE, PAPER, wilson
+from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
+
+log = logging.getLogger(__name__)
+
+KINDS = ("single", "clutter")
+#: Failure buckets, in the order the report lists them.
+BUCKETS = (
+    "perception",  # no scene, an unusable cloud, or the lift could not be checked in the cloud
+    "no candidate",  # the planner ranked no grasp
+    "no IK",  # every candidate (or its pre-grasp / lift) lacks an arm IK solution
+    "no path",  # some candidate had IK, none a collision-free motion (collisions or OMPL failed)
+    "missed",  # the fingers closed on nothing
+    "slipped",  # lost during the lift, or lifted without taking the object off the table
+    "arm",  # the arm driver refused or aborted a motion, or is not on the bus
+    "other",
+    "cancelled",
+    "timeout",  # over --job-timeout: canceled by the evaluation
+)
+#: Targets of issue #7 (end-to-end success in simulation; planning = POST to first arm motion).
+TARGETS = {"single": 0.85, "clutter": 0.80, "post_to_motion_median": 1.0}
+
+
+@dataclass(frozen=True)
+class FullSystemSettings:
+    """Grasps per kind, the seed block (scene seeds start at EVAL_SEED_BASE + 1000 * seed), the
+    classes (() = the simulator's novel classes), what follows a lift, and the job timeout."""
+
+    single: int = 10
+    clutter: int = 5
+    seed: int = 0
+    classes: tuple[str, ...] = ()
+    after: str = "hold"
+    job_timeout: float = 900.0
+
+    def __post_init__(self) -> None:
+        if self.single < 0 or self.clutter < 0:
+            raise ValueError("grasp counts must be >= 0")
+        if self.single + self.clutter == 0:
+            raise ValueError("nothing to evaluate: no grasps")
+        if self.seed < 0:
+            raise ValueError("seed must be >= 0")
+        if self.after not in ("place", "hold"):
+            raise ValueError(f"after must be place or hold, got {self.after!r}")
+        if self.job_timeout <= 0:
+            raise ValueError("the job timeout must be positive")
+        trained = sorted(set(self.classes) & set(TRAIN_CLASSES))
+        if trained:
+            raise ValueError(f"evaluation classes must be novel, not training classes {trained}")
+        unknown = sorted(set(self.classes) - set(NOVEL_CLASSES))
+        if unknown:
+            raise ValueError(f"unknown object classes {unknown}; novel ones: {NOVEL_CLASSES}")
+
+    @property
+    def chosen_classes(self) -> tuple[str, ...]:
+        return self.classes or NOVEL_CLASSES
+
+    def first_seed(self, kind: str) -> int:
+        """The first scene seed of `kind`: single scenes first, then clutter, in one block."""
+        base = EVAL_SEED_BASE + 1000 * self.seed
+        return base if kind == "single" else base + self.single
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """One grasp as judged here; `bucket` is "" for a success."""
+
+    kind: str
+    seed: int
+    objects: tuple[str, ...]
+    job_id: str
+    status: str
+    stage: str
+    reason: str
+    bucket: str
+    post_to_end: float
+    post_to_motion: float | None
+    timings: dict[str, float] = field(default_factory=dict)
+    rejections: tuple[str, ...] = ()
+
+
+def rejection_kind(rejection: str) -> str:
+    """What the motion planner dropped a grasp for: "no IK", "collision" or "no path"."""
+    text = rejection.lower()
+    if "no ik" in text or "joint limits" in text or "its joints" in text:
+        return "no IK"
+    if "found no path" in text:
+        return "no path"
+    return "collision"
+
+
+def failure_bucket(job: dict[str, Any], timed_out: bool = False) -> str:
+    """The bucket (one of BUCKETS) a finished job's failure belongs to; "" if it succeeded."""
+    status, stage, reason = job["status"], job["stage"] or "", job["reason"].lower()
+    if status == "succeeded" and not timed_out:
+        return ""
+    if timed_out:
+        return "timeout"
+    if status == "canceled":
+        return "cancelled"
+    if "on the bus" in reason:  # the guard: a service the job needs is gone
+        return (
+            "perception" if "perception" in reason else "arm" if "arm_driver" in reason else "other"
+        )
+    if "arm_driver" in reason or "arm driver" in reason:
+        return "arm"
+    if "perception" in reason or "no scene" in reason or "cannot verify" in reason:
+        return "perception"
+    if stage == "plan":
+        return _plan_bucket(reason, job.get("rejections") or [])
+    if stage == "grasp" and "closed on nothing" in reason:
+        return "missed"
+    if "slipped" in reason or "still stands on the table" in reason:
+        return "slipped"
+    return "other"
+
+
+#: The planner's words for a cloud no grasp can come from (scene_input's checks, pipeline).
+_UNUSABLE_CLOUD = ("nothing above the table", "no grasp: the cloud", "none of the cloud",
+                   "table_plane", "not in `base`")  # fmt: skip
+
+
+def _plan_bucket(reason: str, rejections: Sequence[str]) -> str:
+    if "found no grasp" in reason:
+        if any(w in reason for w in _UNUSABLE_CLOUD):
+            return "perception"
+        if "no candidate has an arm ik" in reason:
+            return "no IK"
+        return "no candidate"
+    if "no reachable grasp" in reason and rejections:
+        kinds = {rejection_kind(r) for r in rejections}
+        return "no IK" if kinds == {"no IK"} else "no path"
+    return "other"
+
+
+def post_to_motion(job: dict[str, Any]) -> float | None:
+    """Seconds from POST to the first arm command (None: the job never reached the move stage):
+    the time outside the stages (the queue, an upper bound) plus perceive and plan."""
+    timings = job["timings"]
+    if "move" not in timings:
+        return None
+    outside = max(0.0, job["updated"] - job["created"] - sum(timings.values()))
+    return outside + timings.get("perceive", 0.0) + timings.get("plan", 0.0)
+
+
+def outcome(run: DemoRun, kind: str) -> Outcome:
+    """A finished demo run judged."""
+    job = run.job
+    return Outcome(
+        kind=kind,
+        seed=run.seed,
+        objects=tuple(run.objects),
+        job_id=job["id"],
+        status=job["status"],
+        stage=job["stage"] or "",
+        reason=job["reason"],
+        bucket=failure_bucket(job, run.timed_out),
+        post_to_end=job["updated"] - job["created"],
+        post_to_motion=post_to_motion(job),
+        timings=dict(job["timings"]),
+        rejections=tuple(job.get("rejections") or ()),
+    )
+
+
+def _times(values: Sequence[float | None]) -> dict[str, Any]:
+    xs = [v for v in values if v is not None]
+    if not xs:
+        return {"n": 0, "median": None, "min": None, "max": None}
+    return {"n": len(xs), "median": statistics.median(xs), "min": min(xs), "max": max(xs)}
+
+
+def summarise(outcomes: Sequence[Outcome]) -> dict[str, Any]:
+    """Per kind: success with its Wilson 95 % interval beside the paper's and the target, times,
+    failure buckets and the motion planner's rejections by kind."""
+    out: dict[str, Any] = {}
+    for kind in KINDS:
+        rows = [o for o in outcomes if o.kind == kind]
+        if not rows:
+            continue
+        ok = sum(not o.bucket for o in rows)
+        lo, hi = wilson(ok, len(rows))
+        buckets = {b: n for b in BUCKETS if (n := sum(o.bucket == b for o in rows))}
+        rejections: dict[str, int] = {}
+        for o in rows:
+            for r in o.rejections:
+                k = rejection_kind(r)
+                rejections[k] = rejections.get(k, 0) + 1
+        stages = sorted({s for o in rows for s in o.timings})
+        out[kind] = {
+            "grasps": len(rows),
+            "successes": ok,
+            "rate": ok / len(rows),
+            "ci95": [lo, hi],
+            "paper": PAPER[kind],
+            "target": TARGETS[kind],
+            "post_to_end": _times([o.post_to_end for o in rows]),
+            "post_to_motion": _times([o.post_to_motion for o in rows]),
+            "stage_median": {
+                s: statistics.median(o.timings[s] for o in rows if s in o.timings) for s in stages
+            },
+            "failures": buckets,
+            "rejections": rejections,
+        }
+    return out
+
+
+def run_full_system(
+    settings: FullSystemSettings,
+    bus_config: BusConfig,
+    url: str,
+    token: str,
+    on_outcome: Callable[[Outcome], None] | None = None,
+) -> dict[str, Any]:
+    """Every grasp of `settings` against the running system; summary, settings, each grasp."""
+    outcomes: list[Outcome] = []
+    t0 = time.monotonic()
+    for kind, n in zip(KINDS, (settings.single, settings.clutter), strict=True):
+        if n == 0:
+            continue
+
+        def judged(run: DemoRun, kind: str = kind) -> None:
+            outcomes.append(outcome(run, kind))
+            if on_outcome is not None:
+                on_outcome(outcomes[-1])
+
+        run_demo(
+            bus_config,
+            url,
+            token,
+            scenes=n,
+            seed=settings.first_seed(kind),
+            kind=kind,
+            after=settings.after,
+            job_timeout=settings.job_timeout,
+            classes=settings.chosen_classes,
+            on_run=judged,
+            record_timeouts=True,
+        )
+    return {
+        "summary": summarise(outcomes),
+        "settings": {**asdict(settings), "classes": list(settings.chosen_classes)},
+        "seconds": time.monotonic() - t0,
+        "grasps": [asdict(o) for o in outcomes],
+    }
+
+
+def format_outcome(o: Outcome) -> str:
+    """One grasp as a line (also the progress line while the evaluation runs)."""
+    motion = "-" if o.post_to_motion is None else f"{o.post_to_motion:.1f}"
+    reason = o.reason if o.bucket else ""
+    return (
+        f"{o.kind:<8} {o.seed:>6}  {', '.join(o.objects)[:28]:<28} {o.status:<10} "
+        f"{o.stage or '-':<8} {o.bucket or 'ok':<12} {o.post_to_end:7.1f} {motion:>7}  {reason}"
+    )
+
+
+def format_report(result: dict[str, Any]) -> str:
+    """The summary, failure buckets and every grasp as tables a person reads."""
+    summary = result["summary"]
+    lines = [
+        f"full system through HTTP: {sum(r['grasps'] for r in summary.values())} grasps, "
+        f"classes {', '.join(result['settings']['classes'])}, after {result['settings']['after']}, "
+        f"{result['seconds'] / 60:.1f} min",
+        f"{'kind':<8} {'grasps':>6}  {'success (95% CI)':<24} {'target':>6}  paper",
+    ]
+    for kind, row in summary.items():
+        lo, hi = row["ci95"]
+        cell = f"{row['rate']:.1%} [{lo:.1%}, {hi:.1%}]"
+        paper = ", ".join(f"{k} {v:.0%}" for k, v in row["paper"].items())
+        lines.append(f"{kind:<8} {row['grasps']:>6}  {cell:<24} {row['target']:>6.0%}  {paper}")
+    lines.append(
+        f"seconds  {'POST→end median':>16} {'max':>7}   {'POST→first motion median':>24} {'max':>6}"
+        f"   (target median ≤ {TARGETS['post_to_motion_median']:.0f} s)"
+    )
+    for kind, row in summary.items():
+        end, motion = row["post_to_end"], row["post_to_motion"]
+        lines.append(
+            f"{kind:<8} {_s(end['median']):>16} {_s(end['max']):>7}   "
+            f"{_s(motion['median']):>24} {_s(motion['max']):>6}   (n={motion['n']})"
+        )
+    for kind, row in summary.items():
+        stages = ", ".join(f"{s} {v:.1f}" for s, v in row["stage_median"].items())
+        lines.append(f"{kind} stage medians (s): {stages}")
+    lines.append(f"{'failures':<13} " + " ".join(f"{k:>8}" for k in summary))
+    for bucket in BUCKETS:
+        counts = [row["failures"].get(bucket, 0) for row in summary.values()]
+        if any(counts):
+            lines.append(f"{bucket:<13} " + " ".join(f"{n:>8}" for n in counts))
+    for kind, row in summary.items():
+        if row["rejections"]:
+            dropped = ", ".join(f"{k} {n}" for k, n in sorted(row["rejections"].items()))
+            lines.append(f"{kind} grasps the motion planner dropped: {dropped}")
+    lines.append(
+        f"{'kind':<8} {'seed':>6}  {'objects':<28} {'status':<10} {'stage':<8} {'bucket':<12} "
+        f"{'end s':>7} {'motion':>7}  reason"
+    )
+    lines += [format_outcome(Outcome(**g)) for g in result["grasps"]]
+    return "\n".join(lines)
+
+
+def _s(x: float | None) -> str:
+    return "-" if x is None else f"{x:.1f}"
