@@ -43,6 +43,8 @@ BUCKETS = (
     "cancelled",
     "timeout",  # over --job-timeout: canceled by the evaluation
 )
+#: The executive's stages, in the order a job runs them.
+STAGES = ("perceive", "plan", "move", "grasp", "lift", "verify", "place")
 #: Targets of issue #7 (end-to-end success in simulation; planning = POST to first arm motion).
 TARGETS = {"single": 0.85, "clutter": 0.80, "post_to_motion_median": 1.0}
 
@@ -211,7 +213,8 @@ def summarise(outcomes: Sequence[Outcome]) -> dict[str, Any]:
             for r in o.rejections:
                 k = rejection_kind(r)
                 rejections[k] = rejections.get(k, 0) + 1
-        stages = sorted({s for o in rows for s in o.timings})
+        seen = {s for o in rows for s in o.timings}
+        stages = [s for s in STAGES if s in seen] + sorted(seen - set(STAGES))
         out[kind] = {
             "grasps": len(rows),
             "successes": ok,
@@ -274,8 +277,11 @@ def format_outcome(o: Outcome) -> str:
     """One grasp as a line (also the progress line while the evaluation runs)."""
     motion = "-" if o.post_to_motion is None else f"{o.post_to_motion:.1f}"
     reason = o.reason if o.bucket else ""
+    objects = (
+        ", ".join(o.objects) if len(o.objects) < 2 else f"{len(o.objects)}: {', '.join(o.objects)}"
+    )
     return (
-        f"{o.kind:<8} {o.seed:>6}  {', '.join(o.objects)[:28]:<28} {o.status:<10} "
+        f"{o.kind:<8} {o.seed:>6}  {objects[:28]:<28} {o.status:<10} "
         f"{o.stage or '-':<8} {o.bucket or 'ok':<12} {o.post_to_end:7.1f} {motion:>7}  {reason}"
     )
 
