@@ -6,12 +6,15 @@ the dominant near-horizontal plane that RANSAC finds) and less what the arm cann
 to one point per voxel and sampled uniformly over the voxels, so large surfaces do not drown
 small objects.
 
-A candidate's finger configuration (`FingerSelector`): the (spread, preshape) options are tried
-in order and the first is kept with which (a) the open hand presses no more than the tolerance
-into the cloud's octree or the table, (b) its approach from APPROACH_DISTANCE back is clear, and
-(c) unless hand-only, the arm is free of self-collision and no arm link (the hand's base
-included) comes within `arm_clearance` of the cloud. Every returned candidate passed all three:
-none is kept unchecked.
+Palm poses are backed off along their approach until the open hand clears the table
+(`clear_of_table`), so that low objects get candidates whose fingertips rest on the table.
+
+A candidate's finger configuration (`FingerSelector`): its sampled preshape, then the configured
+options in order, are tried at its spread, and the first is kept with which (a) the open hand
+presses no more than the tolerance into the cloud's octree or the table, (b) its approach from
+APPROACH_DISTANCE back is clear, and (c) unless hand-only, the arm is free of self-collision and
+no arm link (the hand's base included) comes within `arm_clearance` of the cloud. Every returned
+candidate passed all three: none is kept unchecked.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from dataclasses import dataclass
 import coal
 import numpy as np
 from scipy.spatial import cKDTree
+from sklearn.cluster import DBSCAN
 from sklearn.linear_model import RANSACRegressor
 
 from stair_grasp.common.robot import params
@@ -31,6 +35,8 @@ from stair_grasp.grasp_planner.hand_model import (
     HandCollisionChecker,
     box_half_extents,
     box_poses,
+    fingertip_reach,
+    hand_corners,
     make_octree,
 )
 from stair_grasp.grasp_planner.settings import FingerParams, IKParams, PointParams
@@ -46,6 +52,8 @@ _RANSAC_TRIALS = 50  # a plane of half the points is missed with odds (1 - 0.5**
 _PALM = 0  # the palm's index among the hand's boxes
 _NO_POINTS = np.zeros((0, 3))
 _REJECTIONS = ("hand_collision", "approach_blocked", "arm_collision")
+#: Fewest points within the gap of a point for it to be part of an object (DBSCAN).
+_OBJECT_MIN_POINTS = 4
 #: Radius of the balls that test the palm's swept volume for cloud points (metres).
 _PRUNE_RADIUS = 0.02
 
@@ -118,6 +126,86 @@ def palm_poses(
     T[:, :3, 3] = points[index] - rot[:, :, 2] * back[:, None]
     T[:, 3, 3] = 1.0
     return T, index
+
+
+def object_labels(objects: np.ndarray, gap: float) -> np.ndarray:
+    """Labels (N,) of the objects' points (N, 3): points closer than `gap` in a chain are one
+    object (DBSCAN); -1 marks a lone point."""
+    if len(objects) == 0:
+        return np.zeros(0, int)
+    return np.asarray(DBSCAN(eps=gap, min_samples=_OBJECT_MIN_POINTS).fit_predict(objects))
+
+
+def object_centres(
+    points: np.ndarray, objects: np.ndarray, labels: np.ndarray, radius: float
+) -> np.ndarray:
+    """Per grasp point (P, 3): the centroid (P, 3) of the object around it, NaN where none.
+
+    The object around a grasp point: the points of its object (labels from `object_labels`,
+    the nearest object point's) within `radius` of it, the part a hand there can hold.
+    """
+    centres = np.full((len(points), 3), np.nan)
+    if len(objects) == 0 or len(points) == 0:
+        return centres
+    tree = cKDTree(objects)
+    _, nearest = tree.query(points, k=1)
+    for p, near in enumerate(tree.query_ball_point(points, radius)):
+        own = np.asarray(near, int)
+        if labels[nearest[p]] >= 0:
+            own = own[labels[own] == labels[nearest[p]]]
+        if len(own):
+            centres[p] = objects[own].mean(axis=0)
+    return centres
+
+
+def centre_on_objects(poses: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Palm poses (M, 4, 4) slid in their palm plane so that each approach axis passes through
+    its centre (M, 3); orientations and depths along the approach are kept, and poses whose
+    centre is NaN do not move. Closing on an object's centroid squeezes it between the fingers
+    instead of brushing its side."""
+    moved = poses.copy()
+    ok = np.all(np.isfinite(centres), axis=1)
+    R, offset = poses[ok, :3, :3], centres[ok] - poses[ok, :3, 3]
+    moved[ok, :3, 3] += np.einsum(
+        "mij,mj->mi", R[:, :, :2], np.einsum("mji,mj->mi", R[:, :, :2], offset)
+    )
+    return moved
+
+
+def clear_of_table(
+    poses: np.ndarray,
+    spreads: np.ndarray,
+    preshapes: np.ndarray,
+    targets: np.ndarray,
+    plane: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Palm poses (M, 4, 4) moved back along their approach just far enough that the open hand
+    (each pose's spread and preshape) stays above the table plane, and a mask (M,) of those kept.
+
+    A hand placed at a fixed standoff from a low object's top reaches through the table with
+    its open fingers; backed off until its lowest corner touches the table top, the fingertips
+    sit on the table around the object, as a person lowers an open hand until it touches. A pose
+    is dropped when backing off cannot lift the hand (its approach does not point down) or would
+    leave its grasp point, targets (M, 3), beyond the fingers' reach; dropped poses and those
+    whose hand is already clear are unchanged; without a plane nothing moves.
+    """
+    moved, keep = poses.copy(), np.ones(len(poses), bool)
+    if plane is None or len(poses) == 0:
+        return moved, keep
+    n, d = np.asarray(plane[:3], float), float(plane[3])
+    pairs, inverse = np.unique(np.c_[spreads, preshapes], axis=0, return_inverse=True)
+    for k, (spread, preshape) in enumerate(pairs):
+        rows = np.flatnonzero(inverse.reshape(-1) == k)
+        R, t = poses[rows, :3, :3], poses[rows, :3, 3]
+        up = np.einsum("mji,j->mi", R, n)  # the table's normal in each palm frame
+        lowest = t @ n + d + (up @ hand_corners(spread, preshape).T).min(axis=1)
+        need = np.maximum(0.0, -lowest)  # how far below the table top the lowest corner is
+        rise = -up[:, 2]  # height gained per metre backed off along -z
+        back = np.where(need > 0.0, need / np.maximum(rise, 1e-9), 0.0)
+        depth = np.einsum("mi,mi->m", targets[rows] - t, R[:, :, 2]) + back
+        keep[rows] = (need == 0.0) | ((rise > 1e-3) & (depth <= fingertip_reach(preshape)))
+        moved[rows, :3, 3] -= np.where(keep[rows], back, 0.0)[:, None] * R[:, :, 2]
+    return moved, keep
 
 
 def palm_sweep_blocked(
@@ -222,30 +310,40 @@ class FingerSelector:
             )
         return self._arm[key]
 
-    def choose(self, poses: np.ndarray, spreads: np.ndarray, q: np.ndarray | None) -> FingerChoice:
-        """For poses (M, 4, 4), each with its sampled spread (M,), the first preshape that passes.
+    def choose(
+        self, poses: np.ndarray, spreads: np.ndarray, preshapes: np.ndarray, q: np.ndarray | None
+    ) -> FingerChoice:
+        """For poses (M, 4, 4), each with its sampled spread and preshape (M,), the first preshape
+        that passes: its own, then the configured options in order.
 
         q (M, 7): the arm's joints for each pose (None: hand only, the arm is not checked).
         """
         M = len(poses)
         spread = np.asarray(spreads, float)
+        own = np.asarray(preshapes, float).reshape(M, 1)
+        options = np.c_[own, np.tile(self.params.preshapes, (M, 1))]
+        options[:, 1:][options[:, 1:] == own] = np.nan  # each option once
         preshape = np.full(M, np.nan)
         why = np.full(M, "hand_collision", dtype=object)
         arm_q = q if self._with_arm else None
         pending = np.arange(M)
-        for p in self.params.preshapes:
-            shape = np.full(len(pending), p)
-            free = ~self.hand.collides_many(poses[pending], spread[pending], shape)
-            idx, shape = pending[free], shape[free]
+        for k in range(options.shape[1]):
+            todo = pending[~np.isnan(options[pending, k])]
+            shape = options[todo, k]
+            free = ~self.hand.collides_many(poses[todo], spread[todo], shape)
+            idx, shape = todo[free], shape[free]
             clear = self.hand.approach_clear_many(poses[idx], spread[idx], shape)
             why[idx[~clear]] = "approach_blocked"
-            idx = idx[clear]
+            idx, shape = idx[clear], shape[clear]
             if arm_q is not None:
-                arm_ok = [self._arm_checker(spread[i], p).is_valid(arm_q[i]) for i in idx]
+                arm_ok = [
+                    self._arm_checker(spread[i], p).is_valid(arm_q[i])
+                    for i, p in zip(idx, shape, strict=True)
+                ]
                 valid = np.array(arm_ok, bool).reshape(-1)
                 why[idx[~valid]] = "arm_collision"
-                idx = idx[valid]
-            preshape[idx] = p
+                idx, shape = idx[valid], shape[valid]
+            preshape[idx] = shape
             pending = pending[np.isnan(preshape[pending])]
         ok = ~np.isnan(preshape)
         rejected = {k: int(np.sum(why[~ok] == k)) for k in _REJECTIONS}

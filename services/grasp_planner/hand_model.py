@@ -113,13 +113,24 @@ def _corners(half: np.ndarray, poses: np.ndarray) -> np.ndarray:
     return np.asarray(pts.reshape(-1, 3))
 
 
+@lru_cache(maxsize=4096)
+def _hand_corners(spread: float, preshape: float) -> np.ndarray:
+    corners = _corners(box_half_extents(), _box_poses(spread, preshape))
+    corners.flags.writeable = False
+    return corners
+
+
+def hand_corners(spread: float, preshape: float) -> np.ndarray:
+    """Corners (56, 3) of the hand's collision boxes in the palm frame (the palm's 8 first)."""
+    return _hand_corners(*_check_hand(spread, preshape))
+
+
 def fingertip_reach(preshape: float) -> float:
     """How far out along the approach (+z of the palm frame, metres) the fingers reach.
 
     The highest point of the finger boxes, the distal links coupled; it does not depend on spread.
     """
-    _, p = _check_hand(0.0, preshape)
-    return float(_corners(box_half_extents()[1:], _box_poses(0.0, p)[1:])[:, 2].max())
+    return float(hand_corners(0.0, preshape)[8:, 2].max())
 
 
 @lru_cache(maxsize=1024)

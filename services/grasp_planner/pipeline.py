@@ -3,8 +3,9 @@
     1. points        grasp points: the 2-D image classifier through the registered depth,
                      topped up (or, with no usable images, replaced) by cloud samples
     2. orientations  hand orientations per point (uniform over SO(3) and/or informed), and the
-                     palm poses they give, less those whose palm would sweep into the scene
-                     (a cheap test whose every rejection stage 4 would make too)
+                     palm poses they give, each with a sampled spread and preshape, backed off
+                     until the open hand clears the table, less those whose palm would sweep
+                     into the scene (a cheap test whose every rejection stage 4 would make too)
     3. ik            arm inverse kinematics (skipped hand-only)
     4. fingers       a finger configuration with which neither hand nor arm collides and whose
                      approach is clear
@@ -132,26 +133,41 @@ class Planner:
         with clock.stage("orientations"):
             tree = cKDTree(scene.points)
             rot = orientations.sample(points, tree, s.orientations, rng, scene.viewpoints)
-            poses, _ = candidates.palm_poses(points, rot, s.orientations.standoff, rng)
+            poses, index = candidates.palm_poses(points, rot, s.orientations.standoff, rng)
             if len(poses) > s.max_candidates:
-                poses = poses[np.sort(rng.choice(len(poses), s.max_candidates, replace=False))]
+                pick = np.sort(rng.choice(len(poses), s.max_candidates, replace=False))
+                poses, index = poses[pick], index[pick]
             counts["candidates"] = len(poses)
             above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
+            if s.orientations.centre_radius > 0.0:
+                objects = scene.points[above]
+                labels = candidates.object_labels(objects, s.orientations.object_gap)
+                centres = candidates.object_centres(
+                    points, objects, labels, s.orientations.centre_radius
+                )
+                poses = candidates.centre_on_objects(poses, centres[index])
+            spread = rng.choice(np.asarray(s.fingers.spreads, float), size=len(poses))
+            preshape = rng.choice(np.asarray(s.fingers.preshapes, float), size=len(poses))
+            poses, clear = candidates.clear_of_table(poses, spread, preshape, points[index], plane)
             objects = cKDTree(scene.points[above]) if above.any() else None
-            blocked = candidates.palm_sweep_blocked(poses, objects, plane, s.fingers.tolerance)
-            poses = poses[~blocked]
-        counts["rejected_palm_sweep"] = int(blocked.sum())
+            blocked = ~clear
+            blocked[clear] = candidates.palm_sweep_blocked(
+                poses[clear], objects, plane, s.fingers.tolerance
+            )
+            poses, spread, preshape = poses[~blocked], spread[~blocked], preshape[~blocked]
+        counts["rejected_table"] = int((~clear).sum())
+        counts["rejected_palm_sweep"] = int(blocked.sum()) - counts["rejected_table"]
 
         # 3. arm IK
         q: np.ndarray | None = None
         with clock.stage("ik"):
             if not hand_only:
                 q, found = candidates.solve_ik(poses, s.ik)
-                poses, q = poses[found], q[found]
+                poses, q, spread, preshape = poses[found], q[found], spread[found], preshape[found]
         counts["ik"] = len(poses)
         if len(poses) == 0:
-            if counts["rejected_palm_sweep"] == counts["candidates"]:
-                return result([], "every candidate's palm would press into the cloud or table")
+            if int(blocked.sum()) == counts["candidates"]:
+                return result([], "every candidate's hand would press into the cloud or table")
             return result([], _out_of_reach_reason(points))
 
         # 4. finger configuration, collision and approach
@@ -159,8 +175,7 @@ class Planner:
             selector = candidates.FingerSelector(
                 scene.points, plane, s.fingers, with_arm=not hand_only
             )
-            spreads = rng.choice(np.asarray(s.fingers.spreads, float), size=len(poses))
-            choice = selector.choose(poses, spreads, q)
+            choice = selector.choose(poses, spread, preshape, q)
             keep = choice.ok
             poses, spread, preshape = poses[keep], choice.spread[keep], choice.preshape[keep]
             q = None if q is None else q[keep]

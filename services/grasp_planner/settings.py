@@ -64,6 +64,8 @@ class OrientationParams:
     object_radius: float = 0.06  # neighbourhood that gives the object's principal axes
     standoff: tuple[float, float] = (0.01, 0.05)  # palm surface to grasp point, along the approach
     jitter: float = 0.15  # rad of random tilt around informed proposals
+    centre_radius: float = 0.08  # palms slide onto the centroid of the object this near (0: off)
+    object_gap: float = 0.015  # cloud points closer than this in a chain are one object
 
     def __post_init__(self) -> None:
         if self.mode not in ORIENTATION_MODES:

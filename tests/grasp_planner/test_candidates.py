@@ -125,7 +125,7 @@ def test_finger_selection_picks_a_free_preshape_and_rejects_collisions() -> None
     inside = pose(DOWN, BOX_CENTRE + np.array([0, 0, 0.02]))
     poses = np.array([above, inside])
     q = np.array([arm_joints_for(above), arm_joints_for(inside)])
-    choice = selector.choose(poses, np.zeros(2), q)
+    choice = selector.choose(poses, np.zeros(2), np.full(2, 0.7), q)
     assert list(choice.ok) == [True, False]
     assert choice.preshape[0] in fingers.preshapes and np.isnan(choice.preshape[1])
     assert choice.rejected["hand_collision"] == 1
@@ -145,10 +145,10 @@ def test_arm_collision_rejects_a_free_hand_whose_forearm_hits_the_cloud() -> Non
     blob = elbow + np.stack(np.meshgrid(g, g, g), -1).reshape(-1, 3)
     fingers = FingerParams(spreads=(0.0,), preshapes=(0.7,))
     with_blob = candidates.FingerSelector(np.r_[SCENE, blob], PLANE, fingers, with_arm=True)
-    choice = with_blob.choose(above[None], np.zeros(1), q[None])
+    choice = with_blob.choose(above[None], np.zeros(1), np.full(1, 0.7), q[None])
     assert not choice.ok[0] and choice.rejected["arm_collision"] == 1
     hand_only = candidates.FingerSelector(np.r_[SCENE, blob], PLANE, fingers, with_arm=False)
-    assert hand_only.choose(above[None], np.zeros(1), None).ok[0]
+    assert hand_only.choose(above[None], np.zeros(1), np.full(1, 0.7), None).ok[0]
 
 
 @pytest.mark.parametrize("bad", [{"spreads": (4.0,)}, {"preshapes": ()}, {"preshapes": (3.0,)}])
@@ -164,6 +164,7 @@ def test_tolerance_is_the_conventions() -> None:
 
 
 def test_finger_selection_is_the_first_option_passing_every_check_in_turn() -> None:
+    """Each candidate's own preshape first, then the configured ones in order."""
     from scipy.spatial.transform import Rotation
 
     rng = np.random.default_rng(4)
@@ -177,11 +178,13 @@ def test_finger_selection_is_the_first_option_passing_every_check_in_turn() -> N
     spreads = rng.choice([0.0, np.pi / 3], len(poses))
     fingers = FingerParams(preshapes=(0.7, 1.1, 0.35))
     selector = candidates.FingerSelector(SCENE, PLANE, fingers, with_arm=True)
-    choice = selector.choose(poses, spreads, q)
+    own = rng.choice([1.1, 1.4], len(poses))  # 1.4: sampled outside the configured options
+    choice = selector.choose(poses, spreads, own, q)
     hand, rejected = selector.hand, dict.fromkeys(choice.rejected, 0)
     for i in range(len(poses)):  # one candidate and one check at a time, in order
         why, chosen = "hand_collision", np.nan
-        for preshape in fingers.preshapes:
+        options = [own[i], *(p for p in fingers.preshapes if p != own[i])]
+        for preshape in options:
             if hand.collides(poses[i], spreads[i], preshape):
                 continue
             if not hand.approach_clear(poses[i], spreads[i], preshape):
@@ -195,3 +198,71 @@ def test_finger_selection_is_the_first_option_passing_every_check_in_turn() -> N
         rejected[why] += int(np.isnan(chosen))
     assert choice.rejected == rejected
     assert 0 < choice.ok.sum() < len(poses) and rejected["hand_collision"] > 0
+
+
+def test_clear_of_table_backs_a_low_hand_off_until_it_rests_on_the_table() -> None:
+    from stair_grasp.grasp_planner.hand_model import fingertip_reach, hand_corners
+
+    target = np.array([0.6, 0.0, TABLE_Z + 0.02])  # the top of a 2 cm object
+    up = np.array([0.0, 0.0, 1.0])
+    c, s = np.cos(0.1), np.sin(0.1)
+    tilted = DOWN @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    side = np.array([[0.0, 0, 1], [0, 1, 0], [-1, 0, 0]])  # approach along +x: level
+    poses = np.array(
+        [
+            pose(DOWN, target + 0.02 * up),  # fingertips ~6 cm into the table: backed off
+            pose(tilted, target + 0.02 * up),  # the same, tilted
+            pose(DOWN, target + 0.2 * up),  # already clear: unchanged
+            pose(side, [0.5, 0.0, TABLE_Z + 0.01]),  # level approach: backing off cannot lift
+        ]
+    )
+    spreads, preshapes, targets = np.zeros(4), np.full(4, 0.7), np.tile(target, (4, 1))
+    moved, keep = candidates.clear_of_table(poses, spreads, preshapes, targets, PLANE)
+    assert list(keep) == [True, True, True, False]
+    for T, R in zip(moved[:2], (DOWN, tilted), strict=True):
+        corners = hand_corners(0.0, 0.7) @ T[:3, :3].T + T[:3, 3]
+        assert corners[:, 2].min() == pytest.approx(TABLE_Z, abs=1e-9)  # resting on the table
+        assert np.allclose(T[:3, :3], R)
+    assert np.allclose(moved[2], poses[2]) and np.allclose(moved[3], poses[3])
+    assert np.allclose(moved[0, :2, 3], poses[0, :2, 3])  # straight back along the approach
+    # refused when backing off would leave the grasp point beyond the fingertips' reach
+    deep = target - (fingertip_reach(0.7) - 0.03) * up  # already near the limit before
+    _, keep = candidates.clear_of_table(poses[:1], spreads[:1], preshapes[:1], deep[None], PLANE)
+    assert not keep[0]
+    # no plane: nothing moves
+    same, keep = candidates.clear_of_table(poses, spreads, preshapes, targets, None)
+    assert np.array_equal(same, poses) and keep.all()
+
+
+def test_object_centres_keep_to_one_object() -> None:
+    left = box(np.array([0.6, -0.05, TABLE_Z + 0.05]), BOX_HALF)
+    right = box(np.array([0.6, 0.05, TABLE_Z + 0.05]), BOX_HALF)  # 4 cm apart: another object
+    objects = np.r_[left, right]
+    labels = candidates.object_labels(objects, 0.015)
+    assert len(set(labels[: len(left)])) == 1 and len(set(labels[len(left) :])) == 1
+    assert labels[0] != labels[-1]
+    grasp_points = np.array([[0.6, -0.03, TABLE_Z + 0.1], [0.6, 0.08, TABLE_Z + 0.1], [2.0, 0, 0]])
+    centres = candidates.object_centres(grasp_points, objects, labels, 0.2)
+    assert np.allclose(centres[0, :2], [0.6, -0.05], atol=2e-3)  # its own box, not the pair's
+    assert np.allclose(centres[1, :2], [0.6, 0.05], atol=2e-3)
+    assert np.isnan(centres[2]).all()  # nothing near
+
+
+def test_centre_on_objects_slides_in_the_palm_plane_only() -> None:
+    tilted = DOWN @ np.array(
+        [[np.cos(0.4), 0, np.sin(0.4)], [0, 1, 0], [-np.sin(0.4), 0, np.cos(0.4)]]
+    )
+    poses = np.array(
+        [pose(DOWN, [0.58, 0.02, 0.1]), pose(tilted, [0.6, 0.0, 0.1]), pose(DOWN, [0.5, 0, 0])]
+    )
+    centres = np.array([[0.6, 0.0, -0.05], [0.62, 0.01, -0.05], [np.nan] * 3])
+    moved = candidates.centre_on_objects(poses, centres)
+    for T, c in zip(moved[:2], centres[:2], strict=True):
+        local = T[:3, :3].T @ (c - T[:3, 3])
+        assert np.allclose(local[:2], 0.0, atol=1e-12)  # the approach axis runs through it
+    assert np.allclose(moved[:, :3, :3], poses[:, :3, :3])
+    depth = [T[:3, 2] @ (c - T[:3, 3]) for T, c in zip(poses[:2], centres[:2], strict=True)]
+    assert np.allclose(
+        depth, [T[:3, 2] @ (c - T[:3, 3]) for T, c in zip(moved[:2], centres[:2], strict=True)]
+    )
+    assert np.array_equal(moved[2], poses[2])
