@@ -30,6 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from stair_grasp.common.voxels import voxel_means
 from stair_grasp.grasp_planner import candidates, image_points, orientations
 from stair_grasp.grasp_planner.errors import ModelError
 from stair_grasp.grasp_planner.features import FEATURE_NAMES, compute_features
@@ -140,7 +141,7 @@ class Planner:
             counts["candidates"] = len(poses)
             above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
             if s.orientations.centre_radius > 0.0:
-                objects = scene.points[above]
+                objects, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
                 labels = candidates.object_labels(objects, s.orientations.object_gap)
                 centres = candidates.object_centres(
                     points, objects, labels, s.orientations.centre_radius
