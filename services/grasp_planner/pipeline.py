@@ -141,10 +141,10 @@ class Planner:
             counts["candidates"] = len(poses)
             above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
             if s.orientations.centre_radius > 0.0:
-                objects, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
-                labels = candidates.object_labels(objects, s.orientations.object_gap)
+                voxels, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
+                labels = candidates.object_labels(voxels, s.orientations.object_gap)
                 centres = candidates.object_centres(
-                    points, objects, labels, s.orientations.centre_radius
+                    points, voxels, labels, s.orientations.centre_radius
                 )
                 poses = candidates.centre_on_objects(poses, centres[index])
             spread = rng.choice(np.asarray(s.fingers.spreads, float), size=len(poses))
