@@ -6,37 +6,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from scipy.spatial import cKDTree
+from synthetic_clouds import BOX_CENTRE, BOX_HALF, TABLE_Z, box, box_on_table, table
 
 from stair_grasp.common.robot import model, params
 from stair_grasp.grasp_planner import candidates
 from stair_grasp.grasp_planner.hand_model import HandCollisionChecker
 from stair_grasp.grasp_planner.settings import FingerParams, IKParams, PointParams
 
-TABLE_Z = -0.10
 PLANE = np.array([0.0, 0.0, 1.0, -TABLE_Z])
 DOWN = np.diag([1.0, -1.0, -1.0])  # palm +z along -z of base
-
-
-def table(step=0.006) -> np.ndarray:
-    gx, gy = np.meshgrid(np.arange(0.3, 1.0, step), np.arange(-0.4, 0.4, step))
-    return np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, TABLE_Z)]
-
-
-def box(centre, half, step=0.005) -> np.ndarray:
-    """The surface of an axis-aligned box, without its bottom face."""
-    faces = []
-    for axis in range(3):
-        u, v = (a for a in range(3) if a != axis)
-        gu, gv = np.meshgrid(*(np.arange(-half[a], half[a] + 1e-9, step) for a in (u, v)))
-        for sign in (-1, 1) if axis != 2 else (1,):
-            f = np.zeros((gu.size, 3))
-            f[:, u], f[:, v], f[:, axis] = gu.ravel(), gv.ravel(), sign * half[axis]
-            faces.append(f)
-    return np.concatenate(faces) + centre
-
-
-BOX_CENTRE, BOX_HALF = np.array([0.6, 0.0, TABLE_Z + 0.05]), np.array([0.03, 0.03, 0.05])
-SCENE = np.r_[table(), box(BOX_CENTRE, BOX_HALF)]
+SCENE = box_on_table()
 
 
 def pose(R: np.ndarray, p) -> np.ndarray:

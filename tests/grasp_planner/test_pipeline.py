@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from planner_fakes import FittedScorer
 from scipy.spatial.transform import Rotation
+from synthetic_clouds import TABLE_Z, box_on_table, table
 
 from stair_grasp.common.robot import model
 from stair_grasp.grasp_planner import image_points
@@ -20,32 +21,11 @@ from stair_grasp.grasp_planner.scene_input import SceneInput
 from stair_grasp.grasp_planner.settings import PlannerSettings
 from stair_grasp.schemas import CameraView
 
-TABLE_Z = -0.10
 VIEW = np.array([[-0.15, 0.0, 0.62]])
 
 
-def table(x=(0.3, 1.0), step=0.006) -> np.ndarray:
-    gx, gy = np.meshgrid(np.arange(*x, step), np.arange(-0.4, 0.4, step))
-    return np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, TABLE_Z)]
-
-
-def box(centre, half, step=0.005) -> np.ndarray:
-    """The surface of an axis-aligned box, without its bottom face."""
-    faces = []
-    for axis in range(3):
-        u, v = (a for a in range(3) if a != axis)
-        gu, gv = np.meshgrid(*(np.arange(-half[a], half[a] + 1e-9, step) for a in (u, v)))
-        for sign in (-1, 1) if axis != 2 else (1,):
-            f = np.zeros((gu.size, 3))
-            f[:, u], f[:, v], f[:, axis] = gu.ravel(), gv.ravel(), sign * half[axis]
-            faces.append(f)
-    return np.concatenate(faces) + np.asarray(centre)
-
-
 def box_scene(x: float = 0.6) -> SceneInput:
-    half = np.array([0.03, 0.03, 0.05])
-    pts = np.r_[table(), box([x, 0.0, TABLE_Z + half[2]], half)]
-    return SceneInput(points=pts, viewpoints=VIEW)
+    return SceneInput(points=box_on_table(x), viewpoints=VIEW)
 
 
 def small(mode: str = "mixed") -> PlannerSettings:

@@ -13,6 +13,7 @@ import pytest
 from planner_fakes import FittedScorer
 from plyfile import PlyData, PlyElement
 from pypcd4 import PointCloud as PcdCloud
+from synthetic_clouds import TABLE_Z, box_on_table
 
 from stair_grasp.grasp_planner import cli, pipeline
 from stair_grasp.grasp_planner.errors import SceneInputError, SettingsError
@@ -20,7 +21,6 @@ from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.scene_input import checked, load_scene_file
 from stair_grasp.grasp_planner.settings import PlannerSettings, SceneChecks
 
-TABLE_Z = -0.10
 SMALL = """
 [points]
 count = 12
@@ -30,17 +30,7 @@ per_point = 10
 
 
 def box_scene_points() -> np.ndarray:
-    gx, gy = np.meshgrid(np.arange(0.3, 1.0, 0.006), np.arange(-0.4, 0.4, 0.006))
-    table = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, TABLE_Z)]
-    g = np.arange(-0.03, 0.0301, 0.005)
-    h = np.arange(TABLE_Z, TABLE_Z + 0.1001, 0.005)
-    top = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
-    side = np.stack(np.meshgrid(g, h), -1).reshape(-1, 2)
-    faces = [np.c_[top + np.array([0.6, 0.0]), np.full(len(top), TABLE_Z + 0.1)]]
-    for s in (-0.03, 0.03):
-        faces.append(np.c_[np.full(len(side), 0.6 + s), side])
-        faces.append(np.c_[side[:, :1] + 0.6, np.full(len(side), s), side[:, 1:]])
-    return np.concatenate([table, *faces]).astype(np.float32)
+    return box_on_table().astype(np.float32)
 
 
 @pytest.fixture(scope="module")
