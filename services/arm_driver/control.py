@@ -218,7 +218,7 @@ class ControlLoop:
 
     def _read_positions(self) -> np.ndarray | None:
         try:
-            q = self.wam.read_positions()
+            q = self.wam.read_positions(self.settings.reply_timeout)
             if self.cycles % self.settings.safety_poll_every == 0:
                 self._poll_safety()
         except CanLinkError as exc:
@@ -237,7 +237,7 @@ class ControlLoop:
 
     def _poll_safety(self) -> None:
         try:
-            mode = self.safety_module.mode()
+            mode = self.safety_module.mode(self.settings.reply_timeout)
         except CanLinkError:
             return  # one lost poll is not a fault; the next one decides
         if self._safety == bt.SafetyMode.ACTIVE and mode != bt.SafetyMode.ACTIVE:
@@ -366,7 +366,8 @@ class ControlLoop:
             )
 
     def _mode(self) -> str:
-        if self.watchdog.lost_in_row >= self.settings.lost_replies_to_idle:
+        silent = self.watchdog.silent_for(time.monotonic())
+        if silent >= self.settings.lost_replies_idle_after:
             return "disconnected"
         if self._safety == bt.SafetyMode.ESTOP or self._estopped:
             return "estop"

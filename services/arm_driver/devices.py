@@ -97,14 +97,17 @@ class SafetyModule:
             raise DeviceError(f"node {info.node} is not a safety module (ROLE {info.role})")
         self.link, self.info, self.timeout = link, info, timeout
 
-    def _get(self, prop: Prop) -> int:
-        return self.link.get_property(self.info.node, self.info.id(prop), self.timeout)
+    def _get(self, prop: Prop, timeout: float | None = None) -> int:
+        node, prop_id = self.info.node, self.info.id(prop)
+        return self.link.get_property(node, prop_id, timeout or self.timeout)
 
     def _set(self, prop: Prop, value: int) -> None:
         self.link.set_property(self.info.node, self.info.id(prop), value)
 
-    def mode(self) -> bt.SafetyMode:
-        value = self._get(Prop.MODE)
+    def mode(self, timeout: float | None = None) -> bt.SafetyMode:
+        """The safety module's MODE; CanLinkError without a reply within `timeout` (default: the
+        property timeout; the control loop passes its own, shorter one)."""
+        value = self._get(Prop.MODE, timeout)
         try:
             return bt.SafetyMode(value)
         except ValueError:
@@ -269,9 +272,12 @@ class Hand:
     def stop(self) -> None:
         self.link.set_property(bt.GROUP_HAND, self.ids[Prop.MODE], int(bt.Mode.IDLE))
 
-    def positions(self) -> np.ndarray | None:
-        """[F1, F2, F3 proximal, spread] in radians, or None when a puck did not answer."""
-        replies = self.link.positions(bt.GROUP_HAND, self.ids[Prop.P], self.NODES, self.timeout)
+    def positions(self, timeout: float | None = None) -> np.ndarray | None:
+        """[F1, F2, F3 proximal, spread] in radians, or None when a puck did not answer within
+        `timeout` (default: the property timeout)."""
+        replies = self.link.positions(
+            bt.GROUP_HAND, self.ids[Prop.P], self.NODES, timeout or self.timeout
+        )
         if len(replies) < len(self.NODES):
             return None
         counts = np.array([replies[n][0] for n in self.NODES], dtype=float)

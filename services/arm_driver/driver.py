@@ -16,7 +16,14 @@ import numpy as np
 
 from stair_grasp.arm_driver.can_link import CanLink, open_bus
 from stair_grasp.arm_driver.control import CommandUpdate, ControlLoop
-from stair_grasp.arm_driver.devices import Hand, SafetyModule, Wam, find_pucks, wake_pucks
+from stair_grasp.arm_driver.devices import (
+    Hand,
+    PuckInfo,
+    SafetyModule,
+    Wam,
+    find_pucks,
+    wake_pucks,
+)
 from stair_grasp.arm_driver.errors import CanLinkError, DeviceError, StoppedError
 from stair_grasp.arm_driver.hand_control import HandController
 from stair_grasp.arm_driver.settings import ArmDriverSettings
@@ -46,6 +53,8 @@ class ArmDriver:
         self.loop: ControlLoop | None = None
         self.hand: HandController | None = None
         self.limits: dict[str, int] = {}
+        self.enumerated: dict[int, int] = {}  # node -> STAT, as found before the wake-up
+        self.pucks: dict[int, PuckInfo] = {}  # the awake pucks the driver uses
         self._hand_q = np.zeros(4)
         self._hand_stop = threading.Event()
 
@@ -57,7 +66,7 @@ class ArmDriver:
         self._hand_stop = threading.Event()  # a new one per connection: close() set the last one
         self.link = link = CanLink(open_bus(s, stop))
         try:
-            present = find_pucks(link)
+            self.enumerated = present = find_pucks(link)
             log.info("pucks on the bus: %s", sorted(present))
             _check(stop)
             nodes = [*params.WAM_PUCK_IDS, params.SAFETY_MODULE_ID]
@@ -65,7 +74,7 @@ class ArmDriver:
             with_hand = s.use_hand and len(hand_found) == len(params.HAND_PUCK_IDS)
             if with_hand:
                 nodes += list(params.HAND_PUCK_IDS)
-            infos = wake_pucks(link, nodes, s.wake_time, stop)
+            self.pucks = infos = wake_pucks(link, nodes, s.wake_time, stop)
             safety = SafetyModule(link, infos[params.SAFETY_MODULE_ID], s.property_timeout)
             wam = Wam(link, infos, s.property_timeout)
             wam.idle()
@@ -109,9 +118,11 @@ class ArmDriver:
         return self._hand_q.copy()
 
     def _poll_hand(self, hand: Hand) -> None:
+        """Read the hand's positions every HAND_POLL_EVERY; each read holds the bus (the control
+        loop waits) for at most one reply timeout, even when the pucks stay silent."""
         while not self._hand_stop.wait(HAND_POLL_EVERY):
             try:
-                q = hand.positions()
+                q = hand.positions(self.settings.reply_timeout)
             except CanLinkError:
                 continue
             if q is not None:

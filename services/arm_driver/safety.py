@@ -1,11 +1,12 @@
 """Software safety: the watchdog of the control loop and the checks a trajectory must pass.
 
 The watchdog turns trouble into actions: missed control deadlines (many in a row) or one long stall,
-CAN position replies that stop,
+CAN position replies that stop (none for `lost_replies_hold_after` seconds),
 a joint faster than allowed (for a few cycles in a row: one late sample is not a runaway), or the
 commander's heartbeat lost while a trajectory runs -> HOLD (abort the motion, hold the current
-position); trouble that outlasts `hold_before_idle`, or
-positions missing for `lost_replies_to_idle` cycles -> IDLE (WAM pucks and safety module to idle).
+position); trouble that outlasts `hold_before_idle`, or positions missing for
+`lost_replies_idle_after` seconds -> IDLE (WAM pucks and safety module to idle). Silence is timed
+on the clock, not counted in cycles: a loaded host's late cycles notice a cut bus no later.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ class Watchdog:
 
     settings: ArmDriverSettings
     missed_in_row: int = 0
-    lost_in_row: int = 0
+    last_fresh: float | None = None  # when the last cycle had all 7 positions
+    lost_since: float | None = None  # since when none has: the last fresh cycle, or the first
     fast_in_row: int = 0
     heartbeat_hold: bool = False
     since: dict[str, float] = field(default_factory=dict)
@@ -51,7 +53,11 @@ class Watchdog:
         s = self.settings
         missed = lateness > s.deadline_slack * s.period
         self.missed_in_row = self.missed_in_row + 1 if missed else 0
-        self.lost_in_row = 0 if positions_ok else self.lost_in_row + 1
+        if positions_ok:
+            self.last_fresh, self.lost_since = now, None
+        elif self.lost_since is None:
+            self.lost_since = self.last_fresh if self.last_fresh is not None else now
+        silent = self.silent_for(now)
         self.fast_in_row = self.fast_in_row + 1 if too_fast else 0
         heartbeat_lost = heartbeat_age > s.heartbeat_timeout
         self.heartbeat_hold = heartbeat_lost and (tracking or self.heartbeat_hold)
@@ -60,7 +66,7 @@ class Watchdog:
             causes.append("missed control deadlines")
         elif lateness > s.max_stall:
             causes.append(f"control loop stalled for {lateness * 1e3:.0f} ms")
-        if self.lost_in_row >= s.lost_replies_to_hold:
+        if silent >= s.lost_replies_hold_after:
             causes.append("CAN position replies stopped")
         if self.fast_in_row >= s.fast_cycles_to_hold:
             causes.append("joint velocity over the limit")
@@ -74,12 +80,18 @@ class Watchdog:
         if not causes:
             return Action.NONE, []
         outlasted = any(now - t >= s.hold_before_idle for t in self.since.values())
-        if outlasted or self.lost_in_row >= s.lost_replies_to_idle:
+        if outlasted or silent >= s.lost_replies_idle_after:
             return Action.IDLE, causes
         return Action.HOLD, causes
 
+    def silent_for(self, now: float) -> float:
+        """Seconds since the positions last came in complete (0 while they do)."""
+        return 0.0 if self.lost_since is None else now - self.lost_since
+
     def reset(self) -> None:
-        self.missed_in_row = self.lost_in_row = self.fast_in_row = 0
+        """Forget the trouble counted so far (after idling); how long the pucks have been
+        silent is a fact, not a count, and stays."""
+        self.missed_in_row = self.fast_in_row = 0
         self.heartbeat_hold = False
         self.since.clear()
 

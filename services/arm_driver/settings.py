@@ -28,7 +28,9 @@ class ArmDriverSettings:
     can_port: int = SOCKETCAND_PORT  # socketcand only
     can_bitrate: int = 1_000_000  # Barrett's 1 Mbit/s, for adapters python-can opens (PEAK)
     control_rate: float = 500.0
-    reply_timeout: float = 0.0015  # for the 7 position replies of one cycle
+    #: For the 7 position replies of one control cycle (and the loop's safety-module poll): a
+    #: cycle whose replies are not in by then counts as lost, and the next starts on time.
+    reply_timeout: float = 0.0015
     property_timeout: float = 0.02  # for one property reply outside the loop
     wake_time: float = 1.0  # libbarrett waits 1 s after waking pucks
     activate_timeout: float = 60.0  # for the operator's Shift-Activate
@@ -42,8 +44,10 @@ class ArmDriverSettings:
     missed_cycles_to_hold: int = 25  # consecutive missed deadlines
     deadline_slack: float = 1.0  # a cycle ending this many periods past its deadline missed it
     max_stall: float = 0.1  # s: one cycle this late holds at once
-    lost_replies_to_hold: int = 3  # consecutive cycles without all 7 positions
-    lost_replies_to_idle: int = 25
+    # s without all 7 positions in a cycle: a cut bus is noticed well within 50 ms, a puck or
+    # simulator late by less is ridden out; idle after half a second
+    lost_replies_hold_after: float = 0.02
+    lost_replies_idle_after: float = 0.5
     fast_cycles_to_hold: int = 5  # consecutive cycles over the software velocity limit
     heartbeat_timeout: float = 0.5  # executive heartbeat, while a trajectory runs
     hold_before_idle: float = 2.0  # a hold that its cause outlasts this long ends in idle

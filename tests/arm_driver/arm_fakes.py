@@ -1,20 +1,16 @@
 """Test helpers of the arm driver: a fake arm (pure numpy physics) behind the real virtual pucks
-and socketcand server, and the simulator's side of a two-process test around the MuJoCo world."""
+and socketcand server, all in the test's process (the MuJoCo simulator's side is arm_world.py)."""
 
 from __future__ import annotations
 
 import contextlib
-import sys
 import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from multiprocessing.connection import Connection
-from multiprocessing.synchronize import Event as EventType
 
 import numpy as np
 
-from stair_grasp.arm_driver.__main__ import SWITCH_INTERVAL
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.simulator.pucks import PuckSettings, VirtualPucks
 from stair_grasp.simulator.socketcand_server import SocketcandServer
@@ -99,19 +95,6 @@ class FakeArm:
         with self._lock:
             self._advance()
             self.finger_target, self.finger_speed = self.fingers.copy(), np.zeros(4)
-
-
-def serve_world(q0: np.ndarray, address: Connection, stop: EventType) -> None:
-    """The simulator's side in its own process: MuJoCo world, virtual pucks, socketcand server."""
-    sys.setswitchinterval(SWITCH_INTERVAL)
-    from stair_grasp.simulator.world import World
-
-    world = World()
-    world.reset_state(q0)
-    pucks = VirtualPucks(world, world, PuckSettings(wake_time=0.02, auto_activate_after=0.1))
-    with SocketcandServer(pucks, port=0) as server:
-        address.send(server.address)
-        world.run_realtime(stop)
 
 
 @dataclass

@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import sys
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from arm_fakes import SimBus, running_sim, serve_world
+from arm_fakes import SimBus, running_sim
 
 from stair_grasp.arm_driver.__main__ import SWITCH_INTERVAL
-from stair_grasp.common.robot import params
 
 
 @pytest.fixture(autouse=True)
@@ -22,25 +20,6 @@ def fast_thread_switching() -> Iterator[None]:
     sys.setswitchinterval(SWITCH_INTERVAL)
     yield
     sys.setswitchinterval(before)
-
-
-@pytest.fixture
-def world_process() -> Iterator[tuple[str, int]]:
-    """(host, port) of a socketcand server in front of the MuJoCo world, arm at WAM_READY."""
-    ctx = mp.get_context("spawn")
-    stop = ctx.Event()
-    ours, theirs = ctx.Pipe()
-    proc = ctx.Process(target=serve_world, args=(params.WAM_READY, theirs, stop), daemon=True)
-    proc.start()
-    try:
-        if not ours.poll(30.0):
-            raise RuntimeError("the simulator process did not start")
-        yield ours.recv()
-    finally:
-        stop.set()
-        proc.join(timeout=5.0)
-        if proc.is_alive():
-            proc.kill()
 
 
 @pytest.fixture

@@ -12,7 +12,10 @@ from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common.robot import params
 
 S = ArmDriverSettings(
-    missed_cycles_to_hold=3, lost_replies_to_hold=2, lost_replies_to_idle=5, hold_before_idle=1.0
+    missed_cycles_to_hold=3,
+    lost_replies_hold_after=0.004,
+    lost_replies_idle_after=0.01,
+    hold_before_idle=1.0,
 )
 OK = {
     "lateness": 0.0,
@@ -45,11 +48,25 @@ def test_one_long_stall_holds() -> None:
     assert action is Action.HOLD and causes == ["control loop stalled for 150 ms"]
 
 
-def test_lost_replies_hold_after_two_cycles_and_idle_after_five() -> None:
+def test_lost_replies_hold_and_idle_by_the_time_since_the_last_positions() -> None:
     wd = Watchdog(S)
     lost = {**OK, "positions_ok": False}
-    actions = [wd.check(i * 0.002, **lost)[0] for i in range(5)]
-    assert actions == [Action.NONE] + [Action.HOLD] * 3 + [Action.IDLE]
+    assert wd.check(0.0, **OK)[0] is Action.NONE
+    actions = [wd.check(t, **lost)[0] for t in (0.002, 0.003, 0.004, 0.009, 0.010)]
+    assert actions == [Action.NONE, Action.NONE, Action.HOLD, Action.HOLD, Action.IDLE]
+    assert wd.check(0.012, **lost)[1] == ["CAN position replies stopped"]
+    wd.reset()  # after idling: the pucks are still silent, since 0.0
+    assert wd.check(0.014, **lost)[0] is Action.IDLE and wd.silent_for(0.014) == 0.014
+    assert wd.check(0.016, **OK) == (Action.NONE, []) and wd.silent_for(0.016) == 0.0
+
+
+def test_late_cycles_notice_silent_pucks_no_later() -> None:
+    """Two lost cycles 3 ms apart (a loaded host) hold as soon as 4 ms have passed."""
+    wd = Watchdog(S)
+    wd.check(0.0, **OK)
+    lost = {**OK, "positions_ok": False}
+    assert wd.check(0.003, **lost)[0] is Action.NONE
+    assert wd.check(0.006, **lost)[0] is Action.HOLD
 
 
 def test_lost_heartbeat_holds_only_while_tracking_and_stays_until_it_returns() -> None:

@@ -13,6 +13,7 @@ from arm_fakes import SimBus, fake_gravity
 
 from stair_grasp.arm_driver.service import ArmService
 from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.robot import params
 from stair_grasp.deploy.router import run_router
 from stair_grasp.schemas import (
     ArmState,
@@ -90,6 +91,16 @@ def test_service_publishes_state_and_runs_commands(sim_bus: SimBus, bus_config: 
             )
             refused = client.request(keys.ARM_TRAJECTORY, far, CommandStatus)
             assert refused.state == "refused" and "starts" in refused.reason
+            done = next(s for s in statuses if s.id == "t1" and s.state == "succeeded")
+            assert done.max_error > 0.0  # the tracking error is reported with the outcome
+            here = states[-1].positions
+            beyond = here.copy()
+            beyond[3] = params.WAM_UPPER[3] + 0.2
+            through = JointTrajectory(
+                id="t3", times=np.array([0.0, 1.0, 2.0]), positions=np.stack([here, beyond, here])
+            )
+            refused = client.request(keys.ARM_TRAJECTORY, through, CommandStatus)
+            assert refused.state == "refused" and "limits of joint 4" in refused.reason
             close = client.request(
                 keys.ARM_HAND, HandCommand(id="h1", action="close"), CommandStatus
             )
@@ -99,7 +110,7 @@ def test_service_publishes_state_and_runs_commands(sim_bus: SimBus, bus_config: 
             )
             assert states[-1].hand[0] > 2.0
             assert service.bus.health.snapshot().state == "ok"
-            assert service.bus.health.counts()["trajectories_refused"] == 1
+            assert service.bus.health.counts()["trajectories_refused"] == 2
             client.publisher(keys.ARM_ESTOP, EStop).put(
                 EStop(stamp=time.time(), source="test", reason="button")
             )
