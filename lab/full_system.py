@@ -164,10 +164,10 @@ def _plan_bucket(reason: str, rejections: Sequence[str]) -> str:
 def post_to_motion(job: dict[str, Any]) -> float | None:
     """Seconds from POST to the first arm command (None: the job never reached the move stage):
     the time outside the stages (the queue, an upper bound) plus perceive and plan."""
-    timings = job["timings"]
+    timings: dict[str, float] = job["timings"]
     if "move" not in timings:
         return None
-    outside = max(0.0, job["updated"] - job["created"] - sum(timings.values()))
+    outside = max(0.0, float(job["updated"] - job["created"]) - sum(timings.values()))
     return outside + timings.get("perceive", 0.0) + timings.get("plan", 0.0)
 
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import httpx
 
+from stair_grasp.api.store import TERMINAL
 from stair_grasp.api.waiting import POLL, Latest
 from stair_grasp.common.bus import Bus, BusConfig, BusError
 from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
@@ -23,7 +24,6 @@ from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
 SETTLE = 1.5  # s for perception to publish a scene of the new layout
 ARM_HOLD_TIMEOUT = 10.0  # s for the arm to hold after a reset
 CANCEL_GRACE = 60.0  # s a timed-out job is given to end canceled when timeouts are recorded
-FINISHED = ("succeeded", "canceled", "aborted")
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def run_demo(
             r.raise_for_status()
             location, deadline = r.headers["location"], time.monotonic() + job_timeout
             job, timed_out = r.json(), False
-            while job["status"] not in FINISHED:
+            while job["status"] not in TERMINAL:
                 if time.monotonic() > deadline and not timed_out:
                     http.post(f"{location}/cancel")
                     if not record_timeouts:
