@@ -1,4 +1,8 @@
-"""What the routes depend on: the service's parts (set once on the app) and the token check."""
+"""What the routes depend on: the service's parts (set once on the app) and the token check.
+
+Both are `async def`: they do no I/O, and FastAPI runs a plain `def` dependency in its thread
+pool, a hop that costs more than the work itself.
+"""
 
 from __future__ import annotations
 
@@ -41,20 +45,22 @@ class ApiParts:
     required_services: tuple[str, ...]
 
 
-def parts(request: Request) -> ApiParts:
+async def parts(request: Request) -> ApiParts:
     p: ApiParts = request.app.state.parts
     return p
 
 
+Parts = Annotated[ApiParts, Depends(parts)]
 _bearer = HTTPBearer(auto_error=False, description="the token `stair-grasp token` prints")
 
 
-def require_token(
+async def require_token(
+    api: Parts,
     request: Request,
     _credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> None:
     """401 with WWW-Authenticate: Bearer unless the request carries the API's bearer token."""
-    if not token_matches(parts(request).token, request.headers.get("authorization")):
+    if not token_matches(api.token, request.headers.get("authorization")):
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
             "missing or wrong bearer token (`stair-grasp token` prints it)",
@@ -62,5 +68,4 @@ def require_token(
         )
 
 
-Parts = Annotated[ApiParts, Depends(parts)]
 Authorized = Depends(require_token)

@@ -93,6 +93,8 @@ class Executive:
         self._scenes: Latest[Scene] = Latest()
         bus.subscribe(keys.PERCEPTION_SCENE, Scene, self._scenes.put, queue_size=2)
         self._job_pub = bus.publisher(keys.EXECUTIVE_JOB, GraspJob)
+        self._announcements: queue.Queue[JobRow | None] = queue.Queue()
+        self._announcer = threading.Thread(target=self._announce, name="job-bus", daemon=True)
         self._calls = ThreadPoolExecutor(max_workers=2, thread_name_prefix="planner-call")
         self._queue: queue.Queue[str] = queue.Queue()
         self._lock = threading.Lock()  # guards read-modify-write of job rows
@@ -103,6 +105,7 @@ class Executive:
     # --- the HTTP side ---------------------------------------------------------------------
 
     def start(self) -> None:
+        self._announcer.start()
         self._worker.start()
 
     def submit(self, job: JobRow) -> None:
@@ -130,6 +133,9 @@ class Executive:
         for guard in list(self._guards.values()):
             guard.cancel.set()
         self._worker.join(timeout=5.0)
+        self._announcements.put(None)  # after every change the worker made
+        if self._announcer.is_alive():
+            self._announcer.join(timeout=2.0)
         self._arm.close()
         self._calls.shutdown(wait=False, cancel_futures=True)
 
@@ -149,21 +155,27 @@ class Executive:
             return self._write(job, **changes)
 
     def _publish(self, job: JobRow) -> None:
+        """Hand the change to SSE streams at once, and to the bus through the announcer thread
+        (in order; encoding and sending a GraspJob is kept off the HTTP request's path)."""
         self._events.publish(job)
-        try:
-            self._job_pub.put(
-                GraspJob(
-                    id=job.id,
-                    status=job.status,
-                    stage=job.stage,
-                    reason=job.reason,
-                    grasp=None if job.grasp is None else grasp_from_json(job.grasp),
-                    timings=job.timings,
-                    stamp=job.updated,
+        self._announcements.put(job)
+
+    def _announce(self) -> None:
+        while (job := self._announcements.get()) is not None:
+            try:
+                self._job_pub.put(
+                    GraspJob(
+                        id=job.id,
+                        status=job.status,
+                        stage=job.stage,
+                        reason=job.reason,
+                        grasp=None if job.grasp is None else grasp_from_json(job.grasp),
+                        timings=job.timings,
+                        stamp=job.updated,
+                    )
                 )
-            )
-        except Exception:  # the bus may be closing; the store and SSE already have it
-            log.exception("could not publish job %s on the bus", job.id)
+            except Exception:  # the bus may be closing; the store and SSE already have it
+                log.exception("could not publish job %s on the bus", job.id)
 
     @contextmanager
     def _stage(self, guard: JobGuard, job_id: str, stage: str) -> Iterator[None]:

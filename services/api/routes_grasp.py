@@ -52,7 +52,7 @@ Job = Annotated[JobRow, Depends(existing_job)]
         },
     },
 )
-def create_grasp(
+async def create_grasp(
     parts: Parts,
     response: Response,
     body: Annotated[GraspRequest | None, Body()] = None,
@@ -62,6 +62,8 @@ def create_grasp(
     ] = None,
 ) -> JobOut:
     """Start a grasp job. The job runs after those before it; follow it at its Location."""
+    # On the event loop, not the thread pool: one short SQLite insert (WAL, no fsync per commit)
+    # and a queue hand-off cost less than the hop; the bus announcement runs on another thread.
     request = (body or GraspRequest()).model_dump()
     try:
         job, new = parts.store.create(request, idempotency_key or None)

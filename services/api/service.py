@@ -56,7 +56,13 @@ def serve(settings: ApiSettings, bus_config: BusConfig | None = None) -> int:
     executive = Executive(bus, store, events, presence, settings.executive)
     parts = ApiParts(store, executive, events, presence, token, settings.required_services)
     server = uvicorn.Server(
-        uvicorn.Config(build_app(parts), host=settings.host, port=settings.port, log_level="info")
+        uvicorn.Config(
+            build_app(parts),
+            host=settings.host,
+            port=settings.port,
+            log_level="info",
+            access_log=settings.access_log,
+        )
     )
 
     def stop() -> None:

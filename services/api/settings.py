@@ -50,6 +50,7 @@ class ApiSettings:
     token: str = ""  # a configured token is used as is and never written to disk
     token_path: Path | None = None  # default: <data_dir>/token
     required_services: tuple[str, ...] = ("perception", "grasp_planner", "arm_driver")
+    access_log: bool = False  # a log line per HTTP request (the executive logs every job anyway)
     executive: ExecutiveSettings = field(default_factory=ExecutiveSettings)
 
     def __post_init__(self) -> None:

@@ -2,11 +2,17 @@
 
 Jobs survive restarts. `recover()` runs at start-up: a job that was not finished when the
 previous process stopped is marked aborted with that reason, never resumed.
+
+WAL with synchronous=NORMAL: a commit is a write to the WAL, no fsync, and survives the
+process dying (only an OS crash or power loss may lose the last commits). Checkpoints, which
+do fsync, run on a thread of their own with its own connection, so a writer (the HTTP request
+among them) does not wait for one, save once per WAL_FRAMES_LIMIT pages under heavy load.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import sqlite3
 import threading
 import time
@@ -17,6 +23,7 @@ from typing import Any
 
 from stair_grasp.api.errors import IdempotencyConflictError, JobNotFoundError
 
+log = logging.getLogger(__name__)
 TERMINAL = frozenset({"succeeded", "canceled", "aborted"})
 
 _SCHEMA = """
@@ -35,6 +42,12 @@ CREATE TABLE IF NOT EXISTS jobs (
 );
 CREATE INDEX IF NOT EXISTS jobs_created ON jobs (created);
 """
+_INSERT = (
+    "INSERT INTO jobs VALUES (?, ?, ?, ?, ?, NULL, '{}', '[]', ?, ?, ?)"
+    " ON CONFLICT (idempotency_key) DO NOTHING"
+)
+CHECKPOINT_PERIOD = 0.5  # s between WAL checkpoints
+WAL_FRAMES_LIMIT = 8192  # pages (32 MiB): a WAL this long is cut back, writers held meanwhile
 
 
 @dataclass(frozen=True)
@@ -83,13 +96,44 @@ class JobStore:
         self._lock = threading.Lock()
         self._db = sqlite3.connect(str(path), check_same_thread=False, isolation_level=None)
         self._db.row_factory = sqlite3.Row
-        self._db.execute("PRAGMA journal_mode=WAL")
+        wal = self._db.execute("PRAGMA journal_mode=WAL").fetchone()[0] == "wal"
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.executescript(_SCHEMA)
+        self._closed = threading.Event()
+        self._checkpointer: threading.Thread | None = None
+        if wal:
+            self._db.execute("PRAGMA wal_autocheckpoint=0")  # the checkpointer's job
+            self._checkpointer = threading.Thread(
+                target=self._checkpoints, args=(str(path),), name="jobs-checkpoint", daemon=True
+            )
+            self._checkpointer.start()
 
     def close(self) -> None:
+        self._closed.set()
+        if self._checkpointer is not None:
+            self._checkpointer.join(timeout=5.0)
         with self._lock:
-            self._db.close()
+            self._db.close()  # the last connection: SQLite checkpoints the WAL and removes it
+
+    def _checkpoints(self, path: str) -> None:
+        """Copy the WAL into the database file every CHECKPOINT_PERIOD.
+
+        PASSIVE: writers go on meanwhile, and the next one starts the WAL afresh when the copy
+        caught up. Under a steady stream of writes it never does: past WAL_FRAMES_LIMIT the
+        writers are held (the store's lock) for one TRUNCATE checkpoint of the last frames.
+        """
+        db = sqlite3.connect(path, isolation_level=None)
+        try:
+            while not self._closed.wait(CHECKPOINT_PERIOD):
+                try:
+                    _, frames, _ = db.execute("PRAGMA wal_checkpoint(PASSIVE)").fetchone()
+                    if frames > WAL_FRAMES_LIMIT:
+                        with self._lock:
+                            db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+                except sqlite3.Error as exc:  # e.g. a disk error: the next period tries again
+                    log.warning("WAL checkpoint of %s failed: %s", path, exc)
+        finally:
+            db.close()
 
     def create(
         self, request: dict[str, Any], idempotency_key: str | None = None
@@ -105,33 +149,21 @@ class JobStore:
             updated=now,
             idempotency_key=idempotency_key,
         )
+        values = (job.id, job.status, job.stage, job.reason, json.dumps(request))
         with self._lock:
-            if idempotency_key is not None:
-                first = self._db.execute(
-                    "SELECT * FROM jobs WHERE idempotency_key = ?", (idempotency_key,)
-                ).fetchone()
-                if first is not None:
-                    row = _row(first)
-                    if row.request != request:
-                        raise IdempotencyConflictError(
-                            f"Idempotency-Key {idempotency_key!r} was first used with "
-                            f"a different request ({json.dumps(row.request)})"
-                        )
-                    return row, False
-            self._db.execute(
-                "INSERT INTO jobs VALUES (?, ?, ?, ?, ?, NULL, '{}', '[]', ?, ?, ?)",
-                (
-                    job.id,
-                    job.status,
-                    job.stage,
-                    job.reason,
-                    json.dumps(request),
-                    idempotency_key,
-                    now,
-                    now,
-                ),
+            # one statement for a new job; a key already used leaves the table as it was
+            if self._db.execute(_INSERT, (*values, idempotency_key, now, now)).rowcount == 1:
+                return job, True
+            first = self._db.execute(
+                "SELECT * FROM jobs WHERE idempotency_key = ?", (idempotency_key,)
+            ).fetchone()
+        row = _row(first)
+        if row.request != request:
+            raise IdempotencyConflictError(
+                f"Idempotency-Key {idempotency_key!r} was first used with "
+                f"a different request ({json.dumps(row.request)})"
             )
-        return job, True
+        return row, False
 
     def get(self, job_id: str) -> JobRow:
         with self._lock:

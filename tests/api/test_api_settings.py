@@ -17,6 +17,7 @@ def test_defaults_bind_loopback_on_the_documented_port(tmp_path: Path) -> None:
     assert s.database == tmp_path / "jobs.sqlite3"
     assert s.token_file == tmp_path / "token"
     assert s.required_services == ("perception", "grasp_planner", "arm_driver")
+    assert not s.access_log
 
 
 def test_environment_overrides(tmp_path: Path) -> None:
@@ -28,12 +29,14 @@ def test_environment_overrides(tmp_path: Path) -> None:
             "STAIR_API_REQUIRED_SERVICES": "perception, arm_driver",
             "STAIR_EXEC_SCENE_TIMEOUT": "2.5",
             "STAIR_EXEC_TOP_K": "3",
+            "STAIR_API_ACCESS_LOG": "on",
         }
     )
     assert s.port == 9000 and s.host == "0.0.0.0"
     assert s.database == tmp_path / "x.db"
     assert s.required_services == ("perception", "arm_driver")
     assert s.executive.scene_timeout == 2.5 and s.executive.top_k == 3
+    assert s.access_log
 
 
 @pytest.mark.parametrize(

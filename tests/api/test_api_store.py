@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from stair_grasp.api import store as store_module
 from stair_grasp.api.errors import IdempotencyConflictError, JobNotFoundError
 from stair_grasp.api.store import JobStore
 
@@ -107,3 +109,24 @@ def test_many_threads_create_and_read_safely(store: JobStore) -> None:
         t.join()
     assert len(set(ids)) == 80
     assert len(store.recent(limit=500)) == 80
+
+
+def test_a_thread_of_its_own_checkpoints_the_wal_into_the_database_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(store_module, "CHECKPOINT_PERIOD", 0.02)
+    path = tmp_path / "jobs.sqlite3"
+    checkpointers = lambda: sum(t.name == "jobs-checkpoint" for t in threading.enumerate())  # noqa: E731
+    before = checkpointers()
+    jobs = JobStore(path)
+    assert checkpointers() == before + 1
+    assert jobs._db.execute("PRAGMA wal_autocheckpoint").fetchone()[0] == 0  # not by writers
+    header_only = path.stat().st_size  # the tables are still in the WAL
+    job, _ = jobs.create(BODY)
+    deadline = time.monotonic() + 3.0
+    while path.stat().st_size == header_only and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert path.stat().st_size > header_only
+    jobs.close()
+    assert checkpointers() == before
+    assert JobStore(path).get(job.id) == job
