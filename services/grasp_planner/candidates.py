@@ -6,8 +6,8 @@ the dominant near-horizontal plane that RANSAC finds) and less what the arm cann
 to one point per voxel and sampled uniformly over the voxels, so large surfaces do not drown
 small objects.
 
-Palm poses are backed off along their approach until the open hand clears the table
-(`clear_of_table`), so that low objects get candidates whose fingertips rest on the table.
+Palm poses are backed off along their approach until the closing fingers clear the table
+(`clear_of_table`), so that low objects get candidates whose fingertips sweep in just above it.
 
 A candidate's finger configuration (`FingerSelector`): its sampled preshape, then the configured
 options in order, are tried at its spread, and the first is kept with which (a) the open hand
@@ -35,8 +35,8 @@ from stair_grasp.grasp_planner.hand_model import (
     HandCollisionChecker,
     box_half_extents,
     box_poses,
+    closing_corners,
     fingertip_reach,
-    hand_corners,
     make_octree,
 )
 from stair_grasp.grasp_planner.settings import FingerParams, IKParams, PointParams
@@ -179,12 +179,14 @@ def clear_of_table(
     targets: np.ndarray,
     plane: np.ndarray | None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Palm poses (M, 4, 4) moved back along their approach just far enough that the open hand
-    (each pose's spread and preshape) stays above the table plane, and a mask (M,) of those kept.
+    """Palm poses (M, 4, 4) moved back along their approach just far enough that the hand (each
+    pose's spread and preshape) stays above the table plane while its fingers close, and a mask
+    (M,) of those kept.
 
     A hand placed at a fixed standoff from a low object's top reaches through the table with
-    its open fingers; backed off until its lowest corner touches the table top, the fingertips
-    sit on the table around the object, as a person lowers an open hand until it touches. A pose
+    its open fingers; backed off until the lowest point its closing fingers pass
+    (`closing_corners`) touches the table top, the fingertips sweep in just above the table and
+    meet the object low down, rather than stalling against the table on the way. A pose
     is dropped when backing off cannot lift the hand (its approach does not point down) or would
     leave its grasp point, targets (M, 3), beyond the fingers' reach; dropped poses and those
     whose hand is already clear are unchanged; without a plane nothing moves.
@@ -198,7 +200,7 @@ def clear_of_table(
         rows = np.flatnonzero(inverse.reshape(-1) == k)
         R, t = poses[rows, :3, :3], poses[rows, :3, 3]
         up = np.einsum("mji,j->mi", R, n)  # the table's normal in each palm frame
-        lowest = t @ n + d + (up @ hand_corners(spread, preshape).T).min(axis=1)
+        lowest = t @ n + d + (up @ closing_corners(spread, preshape).T).min(axis=1)
         need = np.maximum(0.0, -lowest)  # how far below the table top the lowest corner is
         rise = -up[:, 2]  # height gained per metre backed off along -z
         back = np.where(need > 0.0, need / np.maximum(rise, 1e-9), 0.0)

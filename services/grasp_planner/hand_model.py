@@ -125,6 +125,22 @@ def hand_corners(spread: float, preshape: float) -> np.ndarray:
     return _hand_corners(*_check_hand(spread, preshape))
 
 
+@lru_cache(maxsize=4096)
+def _closing_corners(spread: float, preshape: float) -> np.ndarray:
+    upright = max(preshape, np.pi / 2)
+    angles = np.linspace(preshape, upright, max(2, int(np.ceil((upright - preshape) / 0.1)) + 1))
+    corners = np.concatenate([_hand_corners(spread, float(a)) for a in angles])
+    corners.flags.writeable = False
+    return corners
+
+
+def closing_corners(spread: float, preshape: float) -> np.ndarray:
+    """Corners (K, 3) in the palm frame of the hand's boxes as the fingers close from preshape
+    until they stand upright (every 0.1 rad at most): the fingertips go out along +z on the way,
+    then come back, so these bound how far the closing hand reaches along the approach."""
+    return _closing_corners(*_check_hand(spread, preshape))
+
+
 def fingertip_reach(preshape: float) -> float:
     """How far out along the approach (+z of the palm frame, metres) the fingers reach.
 

@@ -179,8 +179,8 @@ def test_finger_selection_is_the_first_option_passing_every_check_in_turn() -> N
     assert 0 < choice.ok.sum() < len(poses) and rejected["hand_collision"] > 0
 
 
-def test_clear_of_table_backs_a_low_hand_off_until_it_rests_on_the_table() -> None:
-    from stair_grasp.grasp_planner.hand_model import fingertip_reach, hand_corners
+def test_clear_of_table_backs_a_low_hand_off_until_its_closing_fingers_skim_the_table() -> None:
+    from stair_grasp.grasp_planner.hand_model import closing_corners, fingertip_reach
 
     target = np.array([0.6, 0.0, TABLE_Z + 0.02])  # the top of a 2 cm object
     up = np.array([0.0, 0.0, 1.0])
@@ -199,8 +199,8 @@ def test_clear_of_table_backs_a_low_hand_off_until_it_rests_on_the_table() -> No
     moved, keep = candidates.clear_of_table(poses, spreads, preshapes, targets, PLANE)
     assert list(keep) == [True, True, True, False]
     for T, R in zip(moved[:2], (DOWN, tilted), strict=True):
-        corners = hand_corners(0.0, 0.7) @ T[:3, :3].T + T[:3, 3]
-        assert corners[:, 2].min() == pytest.approx(TABLE_Z, abs=1e-9)  # resting on the table
+        corners = closing_corners(0.0, 0.7) @ T[:3, :3].T + T[:3, 3]
+        assert corners[:, 2].min() == pytest.approx(TABLE_Z, abs=1e-9)  # skims the table
         assert np.allclose(T[:3, :3], R)
     assert np.allclose(moved[2], poses[2]) and np.allclose(moved[3], poses[3])
     assert np.allclose(moved[0, :2, 3], poses[0, :2, 3])  # straight back along the approach

@@ -283,3 +283,15 @@ def test_an_octree_with_pruned_nodes_leaves_every_box_to_coal() -> None:
     voxels = hand_model._Voxels(PrunedOctree(), np.full((1, 3), 0.01))  # type: ignore[arg-type]
     hit, unsure = voxels.classify(np.eye(4)[None], np.zeros(1, int))
     assert not hit[0] and unsure[0]
+
+
+def test_closing_corners_bound_the_closing_fingers() -> None:
+    for preshape in (0.0, 0.35, 0.7, 1.1, 1.6):
+        swept = hand_model.closing_corners(0.0, preshape)
+        assert swept[:, 2].max() >= hand_model.fingertip_reach(preshape) - 1e-12
+        for a in np.linspace(preshape, max(preshape, np.pi / 2), 7):
+            assert hand_model.fingertip_reach(float(a)) <= swept[:, 2].max() + 2e-3
+    # from a wide preshape the fingertips reach out further on the way to upright
+    assert (
+        hand_model.closing_corners(0.0, 0.35)[:, 2].max() > hand_model.fingertip_reach(0.35) + 0.02
+    )
