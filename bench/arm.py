@@ -1,7 +1,10 @@
 """Benchmark of the arm driver against the MuJoCo simulator over CAN (socketcand on loopback).
 
 Two processes, as deployed: the simulator's (World, virtual pucks, socketcand server) and this one
-(the driver's 500 Hz loop). Prints loop rate, period jitter, missed deadlines, tracking error of a
+(the driver's 500 Hz loop, with the sim profile's settings). Prints, over a 60 s hold: loop rate,
+period jitter, missed deadlines, the palm's drift (Pinocchio FK of the encoder positions) over its
+first 10 s and over all of it, garbage collections in the driver's process; then the same loop
+figures and the tracking error (the driver's reported maximum, the sampled maximum and RMS) of a
 multi-joint trajectory, the raw CAN round trip of one group GET P (7 replies), and how the physics
 kept time: simulated against wall seconds, seconds skipped ahead, control cycles stepped in
 lockstep. `--lockstep off` leaves the physics thread alone to keep real time, `period`
@@ -10,12 +13,15 @@ cycle (services/simulator/world.py), to compare them under the same machine load
 adds the simulator's own camera load (ToF and stereo rendered at their default rates, as the
 service's sensor feed does).
 
-    python bench/arm.py [--hold 2] [--rounds 1000] [--lockstep period|elapsed|off] [--sensors]
+    python bench/arm.py [--hold 60] [--drift-window 10] [--rounds 1000]
+        [--lockstep period|elapsed|off] [--sensors]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import gc
 import logging
 import multiprocessing as mp
 import os
@@ -28,13 +34,16 @@ from multiprocessing.synchronize import Event as EventType
 import can
 import numpy as np
 
+from stair_grasp.arm_driver import scheduling
 from stair_grasp.arm_driver.__main__ import SWITCH_INTERVAL
-from stair_grasp.arm_driver.control import CommandUpdate
+from stair_grasp.arm_driver.control import CommandUpdate, ControlLoop
 from stair_grasp.arm_driver.driver import ArmDriver
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common import barrett as bt
 from stair_grasp.common.robot import params
+from stair_grasp.common.robot.model import arm_model, fk_palm
+from stair_grasp.deploy.launcher import load_profile
 from stair_grasp.simulator.sensors import default_rig
 from stair_grasp.simulator.world import LOCKSTEP_MODES, World, WorldSettings
 
@@ -59,10 +68,14 @@ def render(world: World, stop: threading.Event) -> int:
     return frames
 
 
-def simulator(address: Connection, stop: EventType, lockstep: str, sensors: bool) -> None:
+def simulator(
+    address: Connection, stop: EventType, lockstep: str, sensors: bool, sched: str
+) -> None:
     """The simulator's side: MuJoCo world, virtual pucks, socketcand server (a child process);
-    sends its address, then, once stopped, how its physics kept time."""
+    sends its address, then, once stopped, how its physics kept time. `sched` is given to this
+    process's threads (they inherit it from this one)."""
     sys.setswitchinterval(SWITCH_INTERVAL)
+    scheduling.apply_to_this_thread(sched)
     logging.basicConfig(
         level=logging.ERROR
     )  # the heartbeat fault when the driver leaves is expected
@@ -113,38 +126,74 @@ def loop_stats(periods: np.ndarray, period: float) -> list[tuple[str, str]]:
     ]
 
 
-def track(driver: ArmDriver) -> tuple[float, float, float, str]:
-    """Run a 7-joint trajectory; (max error, RMS error, final error) in rad and its final state."""
+def trajectory_time(loop: ControlLoop, seq: int, seq0: int, t0: float) -> float:
+    """The trajectory's time at a state: cycles since it started ("cycles" clock) or wall time."""
+    if loop.settings.trajectory_clock == "cycles":
+        return (seq - seq0) * loop.settings.period
+    return time.monotonic() - t0
+
+
+def track(driver: ArmDriver) -> tuple[float, float, float, float, str]:
+    """Run a 7-joint trajectory; (max error the driver reported, max and RMS error of the states
+    sampled meanwhile, final error) in rad, and its final state."""
     assert driver.loop is not None
+    loop = driver.loop
     updates: list[CommandUpdate] = []
-    driver.loop.on_update = updates.append
-    q0 = driver.loop.state().positions
+    loop.on_update = updates.append
+    q0 = loop.state().positions
     goal = q0 + np.array([0.5, 0.3, 0.3, -0.4, 0.5, 0.4, 0.5])
     waypoints = np.stack([q0, 0.5 * (q0 + goal) + 0.1, goal])
     traj = plan(
         np.array([0.0, 1.0, 2.0]), waypoints, params.WAM_MAX_VELOCITY, params.WAM_MAX_ACCELERATION
     )
-    driver.loop.heartbeat()
-    driver.loop.run_trajectory("bench", traj)
+    loop.heartbeat()
+    seq0, t0 = loop.cycles, time.monotonic()
+    loop.run_trajectory("bench", traj)
     errors = []
-    t0 = time.monotonic()
     while not any(u.state in ("succeeded", "aborted", "canceled") for u in updates):
-        driver.loop.heartbeat()
+        loop.heartbeat()
         time.sleep(0.01)
-        state = driver.loop.state()
-        if state.active_command == "bench":
-            desired, _, _ = traj.sample(time.monotonic() - t0)
+        state = loop.state()
+        t = trajectory_time(loop, state.seq, seq0, t0)
+        if state.active_command == "bench" and t <= traj.duration:
+            desired, _, _ = traj.sample(t)
             errors.append(np.abs(desired - state.positions).max())
-        if time.monotonic() - t0 > traj.duration + 3.0:
+        if time.monotonic() - t0 > 2 * traj.duration + 5.0:
             break
-    final = float(np.abs(driver.loop.state().positions - goal).max())
+    final = float(np.abs(loop.state().positions - goal).max())
     e = np.array(errors or [np.nan])  # none: the motion ended before the first sample
+    last = updates[-1] if updates else None
     return (
+        last.max_error if last is not None else np.nan,
         float(e.max()),
         float(np.sqrt((e**2).mean())),
         final,
-        updates[-1].state if updates else "none",
+        last.state if last is not None else "none",
     )
+
+
+def hold(loop: ControlLoop, seconds: float, window: float) -> tuple[float, float]:
+    """Hold for `seconds`, sampling the arm's state at 50 Hz; the palm's largest distance (m,
+    Pinocchio FK of the encoder positions) from where it was at the start, within the first
+    `window` seconds and over the whole hold."""
+    model = arm_model()
+    p0 = fk_palm(model, loop.state().positions).translation
+    t0 = time.monotonic()
+    drift_window = drift_all = 0.0
+    while (now := time.monotonic()) - t0 < seconds:
+        time.sleep(0.02)
+        d = float(np.linalg.norm(fk_palm(model, loop.state().positions).translation - p0))
+        drift_all = max(drift_all, d)
+        if now - t0 <= window:
+            drift_window = drift_all
+    return drift_window, drift_all
+
+
+def sim_settings(host: str, port: int) -> ArmDriverSettings:
+    """The driver's settings as the sim profile runs it (`stair-grasp up`), on this server."""
+    spec = next(s for s in load_profile("sim").services if s.name == "arm_driver")
+    base = ArmDriverSettings.from_env(spec.env)
+    return dataclasses.replace(base, can_host=host, can_port=port, wake_time=0.1)
 
 
 def can_round_trip(host: str, port: int, rounds: int) -> np.ndarray:
@@ -166,56 +215,98 @@ def can_round_trip(host: str, port: int, rounds: int) -> np.ndarray:
     return np.array(times)
 
 
+class GcPauses:
+    """Garbage collections in this process (the driver's) and how long each took, s."""
+
+    def __init__(self) -> None:
+        self.pauses: list[float] = []
+        self._started = 0.0
+
+    def __call__(self, phase: str, _info: dict[str, int]) -> None:
+        if phase == "start":
+            self._started = time.perf_counter()
+        else:
+            self.pauses.append(time.perf_counter() - self._started)
+
+    def row(self) -> str:
+        worst = max(self.pauses, default=0.0)
+        return f"{len(self.pauses)} / {worst * 1e3:.2f}"
+
+
+def cycle_rows(
+    name: str, loop: ControlLoop, c0: int, m0: int, period: float
+) -> list[tuple[str, str]]:
+    """Rate, period and jitter of the cycles since cycle c0, and its missed deadlines."""
+    n = loop.cycles - c0
+    periods = np.array(list(loop.periods)[-n:])
+    rows = [(f"{name}: {k}", v) for k, v in loop_stats(periods, period)]
+    rows.append((f"{name}: missed deadlines", f"{loop.missed - m0} of {n}"))
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--hold", type=float, default=2.0, help="seconds of holding to time")
+    parser.add_argument("--hold", type=float, default=60.0, help="seconds of holding to time")
+    parser.add_argument(
+        "--drift-window", type=float, default=10.0, help="seconds of the hold the drift is over"
+    )
     parser.add_argument("--rounds", type=int, default=1000, help="raw CAN round trips")
     parser.add_argument(
         "--lockstep", choices=LOCKSTEP_MODES, default="period", help="how cycles clock the physics"
     )
     parser.add_argument("--sensors", action="store_true", help="render the cameras meanwhile")
+    parser.add_argument(
+        "--scheduling",
+        default=ArmDriverSettings.control_scheduling,
+        help="the control thread's scheduling: fifo:<1-99>, nice:<-20..19> or '' (as it is)",
+    )
+    parser.add_argument(
+        "--sim-scheduling", default="", help="the simulator process's scheduling (the same forms)"
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     sys.setswitchinterval(SWITCH_INTERVAL)
+    load_before = os.getloadavg()[0]
     ctx = mp.get_context("spawn")
     stop = ctx.Event()
     ours, theirs = ctx.Pipe()
     sim = ctx.Process(
-        target=simulator, args=(theirs, stop, args.lockstep, args.sensors), daemon=True
+        target=simulator,
+        args=(theirs, stop, args.lockstep, args.sensors, args.sim_scheduling),
+        daemon=True,
     )
     sim.start()
     rows: list[tuple[str, str]] = []
+    gc_pauses = GcPauses()
     try:
         host, port = ours.recv()
-        settings = ArmDriverSettings(can_host=host, can_port=port, wake_time=0.1)
+        settings = dataclasses.replace(sim_settings(host, port), control_scheduling=args.scheduling)
         with ArmDriver(settings) as driver:
-            assert driver.loop is not None
+            loop = driver.loop
+            assert loop is not None
             if not driver.wait_active(5.0):
                 print("the arm never became active", file=sys.stderr)
                 return 1
-            c0, m0, n0 = driver.loop.cycles, driver.loop.missed, len(driver.loop.periods)
-            time.sleep(args.hold)
-            periods = np.array(list(driver.loop.periods)[n0:])
-            rows += [("hold: " + k, v) for k, v in loop_stats(periods, settings.period)]
-            rows.append(
+            time.sleep(0.3)  # the catch of the arm that sank a little while braked
+            gc.callbacks.append(gc_pauses)
+            c0, m0 = loop.cycles, loop.missed
+            drift_window, drift_all = hold(loop, args.hold, args.drift_window)
+            rows += cycle_rows("hold", loop, c0, m0, settings.period)
+            rows += [
                 (
-                    "hold: missed deadlines",
-                    f"{driver.loop.missed - m0} of {driver.loop.cycles - c0}",
-                )
-            )
-            c0, m0, n0 = driver.loop.cycles, driver.loop.missed, len(driver.loop.periods)
-            max_e, rms_e, final_e, state = track(driver)
-            periods = np.array(list(driver.loop.periods)[n0:])
-            rows += [("track: " + k, v) for k, v in loop_stats(periods, settings.period)]
-            rows.append(
-                (
-                    "track: missed deadlines",
-                    f"{driver.loop.missed - m0} of {driver.loop.cycles - c0}",
-                )
-            )
+                    f"hold: palm drift over {args.drift_window:.0f} s / {args.hold:.0f} s (mm)",
+                    f"{drift_window * 1e3:.3f} / {drift_all * 1e3:.3f}",
+                ),
+                ("hold: GC runs / longest (ms)", gc_pauses.row()),
+            ]
+            c0, m0 = loop.cycles, loop.missed
+            reported, max_e, rms_e, final_e, state = track(driver)
+            gc.callbacks.remove(gc_pauses)
+            rows += cycle_rows("track", loop, c0, m0, settings.period)
             rows += [
                 ("track: outcome", state),
-                ("track: max / RMS error (mrad)", f"{max_e * 1e3:.2f} / {rms_e * 1e3:.2f}"),
+                ("track: max joint error reported by the driver (mrad)", f"{reported * 1e3:.2f}"),
+                ("track: sampled max / RMS error (mrad)", f"{max_e * 1e3:.2f} / {rms_e * 1e3:.2f}"),
                 ("track: final error (mrad)", f"{final_e * 1e3:.2f}"),
             ]
         rt = can_round_trip(host, port, args.rounds)
@@ -243,7 +334,14 @@ def main() -> int:
         if sim.is_alive():
             sim.kill()
     what = f"{args.lockstep}{' + sensors' if args.sensors else ''}"
-    rows.append(("lockstep / load average (1 min)", f"{what} / {os.getloadavg()[0]:.1f}"))
+    rows.append(("lockstep", what))
+    rows.append(
+        ("scheduling: control thread / simulator", f"{args.scheduling!r} / {args.sim_scheduling!r}")
+    )
+    rows.append(
+        ("load average (1 min) before / after", f"{load_before:.2f} / {os.getloadavg()[0]:.2f}")
+    )
+    rows.append(("targets", "500 Hz, period p99 <= 2.5 ms, no missed deadline in 60 s"))
     width = max(len(k) for k, _ in rows)
     print(f"{'measure'.ljust(width)}  value")
     for k, v in rows:

@@ -2,11 +2,12 @@
 
 Each cycle: group GET P and the 7 replies; velocity by filtered differencing; joint PID around the
 setpoint (a trajectory sample, or the held position) plus gravity compensation; torque limits;
-two packed-torque frames. A trajectory's time is the wall clock's since it started or, with
-`trajectory_clock` "cycles" (a lockstep simulator), the period times the cycles run since (the
-velocity then differenced over cycles too). Every few cycles the safety module's MODE is polled:
-until it is ACTIVE the setpoint follows the arm, so activation is bumpless. The `Watchdog`
-decides hold and idle, on the wall clock.
+two packed-torque frames; every HAND_READ_EVERY cycles the hand's positions too (on the loop's
+own thread: no other thread holds the bus while the loop waits for it). A trajectory's time is
+the wall clock's since it started or, with `trajectory_clock` "cycles" (a lockstep simulator),
+the period times the cycles run since (the velocity then differenced over cycles too). Every few
+cycles the safety module's MODE is polled: until it is ACTIVE the setpoint follows the arm, so
+activation is bumpless. The `Watchdog` decides hold and idle, on the wall clock.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stair_grasp.arm_driver.devices import SafetyModule, Wam
+from stair_grasp.arm_driver import scheduling
+from stair_grasp.arm_driver.devices import Hand, SafetyModule, Wam
 from stair_grasp.arm_driver.errors import CanLinkError, DeviceError, SafetyError
 from stair_grasp.arm_driver.safety import Action, Watchdog, check_trajectory
 from stair_grasp.arm_driver.settings import ArmDriverSettings
@@ -35,6 +37,8 @@ SETTLE_TOLERANCE = 0.02  # rad: a trajectory is done when every joint is this cl
 SETTLE_TIME = 1.0  # s after the trajectory's end to get there
 PROGRESS_PERIOD = 0.1  # s between progress updates
 VELOCITY_LIMIT = 1.5 * params.WAM_MAX_VELOCITY  # beyond this the watchdog holds
+HAND_READ_EVERY = 5  # cycles between reads of the hand's positions (100 Hz)
+PERIODS_KEPT = 65_536  # the last cycles' periods kept for the benchmark: two minutes' worth
 #: How the reason of a motion that ended blocked short of its goal begins (the API reads it).
 NOT_REACHED = "did not reach the goal"
 
@@ -51,6 +55,7 @@ class LoopState:
     mode: str
     faults: tuple[str, ...]
     active_command: str
+    hand: np.ndarray  # F1, F2, F3, spread (rad) as last read; zeros without a hand
 
 
 @dataclass(frozen=True)
@@ -93,7 +98,8 @@ def filtered_velocity(
 
 
 class ControlLoop:
-    """Runs the WAM at `settings.control_rate` on its own thread; commands arrive from others."""
+    """Runs the WAM at `settings.control_rate` on its own thread (scheduled as
+    `settings.control_scheduling` asks); commands arrive from others."""
 
     def __init__(
         self,
@@ -102,8 +108,11 @@ class ControlLoop:
         settings: ArmDriverSettings,
         gravity: Callable[[np.ndarray], np.ndarray],
         on_update: Callable[[CommandUpdate], None] | None = None,
+        hand: Hand | None = None,
     ) -> None:
         self.wam, self.safety_module, self.settings = wam, safety_module, settings
+        self.hand = hand
+        self._hand_q = np.zeros(4)
         self.gravity, self.on_update = gravity, on_update or (lambda _u: None)
         self.kp, self.kd, self.ki = params.WAM_KP, params.WAM_KD, params.WAM_KI
         self.watchdog = Watchdog(settings)
@@ -120,7 +129,7 @@ class ControlLoop:
         self._faults: tuple[str, ...] = ()  # the watchdog's causes
         self._safety_faults: tuple[str, ...] = ()  # read back from the pendant after a drop
         self._state: LoopState | None = None
-        self.periods: deque[float] = deque(maxlen=20_000)
+        self.periods: deque[float] = deque(maxlen=PERIODS_KEPT)
         self.cycles = self.missed = 0
         self._warned: dict[str, str] = {}
 
@@ -191,6 +200,7 @@ class ControlLoop:
     # --- the loop ------------------------------------------------------------------------------
 
     def _run(self, q: np.ndarray) -> None:
+        scheduling.apply_to_this_thread(self.settings.control_scheduling)
         period, alpha = self.settings.period, self.settings.velocity_filter
         by_cycles = self.settings.trajectory_clock == "cycles"
         q_prev, qd = q, np.zeros_like(q)
@@ -221,6 +231,8 @@ class ControlLoop:
             q = self.wam.read_positions(self.settings.reply_timeout)
             if self.cycles % self.settings.safety_poll_every == 0:
                 self._poll_safety()
+            elif self.hand is not None and self.cycles % HAND_READ_EVERY == 1:
+                self._read_hand(self.hand)
         except CanLinkError as exc:
             self._warn_once("read", f"CAN error in the control loop: {exc}")
             return None
@@ -228,6 +240,11 @@ class ControlLoop:
             log.info("CAN link back after: %s", "; ".join(self._warned.values()))
             self._warned.clear()
         return q
+
+    def _read_hand(self, hand: Hand) -> None:
+        hand_q = hand.positions(self.settings.reply_timeout)  # CanLinkError: as for the WAM
+        if hand_q is not None:
+            self._hand_q = hand_q
 
     def _warn_once(self, key: str, message: str) -> None:
         """Log a CAN problem once, not at 500 Hz; it is logged again after the link recovers."""
@@ -386,6 +403,7 @@ class ControlLoop:
             mode=self._mode(),
             faults=self._faults + self._safety_faults,
             active_command=motion.id if motion is not None else "",
+            hand=self._hand_q,
         )
         with self._lock:
             self._state = state

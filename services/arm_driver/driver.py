@@ -31,8 +31,6 @@ from stair_grasp.common.robot import params
 
 log = logging.getLogger(__name__)
 
-HAND_POLL_EVERY = 0.01  # s between hand position reads
-
 
 class ArmDriver:
     """The WAM (and the hand, if present) on one CAN bus."""
@@ -55,15 +53,12 @@ class ArmDriver:
         self.limits: dict[str, int] = {}
         self.enumerated: dict[int, int] = {}  # node -> STAT, as found before the wake-up
         self.pucks: dict[int, PuckInfo] = {}  # the awake pucks the driver uses
-        self._hand_q = np.zeros(4)
-        self._hand_stop = threading.Event()
 
     def connect(self, stop: threading.Event | None = None) -> ArmDriver:
         """Open the bus and bring the arm up. With `stop`: StoppedError (the bus closed, the WAM
         idle) soon after it is set: opening the bus and the pucks' wake-up watch it, and it is
         looked at between the other steps (each a few tens of ms at most)."""
         s = self.settings
-        self._hand_stop = threading.Event()  # a new one per connection: close() set the last one
         self.link = link = CanLink(open_bus(s, stop))
         try:
             self.enumerated = present = find_pucks(link)
@@ -88,14 +83,11 @@ class ArmDriver:
                 wam.define_position(params.WAM_HOME)
                 safety.mark_zeroed()
             _check(stop)
-            self.loop = ControlLoop(wam, safety, s, self.gravity, self.on_update)
+            hand = Hand(link, infos, s.property_timeout) if with_hand else None
+            self.loop = ControlLoop(wam, safety, s, self.gravity, self.on_update, hand)
             self.loop.start()
-            if with_hand:
-                hand = Hand(link, infos, s.property_timeout)
+            if hand is not None:
                 self.hand = HandController(hand, self.on_update)
-                threading.Thread(
-                    target=self._poll_hand, args=(hand,), name="hand-state", daemon=True
-                ).start()
             _check(stop)
         except (CanLinkError, DeviceError, StoppedError):
             self.close()
@@ -115,21 +107,10 @@ class ArmDriver:
         )
 
     def hand_positions(self) -> np.ndarray:
-        return self._hand_q.copy()
-
-    def _poll_hand(self, hand: Hand) -> None:
-        """Read the hand's positions every HAND_POLL_EVERY; each read holds the bus (the control
-        loop waits) for at most one reply timeout, even when the pucks stay silent."""
-        while not self._hand_stop.wait(HAND_POLL_EVERY):
-            try:
-                q = hand.positions(self.settings.reply_timeout)
-            except CanLinkError:
-                continue
-            if q is not None:
-                self._hand_q = q
+        """[F1, F2, F3 proximal, spread] (rad) as the control loop last read them."""
+        return np.zeros(4) if self.loop is None else self.loop.state().hand.copy()
 
     def close(self) -> None:
-        self._hand_stop.set()
         if self.hand is not None:
             self.hand.close()
         if self.loop is not None:

@@ -10,6 +10,7 @@ import os
 from dataclasses import dataclass, fields
 from typing import Any
 
+from stair_grasp.arm_driver import scheduling
 from stair_grasp.arm_driver.errors import SettingsError
 from stair_grasp.common.barrett import SOCKETCAND_PORT
 
@@ -61,6 +62,11 @@ class ArmDriverSettings:
     #: per cycle, so a slow loop slows the world and the trajectory alike). The watchdog's
     #: deadlines stay on the wall clock either way.
     trajectory_clock: str = "wall"
+    #: The control thread's scheduling (scheduling.py): "fifo:<1-99>", "nice:<-20..19>" or "".
+    #: Real-time FIFO by default, as a robot's host runs libbarrett's loop; on a shared machine
+    #: it keeps the loop on time against other processes (bench/arm.py compares them). Without
+    #: the permission (CAP_SYS_NICE) the loop runs as it is, after one warning.
+    control_scheduling: str = "fifo:10"
 
     def __post_init__(self) -> None:
         if self.control_rate <= 0 or self.state_rate <= 0:
@@ -71,6 +77,7 @@ class ArmDriverSettings:
             raise SettingsError(
                 f"trajectory_clock {self.trajectory_clock!r} is not one of {TRAJECTORY_CLOCKS}"
             )
+        scheduling.parse(self.control_scheduling)
         if self.reply_timeout >= 1.0 / self.control_rate:
             raise SettingsError("reply_timeout must be shorter than one control period")
 

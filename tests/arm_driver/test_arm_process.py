@@ -3,6 +3,7 @@ CAN to a socketcand server, and a clean exit on SIGTERM."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import socket
@@ -154,6 +155,11 @@ def test_sigint_while_running_ends_the_driver_promptly_with_the_arm_idle(
         while time.monotonic() < deadline and sim_bus.arm.idle:  # held once auto-activated
             time.sleep(0.02)
         assert not sim_bus.arm.idle
+        # from now on nobody presses Shift-Activate again (after a fault a loaded machine may
+        # cause): the arm ends idle only if the driver idles it
+        sim_bus.pucks.settings = dataclasses.replace(
+            sim_bus.pucks.settings, auto_activate_after=None
+        )
         assert driver.stop(signal.SIGINT) < 3.0
     finally:
         driver.kill()
