@@ -69,7 +69,11 @@ def test_a_job_runs_every_stage_then_places_the_object(rig: Rig) -> None:
     beats = [b for b in rig.cell.beats if b > rig.cell.beats[0] + 0.05]
     assert len(beats) >= 10 * (beats[-1] - beats[0]) * 0.9
     assert wait_until(lambda: rig.published and rig.published[-1].status == "succeeded", 2)
-    assert {m.stage for m in rig.published if m.id == job_id} >= {"perceive", "lift", "done"}
+    mine = [m for m in rig.published if m.id == job_id]
+    assert {m.stage for m in mine} >= {"perceive", "lift", "done"}
+    # every change, in order (the announcer thread keeps the executive's order)
+    assert mine[0].status == "accepted" and mine[-1].status == "succeeded"
+    assert [m.stamp for m in mine] == sorted(m.stamp for m in mine)
 
 
 def test_hold_keeps_the_object_after_the_lift(rig: Rig) -> None:
