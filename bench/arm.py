@@ -14,7 +14,12 @@ adds the simulator's own camera load (ToF and stereo rendered at their default r
 service's sensor feed does).
 
     python bench/arm.py [--hold 60] [--drift-window 10] [--rounds 1000]
-        [--lockstep period|elapsed|off] [--sensors]
+        [--lockstep period|elapsed|off] [--sensors] [--floor]
+        [--scheduling fifo:10|nice:-10|''] [--sim-scheduling ...]
+
+`--floor` then runs a bare sleep loop as long as the hold, scheduled as the control thread: the
+deadlines it misses are the machine's (other processes, the hypervisor's CPU steal), not the
+driver's.
 """
 
 from __future__ import annotations
@@ -215,6 +220,48 @@ def can_round_trip(host: str, port: int, rounds: int) -> np.ndarray:
     return np.array(times)
 
 
+def cpu_steal() -> float:
+    """Seconds of CPU the hypervisor took from this VM so far, over all CPUs (/proc/stat's
+    steal column; 0 where there is none)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+    except OSError:
+        return 0.0
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+
+
+def bare_loop(seconds: float, period: float, sched: str) -> tuple[int, int, float]:
+    """The floor under the driver's loop on this machine: a thread scheduled as the control
+    thread that only sleeps to each deadline for `seconds`; (cycles, cycles woken more than one
+    period late, the longest period in s). No CAN, no simulator, no work: what it misses, the
+    machine (other processes, the hypervisor) took."""
+    out: list[tuple[int, int, float]] = []
+
+    def run() -> None:
+        scheduling.apply_to_this_thread(sched)
+        deadline = last = time.monotonic()
+        n = late = 0
+        longest = 0.0
+        end = deadline + seconds
+        while deadline < end:
+            deadline += period
+            time.sleep(max(0.0, deadline - time.monotonic()))
+            now = time.monotonic()
+            late += now - deadline > period
+            longest, last, n = max(longest, now - last), now, n + 1
+            deadline = max(deadline, now - period)  # as the control loop: no catching up
+        out.append((n, late, longest))
+
+    thread = threading.Thread(target=run, name="bare-loop")
+    thread.start()
+    thread.join()
+    return out[0]
+
+
+STALL = 0.01  # s: a period this long is a stall of the whole thread, not jitter
+
+
 class GcPauses:
     """Garbage collections in this process (the driver's) and how long each took, s."""
 
@@ -241,6 +288,8 @@ def cycle_rows(
     periods = np.array(list(loop.periods)[-n:])
     rows = [(f"{name}: {k}", v) for k, v in loop_stats(periods, period)]
     rows.append((f"{name}: missed deadlines", f"{loop.missed - m0} of {n}"))
+    stalls = periods > STALL
+    rows.append((f"{name}: periods over {STALL * 1e3:.0f} ms", str(int(stalls.sum()))))
     return rows
 
 
@@ -255,6 +304,11 @@ def main() -> int:
         "--lockstep", choices=LOCKSTEP_MODES, default="period", help="how cycles clock the physics"
     )
     parser.add_argument("--sensors", action="store_true", help="render the cameras meanwhile")
+    parser.add_argument(
+        "--floor",
+        action="store_true",
+        help="then run a bare sleep loop as long as the hold, scheduled as the control thread",
+    )
     parser.add_argument(
         "--scheduling",
         default=ArmDriverSettings.control_scheduling,
@@ -289,9 +343,12 @@ def main() -> int:
                 return 1
             time.sleep(0.3)  # the catch of the arm that sank a little while braked
             gc.callbacks.append(gc_pauses)
-            c0, m0 = loop.cycles, loop.missed
+            c0, m0, steal0 = loop.cycles, loop.missed, cpu_steal()
             drift_window, drift_all = hold(loop, args.hold, args.drift_window)
             rows += cycle_rows("hold", loop, c0, m0, settings.period)
+            rows.append(
+                ("hold: CPU steal by the hypervisor (ms)", f"{(cpu_steal() - steal0) * 1e3:.0f}")
+            )
             rows += [
                 (
                     f"hold: palm drift over {args.drift_window:.0f} s / {args.hold:.0f} s (mm)",
@@ -333,6 +390,16 @@ def main() -> int:
         sim.join(timeout=5.0)
         if sim.is_alive():
             sim.kill()
+    if args.floor:
+        steal0 = cpu_steal()
+        n, late, longest = bare_loop(
+            args.hold, 1.0 / ArmDriverSettings.control_rate, args.scheduling
+        )
+        rows += [
+            ("floor: bare sleep loop, cycles woken > 1 period late", f"{late} of {n}"),
+            ("floor: longest period (ms)", f"{longest * 1e3:.3f}"),
+            ("floor: CPU steal by the hypervisor (ms)", f"{(cpu_steal() - steal0) * 1e3:.0f}"),
+        ]
     what = f"{args.lockstep}{' + sensors' if args.sensors else ''}"
     rows.append(("lockstep", what))
     rows.append(

@@ -2,12 +2,12 @@
 
 Each cycle: group GET P and the 7 replies; velocity by filtered differencing; joint PID around the
 setpoint (a trajectory sample, or the held position) plus gravity compensation; torque limits;
-two packed-torque frames; every HAND_READ_EVERY cycles the hand's positions too (on the loop's
-own thread: no other thread holds the bus while the loop waits for it). A trajectory's time is
-the wall clock's since it started or, with `trajectory_clock` "cycles" (a lockstep simulator),
-the period times the cycles run since (the velocity then differenced over cycles too). Every few
-cycles the safety module's MODE is polled: until it is ACTIVE the setpoint follows the arm, so
-activation is bumpless. The `Watchdog` decides hold and idle, on the wall clock.
+two packed-torque frames; then, in the cycle's slack, every few cycles the safety module's MODE
+or the hand's positions (on the loop's own thread: no other thread holds the bus while the loop
+waits for it). A trajectory's time is the wall clock's since it started or, with
+`trajectory_clock` "cycles" (a lockstep simulator), the period times the cycles run since (the
+velocity then differenced over cycles too). Until the safety module is ACTIVE the setpoint follows
+the arm, so activation is bumpless. The `Watchdog` decides hold and idle, on the wall clock.
 """
 
 from __future__ import annotations
@@ -71,10 +71,12 @@ class CommandUpdate:
 class _Motion:
     id: str
     trajectory: Trajectory
-    started: float
+    started: float  # wall clock: when it started, moved on by the time it stood paused
     max_error: float = 0.0
     reported: float = 0.0
-    cycles: int = 0  # control cycles run since it started
+    cycles: int = 0  # control cycles run since it started, not counting those paused
+    seen: float | None = None  # the last cycle's time (None: `started`)
+    progress: float = 0.0
 
 
 def commanded_torques(gravity: np.ndarray, feedback: np.ndarray) -> np.ndarray:
@@ -127,6 +129,7 @@ class ControlLoop:
         self._estopped = False
         self._last_heartbeat = 0.0
         self._faults: tuple[str, ...] = ()  # the watchdog's causes
+        self._paused = False  # the watchdog paused the motion: its time stands still
         self._safety_faults: tuple[str, ...] = ()  # read back from the pendant after a drop
         self._state: LoopState | None = None
         self.periods: deque[float] = deque(maxlen=PERIODS_KEPT)
@@ -217,6 +220,7 @@ class ControlLoop:
                 qd = filtered_velocity(qd, q_new - q_prev, dt, period, alpha)
                 q_prev, sampled, sampled_cycle = q_new, now, self.cycles
             tau = self._control(now, q_prev, qd, q_new is not None)
+            self._poll_after_torques(q_new is not None)
             self._publish_state(q_prev, qd, tau, self.cycles)
             self.cycles += 1
             lateness = time.monotonic() - deadline
@@ -229,10 +233,6 @@ class ControlLoop:
     def _read_positions(self) -> np.ndarray | None:
         try:
             q = self.wam.read_positions(self.settings.reply_timeout)
-            if self.cycles % self.settings.safety_poll_every == 0:
-                self._poll_safety()
-            elif self.hand is not None and self.cycles % HAND_READ_EVERY == 1:
-                self._read_hand(self.hand)
         except CanLinkError as exc:
             self._warn_once("read", f"CAN error in the control loop: {exc}")
             return None
@@ -241,10 +241,20 @@ class ControlLoop:
             self._warned.clear()
         return q
 
-    def _read_hand(self, hand: Hand) -> None:
-        hand_q = hand.positions(self.settings.reply_timeout)  # CanLinkError: as for the WAM
-        if hand_q is not None:
-            self._hand_q = hand_q
+    def _poll_after_torques(self, answered: bool) -> None:
+        """The cycle's slower reads, once its torques are out (they do not delay them): the
+        safety module's MODE every `safety_poll_every` cycles, the hand's positions every
+        HAND_READ_EVERY cycles (never in the same cycle; not when the WAM did not answer: a
+        silent bus would only make the cycle wait longer)."""
+        if self.cycles % self.settings.safety_poll_every == 0:
+            self._poll_safety()
+        elif answered and self.hand is not None and self.cycles % HAND_READ_EVERY == 1:
+            try:
+                hand_q = self.hand.positions(self.settings.reply_timeout)
+            except CanLinkError:
+                return  # one lost read: the next comes a few cycles later
+            if hand_q is not None:
+                self._hand_q = hand_q
 
     def _warn_once(self, key: str, message: str) -> None:
         """Log a CAN problem once, not at 500 Hz; it is logged again after the link recovers."""
@@ -309,12 +319,11 @@ class ControlLoop:
         if motion is None:
             assert self._hold_q is not None
             return self._hold_q, np.zeros_like(q)
-        if self.settings.trajectory_clock == "cycles":
-            t = motion.cycles * self.settings.period
-            motion.cycles += 1
-        else:
-            t = now - motion.started
+        t = self._motion_time(now, motion)
         q_d, qd_d, _ = motion.trajectory.sample(t)
+        motion.progress = min(1.0, t / motion.trajectory.duration)
+        if self._paused:
+            return q_d, np.zeros_like(q)
         error = float(np.max(np.abs(q_d - q)))
         motion.max_error = (
             max(motion.max_error, error) if t <= motion.trajectory.duration else motion.max_error
@@ -330,6 +339,17 @@ class ControlLoop:
                 CommandUpdate(motion.id, "executing", t / duration, max_error=motion.max_error)
             )
         return q_d, qd_d
+
+    def _motion_time(self, now: float, motion: _Motion) -> float:
+        """The trajectory's time at this cycle; it stands still while the motion is paused."""
+        if self.settings.trajectory_clock == "cycles":
+            t = motion.cycles * self.settings.period
+            motion.cycles += not self._paused
+            return t
+        if self._paused:
+            motion.started += now - (motion.started if motion.seen is None else motion.seen)
+        motion.seen = now
+        return now - motion.started
 
     def _finish(self, motion: _Motion, final_error: float) -> None:
         """End the motion: hold at its goal when reached, else where the arm stopped (something
@@ -361,6 +381,7 @@ class ControlLoop:
             if causes:
                 log.warning("watchdog: %s -> %s", ", ".join(causes), action.value)
             self._faults = tuple(causes)
+        self._pause(action is Action.PAUSE, causes)
         if action is Action.HOLD and tracking:
             self._abort("; ".join(causes))
         elif action is Action.IDLE and self._safety == bt.SafetyMode.ACTIVE:
@@ -373,6 +394,21 @@ class ControlLoop:
                 self._warn_once("idle", f"could not idle the arm: {exc}")
             self._safety = bt.SafetyMode.IDLE
             self.watchdog.reset()
+
+    def _pause(self, paused: bool, causes: list[str]) -> None:
+        """Pause or resume the motion; the commander hears of a pause (and the motion goes on
+        being reported as executing)."""
+        if paused == self._paused:
+            return
+        self._paused = paused
+        motion = self._motion
+        if motion is None:
+            return
+        reason = f"paused: {'; '.join(causes)}" if paused else "resumed"
+        log.warning("motion %s %s", motion.id, reason)
+        self.on_update(
+            CommandUpdate(motion.id, "executing", motion.progress, reason, motion.max_error)
+        )
 
     def _abort(self, reason: str) -> None:
         with self._lock:

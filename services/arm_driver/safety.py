@@ -1,7 +1,8 @@
 """Software safety: the watchdog of the control loop and the checks a trajectory must pass.
 
-The watchdog turns trouble into actions: missed control deadlines (many in a row) or one long stall,
-CAN position replies that stop (none for `lost_replies_hold_after` seconds),
+The watchdog turns trouble into actions. CAN position replies that stop (none for
+`lost_replies_hold_after` seconds) -> PAUSE (the motion's setpoint stands still; it resumes when
+they return). Missed control deadlines (many in a row) or one long stall,
 a joint faster than allowed (for a few cycles in a row: one late sample is not a runaway), or the
 commander's heartbeat lost while a trajectory runs -> HOLD (abort the motion, hold the current
 position); trouble that outlasts `hold_before_idle`, or positions missing for
@@ -24,8 +25,14 @@ from stair_grasp.common.robot import params
 
 class Action(Enum):
     NONE = "none"
-    HOLD = "hold"
+    PAUSE = "pause"  # hold the setpoint where it is, the motion kept (it resumes after)
+    HOLD = "hold"  # abort the motion, hold where the arm is
     IDLE = "idle"
+
+
+#: Positions missing: the one cause that pauses a motion rather than aborting it (a simulator
+#: starved of CPU, or a bus that comes back); it aborts only once it lasts to idle.
+REPLIES_STOPPED = "CAN position replies stopped"
 
 
 @dataclass
@@ -67,7 +74,7 @@ class Watchdog:
         elif lateness > s.max_stall:
             causes.append(f"control loop stalled for {lateness * 1e3:.0f} ms")
         if silent >= s.lost_replies_hold_after:
-            causes.append("CAN position replies stopped")
+            causes.append(REPLIES_STOPPED)
         if self.fast_in_row >= s.fast_cycles_to_hold:
             causes.append("joint velocity over the limit")
         if self.heartbeat_hold:
@@ -82,6 +89,8 @@ class Watchdog:
         outlasted = any(now - t >= s.hold_before_idle for t in self.since.values())
         if outlasted or silent >= s.lost_replies_idle_after:
             return Action.IDLE, causes
+        if causes == [REPLIES_STOPPED]:
+            return Action.PAUSE, causes
         return Action.HOLD, causes
 
     def silent_for(self, now: float) -> float:

@@ -1,4 +1,5 @@
-"""The trajectory clock: wall time on a robot, one period per control cycle in lockstep."""
+"""The trajectory clock: wall time on a robot, one period per control cycle in lockstep; it stands
+still while the watchdog pauses the motion (CAN position replies stopped)."""
 
 from __future__ import annotations
 
@@ -42,6 +43,32 @@ def test_with_the_wall_clock_the_target_follows_the_time_since_the_start() -> No
     loop, motion = loop_and_motion("wall")
     q_d, _ = loop._setpoint(100.4, params.WAM_READY, motion)
     np.testing.assert_allclose(q_d, motion.trajectory.sample(0.4)[0])
+
+
+def test_a_paused_motion_stands_still_and_resumes_where_it_stopped_on_either_clock() -> None:
+    loop, motion = loop_and_motion("cycles")
+    period = loop.settings.period
+    for k in range(2):
+        loop._setpoint(100.0 + k * period, params.WAM_READY, motion)
+    loop._paused = True
+    held = [loop._setpoint(100.01 + k, params.WAM_READY, motion) for k in range(3)]
+    for q_d, qd_d in held:
+        np.testing.assert_allclose(q_d, motion.trajectory.sample(2 * period)[0])
+        assert not qd_d.any()  # the setpoint does not move
+    loop._paused = False
+    for k in range(2):  # on from where it stood
+        q_d, _ = loop._setpoint(104.0 + k * period, params.WAM_READY, motion)
+        np.testing.assert_allclose(q_d, motion.trajectory.sample((2 + k) * period)[0])
+
+    loop, motion = loop_and_motion("wall")
+    loop._setpoint(100.2, params.WAM_READY, motion)
+    loop._paused = True
+    for now in (100.3, 100.4, 100.5):  # 0.3 s paused
+        q_d, _ = loop._setpoint(now, params.WAM_READY, motion)
+        np.testing.assert_allclose(q_d, motion.trajectory.sample(0.2)[0])
+    loop._paused = False
+    q_d, _ = loop._setpoint(100.6, params.WAM_READY, motion)
+    np.testing.assert_allclose(q_d, motion.trajectory.sample(0.3)[0])
 
 
 def test_the_clock_is_a_setting() -> None:

@@ -1,5 +1,6 @@
 """Cutting the CAN bus while the arm moves in the MuJoCo simulator: the control loop notices
-within 50 ms and aborts the motion, and the arm stops (issue 6, "Checked by").
+within 50 ms (the motion pauses, the commander is told), aborts the motion once the silence lasts
+to idle, and the arm stops (issue 6, "Checked by").
 
 The driver reaches the simulator's socketcand server through arm_world.CanCable, a relay that
 silently drops every byte once cut, both ways, as a severed cable does: no error, no EOF, just no
@@ -9,6 +10,7 @@ safety module's heartbeat fault idles them and the shorted windings brake the jo
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
 import threading
@@ -22,6 +24,7 @@ from arm_world import WorldProcess, sim_profile_settings
 from stair_grasp.arm_driver.__main__ import SWITCH_INTERVAL
 from stair_grasp.arm_driver.control import CommandUpdate
 from stair_grasp.arm_driver.driver import ArmDriver
+from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common import barrett as bt
 from stair_grasp.common.robot import params
@@ -31,7 +34,7 @@ from stair_grasp.simulator.world import WorldSettings
 pytestmark = pytest.mark.integration
 log = logging.getLogger(__name__)
 
-NOTICE_WITHIN = 0.05  # s from the cut to the motion's abort
+NOTICE_WITHIN = 0.05  # s from the cut to the loop's pausing the motion
 STOPPED_SPEED = 0.01  # rad/s of slack over the braked sag
 
 
@@ -56,7 +59,13 @@ def motion_ends(
 def test_a_cut_bus_is_noticed_within_50_ms_and_the_arm_stops(cabled_world: WorldProcess) -> None:
     world = cabled_world
     updates: list[tuple[float, CommandUpdate]] = []
-    settings = sim_profile_settings(*world.address)
+    # the sim profile's settings, but its pucks' silence noticed after the driver's own default
+    # (the profile rides out a starved simulator for longer: what this test is about is the
+    # driver's reaction, which the profile can only delay)
+    settings = dataclasses.replace(
+        sim_profile_settings(*world.address),
+        lost_replies_hold_after=ArmDriverSettings.lost_replies_hold_after,
+    )
     with ArmDriver(settings, on_update=lambda u: updates.append((time.monotonic(), u))) as driver:
         assert driver.wait_active(5.0) and driver.loop is not None
         loop = driver.loop
@@ -81,11 +90,12 @@ def test_a_cut_bus_is_noticed_within_50_ms_and_the_arm_stops(cabled_world: World
             assert loop.state().active_command == "cut"
             moving = world.ask("state")
             t_cut = world.ask("cut")
-            deadline = time.monotonic() + 2.0
+            deadline = time.monotonic() + settings.lost_replies_idle_after + 2.0
             while time.monotonic() < deadline and not (ends := motion_ends(updates, "cut")):
                 time.sleep(0.005)
             assert ends, "the motion did not end"
             t_abort, final = ends[0]
+            paused = [(t, u) for t, u in updates if u.id == "cut" and u.reason.startswith("paused")]
             deadline = time.monotonic() + 3.0
             while time.monotonic() < deadline and loop.state().mode != "disconnected":
                 time.sleep(0.005)
@@ -100,21 +110,26 @@ def test_a_cut_bus_is_noticed_within_50_ms_and_the_arm_stops(cabled_world: World
             rest = world.ask("state")
         time.sleep(0.3)
         rest = world.ask("state")
-    notice = t_abort - t_cut
+    assert paused, "the motion was never paused"
+    notice = paused[0][0] - t_cut
     # braked, a joint only sags under gravity: at about its gravity torque over the brake damping
     sag = np.abs(gravity_torques(rest["q"])) / WorldSettings().brake_damping
     log.info(
-        "cut: motion aborted %.1f ms after the cut (%s); safety module: %s; joint speeds "
-        "%s rad/s at the cut, %s braked (sag under gravity %s)",
+        "cut: noticed %.1f ms after the cut (%s), the motion aborted %.0f ms after it (%s); "
+        "safety module: %s; joint speeds %s rad/s at the cut, %s braked (sag under gravity %s)",
         notice * 1e3,
+        paused[0][1].reason,
+        (t_abort - t_cut) * 1e3,
         final.reason,
         rest["fault"],
         np.abs(moving["qd"]).round(3),
         np.abs(rest["qd"]).round(3),
         sag.round(3),
     )
-    assert final.state == "aborted" and "CAN position replies stopped" in final.reason, final
+    assert paused[0][1].reason == "paused: CAN position replies stopped"
     assert 0.0 < notice <= NOTICE_WITHIN, f"{notice * 1e3:.1f} ms"
+    assert final.state == "aborted" and "CAN position replies stopped" in final.reason, final
+    assert t_abort - t_cut <= settings.lost_replies_idle_after + 0.5
     assert mode == "disconnected" and "CAN position replies stopped" in faults
     assert rest["safety_mode"] == bt.SafetyMode.IDLE and rest["fault"] == "heartbeat fault"
     assert np.abs(moving["qd"]).max() > 0.3  # it was moving fast ...

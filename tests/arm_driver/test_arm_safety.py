@@ -48,12 +48,12 @@ def test_one_long_stall_holds() -> None:
     assert action is Action.HOLD and causes == ["control loop stalled for 150 ms"]
 
 
-def test_lost_replies_hold_and_idle_by_the_time_since_the_last_positions() -> None:
+def test_lost_replies_pause_then_idle_by_the_time_since_the_last_positions() -> None:
     wd = Watchdog(S)
     lost = {**OK, "positions_ok": False}
     assert wd.check(0.0, **OK)[0] is Action.NONE
     actions = [wd.check(t, **lost)[0] for t in (0.002, 0.003, 0.004, 0.009, 0.010)]
-    assert actions == [Action.NONE, Action.NONE, Action.HOLD, Action.HOLD, Action.IDLE]
+    assert actions == [Action.NONE, Action.NONE, Action.PAUSE, Action.PAUSE, Action.IDLE]
     assert wd.check(0.012, **lost)[1] == ["CAN position replies stopped"]
     wd.reset()  # after idling: the pucks are still silent, since 0.0
     assert wd.check(0.014, **lost)[0] is Action.IDLE and wd.silent_for(0.014) == 0.014
@@ -61,12 +61,21 @@ def test_lost_replies_hold_and_idle_by_the_time_since_the_last_positions() -> No
 
 
 def test_late_cycles_notice_silent_pucks_no_later() -> None:
-    """Two lost cycles 3 ms apart (a loaded host) hold as soon as 4 ms have passed."""
+    """Two lost cycles 3 ms apart (a loaded host) pause as soon as 4 ms have passed."""
     wd = Watchdog(S)
     wd.check(0.0, **OK)
     lost = {**OK, "positions_ok": False}
     assert wd.check(0.003, **lost)[0] is Action.NONE
-    assert wd.check(0.006, **lost)[0] is Action.HOLD
+    assert wd.check(0.006, **lost)[0] is Action.PAUSE
+
+
+def test_lost_replies_with_another_cause_abort_the_motion() -> None:
+    wd = Watchdog(S)
+    wd.check(0.0, **OK)
+    both = {**OK, "positions_ok": False, "tracking": True, "heartbeat_age": 5.0}
+    action, causes = wd.check(0.005, **both)
+    assert action is Action.HOLD
+    assert causes == ["CAN position replies stopped", "lost the commander's heartbeat"]
 
 
 def test_lost_heartbeat_holds_only_while_tracking_and_stays_until_it_returns() -> None:
