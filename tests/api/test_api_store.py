@@ -130,3 +130,22 @@ def test_a_thread_of_its_own_checkpoints_the_wal_into_the_database_file(
     jobs.close()
     assert checkpointers() == before
     assert JobStore(path).get(job.id) == job
+
+
+def test_concurrent_retries_with_one_key_make_one_job(store: JobStore) -> None:
+    results: list[tuple[str, bool]] = []
+    lock = threading.Lock()
+
+    def retry() -> None:
+        job, new = store.create(BODY, "same-key")
+        with lock:
+            results.append((job.id, new))
+
+    threads = [threading.Thread(target=retry) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len({job_id for job_id, _ in results}) == 1
+    assert sum(new for _, new in results) == 1
+    assert len(store.recent(limit=500)) == 1
