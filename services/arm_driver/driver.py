@@ -61,12 +61,15 @@ class ArmDriver:
         s = self.settings
         self.link = link = CanLink(open_bus(s, stop))
         try:
-            self.enumerated = present = find_pucks(link)
+            # the nodes the driver drives get the usual reply time, the rest of the bus a scan
+            expected = [*params.WAM_PUCK_IDS, params.SAFETY_MODULE_ID, *params.HAND_PUCK_IDS]
+            present = find_pucks(link, expected, s.property_timeout)
+            present.update(find_pucks(link, [n for n in range(1, 32) if n not in expected]))
+            self.enumerated = present
             log.info("pucks on the bus: %s", sorted(present))
             _check(stop)
             nodes = [*params.WAM_PUCK_IDS, params.SAFETY_MODULE_ID]
-            hand_found = find_pucks(link, params.HAND_PUCK_IDS, s.property_timeout)
-            with_hand = s.use_hand and len(hand_found) == len(params.HAND_PUCK_IDS)
+            with_hand = s.use_hand and all(n in present for n in params.HAND_PUCK_IDS)
             if with_hand:
                 nodes += list(params.HAND_PUCK_IDS)
             self.pucks = infos = wake_pucks(link, nodes, s.wake_time, stop)
