@@ -17,9 +17,12 @@ service's sensor feed does).
         [--lockstep period|elapsed|off] [--sensors] [--floor]
         [--scheduling fifo:10|nice:-10|''] [--sim-scheduling ...]
 
-`--floor` then runs a bare sleep loop as long as the hold, scheduled as the control thread: the
-deadlines it misses are the machine's (other processes, the hypervisor's CPU steal), not the
-driver's.
+`--scheduling` is the control thread's (default: the driver's own, SCHED_FIFO 10);
+`--sim-scheduling` the simulator process's (default: left as it is, as the simulator service
+runs). The simulator's replies clock every cycle (lockstep); on a robot the pucks are hardware, so
+`--sim-scheduling fifo:10` measures the driver alone. `--floor` then runs a bare sleep loop as
+long as the hold, scheduled as the control thread: the deadlines it misses are the machine's
+(other processes, the hypervisor's CPU steal), not the driver's.
 """
 
 from __future__ import annotations
