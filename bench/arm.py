@@ -42,13 +42,13 @@ from multiprocessing.synchronize import Event as EventType
 import can
 import numpy as np
 
-from stair_grasp.arm_driver import scheduling
 from stair_grasp.arm_driver.__main__ import SWITCH_INTERVAL
 from stair_grasp.arm_driver.control import CommandUpdate, ControlLoop
 from stair_grasp.arm_driver.driver import ArmDriver
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
 from stair_grasp.common import barrett as bt
+from stair_grasp.common import scheduling
 from stair_grasp.common.robot import params
 from stair_grasp.common.robot.model import arm_model, fk_palm
 from stair_grasp.deploy.launcher import load_profile

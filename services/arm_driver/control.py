@@ -22,13 +22,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stair_grasp.arm_driver import scheduling
 from stair_grasp.arm_driver.devices import Hand, SafetyModule, Wam
 from stair_grasp.arm_driver.errors import CanLinkError, DeviceError, SafetyError
 from stair_grasp.arm_driver.safety import Action, Watchdog, check_trajectory
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import Trajectory
 from stair_grasp.common import barrett as bt
+from stair_grasp.common import scheduling
 from stair_grasp.common.robot import params
 
 log = logging.getLogger(__name__)

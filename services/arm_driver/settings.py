@@ -10,8 +10,8 @@ import os
 from dataclasses import dataclass, fields
 from typing import Any
 
-from stair_grasp.arm_driver import scheduling
 from stair_grasp.arm_driver.errors import SettingsError
+from stair_grasp.common import scheduling
 from stair_grasp.common.barrett import SOCKETCAND_PORT
 
 #: Interfaces whose bit rate is not python-can's to set (`ip link` sets SocketCAN's).
@@ -62,7 +62,7 @@ class ArmDriverSettings:
     #: per cycle, so a slow loop slows the world and the trajectory alike). The watchdog's
     #: deadlines stay on the wall clock either way.
     trajectory_clock: str = "wall"
-    #: The control thread's scheduling (scheduling.py): "fifo:<1-99>", "nice:<-20..19>" or "".
+    #: The control thread's scheduling (common/scheduling.py): "fifo:<1-99>", "nice:<n>" or "".
     #: Real-time FIFO by default, as a robot's host runs libbarrett's loop; on a shared machine
     #: it keeps the loop on time against other processes (bench/arm.py compares them). Without
     #: the permission (CAP_SYS_NICE) the loop runs as it is, after one warning.
@@ -77,7 +77,10 @@ class ArmDriverSettings:
             raise SettingsError(
                 f"trajectory_clock {self.trajectory_clock!r} is not one of {TRAJECTORY_CLOCKS}"
             )
-        scheduling.parse(self.control_scheduling)
+        try:
+            scheduling.parse(self.control_scheduling)
+        except ValueError as exc:
+            raise SettingsError(f"control_{exc}") from None
         if self.reply_timeout >= 1.0 / self.control_rate:
             raise SettingsError("reply_timeout must be shorter than one control period")
 

@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 from stair_grasp.common.barrett import SOCKETCAND_PORT
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.process import stop_event_on_signals
+from stair_grasp.common.scheduling import parse as parse_scheduling
 from stair_grasp.schemas import keys
 from stair_grasp.schemas.grasp import Pose
 from stair_grasp.schemas.simulator import (
@@ -70,11 +71,20 @@ class SimSettings:
     control_period: float = WorldSettings.control_period  # s per control cycle ("period")
     tof_hz: float = ToFSettings.rate_hz  # 0 turns a camera off
     stereo_hz: float = StereoSettings.rate_hz
+    #: The CAN thread's scheduling (common/scheduling.py), as the arm driver's control thread:
+    #: a simulator starved of the CPU answers late and holds up every cycle of the driver.
+    can_scheduling: str = "fifo:10"
+
+    def __post_init__(self) -> None:
+        try:
+            parse_scheduling(self.can_scheduling)
+        except ValueError as exc:
+            raise SimulatorError(f"can_{exc}") from None
 
     @classmethod
     def from_env(cls) -> SimSettings:
         """Read STAIR_SIM_{CAN_PORT, SCENE, SEED, SCENE_FILE, RTF, LOCKSTEP, CONTROL_PERIOD,
-        TOF_HZ, STEREO_HZ} (LOCKSTEP: elapsed, period or off)."""
+        TOF_HZ, STEREO_HZ, CAN_SCHEDULING} (LOCKSTEP: elapsed, period or off)."""
         env = os.environ
         return cls(
             can_port=int(env.get("STAIR_SIM_CAN_PORT", SOCKETCAND_PORT)),
@@ -86,6 +96,7 @@ class SimSettings:
             control_period=float(env.get("STAIR_SIM_CONTROL_PERIOD", cls.control_period)),
             tof_hz=float(env.get("STAIR_SIM_TOF_HZ", cls.tof_hz)),
             stereo_hz=float(env.get("STAIR_SIM_STEREO_HZ", cls.stereo_hz)),
+            can_scheduling=env.get("STAIR_SIM_CAN_SCHEDULING", cls.can_scheduling),
         )
 
 
@@ -146,7 +157,9 @@ class SimulatorService:
             on_cycle=w.control_cycle,
             boot_clock=time.monotonic,
         )
-        self.can = SocketcandServer(self.pucks, settings.can_host, settings.can_port)
+        self.can = SocketcandServer(
+            self.pucks, settings.can_host, settings.can_port, scheduling=settings.can_scheduling
+        )
         self._stop = threading.Event()
         self._physics = threading.Thread(
             target=self.world.run_realtime, args=(self._stop,), name="physics", daemon=True

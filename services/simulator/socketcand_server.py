@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 from stair_grasp.common import barrett as bt
+from stair_grasp.common.scheduling import apply_to_this_thread
 from stair_grasp.simulator.errors import SimulatorError
 from stair_grasp.simulator.pucks import VirtualPucks
 
@@ -68,7 +69,9 @@ def format_frame(frame: bt.Frame, timestamp: float) -> str:
 
 
 class SocketcandServer:
-    """Serves `pucks` to socketcand clients; `start()` binds and runs one background thread."""
+    """Serves `pucks` to socketcand clients; `start()` binds and runs one background thread,
+    scheduled as `scheduling` asks (common/scheduling.py; "" leaves it as it is): its replies,
+    and in lockstep the physics, time every control cycle of the host."""
 
     def __init__(
         self,
@@ -77,8 +80,10 @@ class SocketcandServer:
         port: int = bt.SOCKETCAND_PORT,  # 0: any free port (tests)
         channel: str = "can0",
         tick_period: float = 0.002,
+        scheduling: str = "",
     ) -> None:
         self.pucks, self.channel, self.tick_period = pucks, channel, tick_period
+        self.scheduling = scheduling
         self._host, self._port = host, port
         self._sel = selectors.DefaultSelector()
         self._listener: socket.socket | None = None
@@ -130,6 +135,7 @@ class SocketcandServer:
     # --- the loop ------------------------------------------------------------------------------
 
     def _run(self) -> None:
+        apply_to_this_thread(self.scheduling, "socketcand thread")
         next_tick = time.monotonic()
         while not self._stop.is_set():
             timeout = max(0.0, next_tick - time.monotonic())

@@ -1,8 +1,9 @@
-"""How the control thread asks Linux for the CPU: real-time FIFO priority, or a nice value.
+"""How a time-critical thread asks Linux for the CPU: real-time FIFO priority, or a nice value.
 
 A setting of the form "fifo:<1-99>" (SCHED_FIFO, as a robot's host runs libbarrett's loop),
 "nice:<-20..19>" (a larger CFS share), or "" (leave the thread as it is). The kernel may refuse
-(no CAP_SYS_NICE): the loop then runs as it is, with one warning.
+(no CAP_SYS_NICE): the thread then runs as it is, with one warning. The arm driver's control
+thread and the simulator's CAN thread (whose replies time every control cycle) use it.
 """
 
 from __future__ import annotations
@@ -11,32 +12,31 @@ import logging
 import os
 import threading
 
-from stair_grasp.arm_driver.errors import SettingsError
-
 log = logging.getLogger(__name__)
 
 POLICIES = {"fifo": (1, 99), "nice": (-20, 19)}
 
 
 def parse(spec: str) -> tuple[str, int] | None:
-    """("fifo" | "nice", value) from a setting, None for ""; SettingsError if malformed."""
+    """("fifo" | "nice", value) from a setting, None for ""; ValueError if malformed."""
     if not spec:
         return None
     policy, _, raw = spec.partition(":")
     if policy not in POLICIES:
-        raise SettingsError(f"control_scheduling {spec!r}: policy must be one of {list(POLICIES)}")
+        raise ValueError(f"scheduling {spec!r}: policy must be one of {list(POLICIES)}")
     low, high = POLICIES[policy]
     try:
         value = int(raw)
     except ValueError:
-        raise SettingsError(f"control_scheduling {spec!r}: {raw!r} is not an integer") from None
+        raise ValueError(f"scheduling {spec!r}: {raw!r} is not an integer") from None
     if not low <= value <= high:
-        raise SettingsError(f"control_scheduling {spec!r}: {policy} must be in [{low}, {high}]")
+        raise ValueError(f"scheduling {spec!r}: {policy} must be in [{low}, {high}]")
     return policy, value
 
 
-def apply_to_this_thread(spec: str) -> bool:
-    """Give the calling thread the scheduling `spec` asks for; False (and a warning) if refused."""
+def apply_to_this_thread(spec: str, thread: str = "control thread") -> bool:
+    """Give the calling thread (named `thread` in the log) the scheduling `spec` asks for;
+    False (and a warning) if refused."""
     parsed = parse(spec)
     if parsed is None:
         return True
@@ -48,7 +48,7 @@ def apply_to_this_thread(spec: str) -> bool:
         else:
             os.setpriority(os.PRIO_PROCESS, tid, value)
     except (OSError, AttributeError) as exc:  # AttributeError: not Linux
-        log.warning("control thread keeps its scheduling (%s refused: %s)", spec, exc)
+        log.warning("%s keeps its scheduling (%s refused: %s)", thread, spec, exc)
         return False
-    log.info("control thread scheduled %s", spec)
+    log.info("%s scheduled %s", thread, spec)
     return True

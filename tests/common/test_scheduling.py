@@ -1,4 +1,4 @@
-"""The control thread's scheduling setting: parsed and checked at start-up, applied or refused."""
+"""A time-critical thread's scheduling setting: parsed and checked, applied or refused."""
 
 from __future__ import annotations
 
@@ -7,9 +7,11 @@ import threading
 
 import pytest
 
-from stair_grasp.arm_driver import scheduling
 from stair_grasp.arm_driver.errors import SettingsError
 from stair_grasp.arm_driver.settings import ArmDriverSettings
+from stair_grasp.common import scheduling
+from stair_grasp.simulator.errors import SimulatorError
+from stair_grasp.simulator.service import SimSettings
 
 
 def test_specs_parse_and_bad_ones_are_settings_errors() -> None:
@@ -17,10 +19,12 @@ def test_specs_parse_and_bad_ones_are_settings_errors() -> None:
     assert scheduling.parse("fifo:10") == ("fifo", 10)
     assert scheduling.parse("nice:-5") == ("nice", -5)
     for bad in ("rr:10", "fifo:0", "fifo:100", "nice:-21", "nice:x", "fifo"):
-        with pytest.raises(SettingsError):
+        with pytest.raises(ValueError, match="scheduling"):
             scheduling.parse(bad)
-    with pytest.raises(SettingsError):
+    with pytest.raises(SettingsError, match="control_scheduling"):
         ArmDriverSettings(control_scheduling="fifo:200")
+    with pytest.raises(SimulatorError, match="can_scheduling"):
+        SimSettings(can_scheduling="rr:1")
     assert ArmDriverSettings.from_env(
         {"STAIR_ARM_CONTROL_SCHEDULING": "nice:-3"}
     ).control_scheduling
