@@ -6,8 +6,10 @@ the dominant near-horizontal plane that RANSAC finds) and less what the arm cann
 to one point per voxel and sampled uniformly over the voxels, so large surfaces do not drown
 small objects.
 
-Palm poses are backed off along their approach until the closing fingers clear the table
-(`clear_of_table`), so that low objects get candidates whose fingertips sweep in just above it.
+Palm poses slide in their palm plane onto the centroid of the object around their grasp point
+(`object_labels`: DBSCAN on the cloud above the table; `object_centres`, `centre_on_objects`),
+and back off along their approach until the closing fingers clear the table (`clear_of_table`),
+so that low objects get candidates whose fingertips sweep in just above it.
 
 A candidate's finger configuration (`FingerSelector`): its sampled preshape, then the configured
 options in order, are tried at its spread, and the first is kept with which (a) the open hand

@@ -3,9 +3,10 @@
     1. points        grasp points: the 2-D image classifier through the registered depth,
                      topped up (or, with no usable images, replaced) by cloud samples
     2. orientations  hand orientations per point (uniform over SO(3) and/or informed), and the
-                     palm poses they give, each with a sampled spread and preshape, backed off
-                     until the open hand clears the table, less those whose palm would sweep
-                     into the scene (a cheap test whose every rejection stage 4 would make too)
+                     palm poses they give, slid onto the centroid of the object around their
+                     point, each with a sampled spread and preshape, backed off until the
+                     closing fingers clear the table, less those whose palm would sweep into
+                     the scene (a cheap test whose every rejection stage 4 would make too)
     3. ik            arm inverse kinematics (skipped hand-only)
     4. fingers       a finger configuration with which neither hand nor arm collides and whose
                      approach is clear
