@@ -10,7 +10,6 @@ safety module's heartbeat fault idles them and the shorted windings brake the jo
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import sys
 import threading
@@ -59,13 +58,8 @@ def motion_ends(
 def test_a_cut_bus_is_noticed_within_50_ms_and_the_arm_stops(cabled_world: WorldProcess) -> None:
     world = cabled_world
     updates: list[tuple[float, CommandUpdate]] = []
-    # the sim profile's settings, but its pucks' silence noticed after the driver's own default
-    # (the profile rides out a starved simulator for longer: what this test is about is the
-    # driver's reaction, which the profile can only delay)
-    settings = dataclasses.replace(
-        sim_profile_settings(*world.address),
-        lost_replies_hold_after=ArmDriverSettings.lost_replies_hold_after,
-    )
+    settings = sim_profile_settings(*world.address)  # silence noticed after the default 20 ms
+    assert settings.lost_replies_hold_after == ArmDriverSettings.lost_replies_hold_after
     with ArmDriver(settings, on_update=lambda u: updates.append((time.monotonic(), u))) as driver:
         assert driver.wait_active(5.0) and driver.loop is not None
         loop = driver.loop
@@ -95,7 +89,11 @@ def test_a_cut_bus_is_noticed_within_50_ms_and_the_arm_stops(cabled_world: World
                 time.sleep(0.005)
             assert ends, "the motion did not end"
             t_abort, final = ends[0]
-            paused = [(t, u) for t, u in updates if u.id == "cut" and u.reason.startswith("paused")]
+            paused = [  # a loaded machine may have paused (and resumed) the motion before
+                (t, u)
+                for t, u in updates
+                if u.id == "cut" and u.reason.startswith("paused") and t >= t_cut
+            ]
             deadline = time.monotonic() + 3.0
             while time.monotonic() < deadline and loop.state().mode != "disconnected":
                 time.sleep(0.005)
