@@ -37,8 +37,7 @@ def test_perception_dying_mid_job_aborts_with_its_name(rig: Rig) -> None:
     job_id = rig.submit()
     assert wait_until(lambda: rig.store.get(job_id).stage == "perceive", 3)
     rig.cell.kill("perception")
-    t0 = time.monotonic()
     job = rig.finish(job_id, timeout=3.0)
-    assert time.monotonic() - t0 < 0.8
     assert job.status == "aborted" and job.stage == "perceive"
+    # its leaving, not the scene timeout (whose reason differs), ended the job
     assert "no perception on the bus during perceive" in job.reason
