@@ -18,9 +18,9 @@ service's sensor feed does).
         [--scheduling fifo:10|nice:-10|''] [--sim-scheduling ...]
 
 `--scheduling` is the control thread's (default: the driver's own, SCHED_FIFO 10);
-`--sim-scheduling` the simulator process's (default: left as it is, as the simulator service
-runs). The simulator's replies clock every cycle (lockstep); on a robot the pucks are hardware, so
-`--sim-scheduling fifo:10` measures the driver alone. `--floor` then runs a bare sleep loop as
+`--sim-scheduling` the simulator's CAN thread's (default: the simulator service's, SCHED_FIFO 10;
+'' leaves it as it is). The simulator's replies clock every cycle (lockstep); on a robot the pucks
+are hardware. `--floor` then runs a bare sleep loop as
 long as the hold, scheduled as the control thread: the deadlines it misses are the machine's
 (other processes, the hypervisor's CPU steal), not the driver's.
 """
@@ -53,6 +53,7 @@ from stair_grasp.common.robot import params
 from stair_grasp.common.robot.model import arm_model, fk_palm
 from stair_grasp.deploy.launcher import load_profile
 from stair_grasp.simulator.sensors import default_rig
+from stair_grasp.simulator.service import SimSettings
 from stair_grasp.simulator.world import LOCKSTEP_MODES, World, WorldSettings
 
 
@@ -80,10 +81,9 @@ def simulator(
     address: Connection, stop: EventType, lockstep: str, sensors: bool, sched: str
 ) -> None:
     """The simulator's side: MuJoCo world, virtual pucks, socketcand server (a child process);
-    sends its address, then, once stopped, how its physics kept time. `sched` is given to this
-    process's threads (they inherit it from this one)."""
+    sends its address, then, once stopped, how its physics kept time. `sched` is given to the
+    socketcand server's CAN thread, as the simulator service does."""
     sys.setswitchinterval(SWITCH_INTERVAL)
-    scheduling.apply_to_this_thread(sched)
     logging.basicConfig(
         level=logging.ERROR
     )  # the heartbeat fault when the driver leaves is expected
@@ -103,7 +103,7 @@ def simulator(
     done = threading.Event()
     frames: list[int] = []
     cameras = threading.Thread(target=lambda: frames.append(render(world, done)), daemon=True)
-    with SocketcandServer(pucks, port=0) as server:
+    with SocketcandServer(pucks, port=0, scheduling=sched) as server:
         address.send(server.address)
         if sensors:
             cameras.start()
@@ -318,7 +318,9 @@ def main() -> int:
         help="the control thread's scheduling: fifo:<1-99>, nice:<-20..19> or '' (as it is)",
     )
     parser.add_argument(
-        "--sim-scheduling", default="", help="the simulator process's scheduling (the same forms)"
+        "--sim-scheduling",
+        default=SimSettings.can_scheduling,
+        help="the simulator's CAN thread's scheduling (the same forms)",
     )
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
