@@ -36,12 +36,10 @@ from stair_grasp.simulator.errors import CommandError, SceneError
 from stair_grasp.simulator.scenes import PlacedObject, Scene
 from stair_grasp.simulator.shapes import Point
 
-#: Physics steps per control update (10 ms).
-CONTROL_STEPS = 5
 HAND_FREE_JOINT = "bh_float"
-#: While lifting and holding, the object is looked for every LOST_CHECK_EVERY control steps; not
+#: While lifting and holding, the object is looked for every LOST_CHECK_EVERY physics steps; not
 #: touching the hand LOST_CHECKS times in a row ends the trial early (it can only be "dropped").
-LOST_CHECK_EVERY = 5
+LOST_CHECK_EVERY = 25
 LOST_CHECKS = 3
 HAND_TARGET_BODY = "bh_target"
 #: The weld between the hand and its target: stiff, critically damped.
@@ -194,12 +192,15 @@ class LiftTester:
 
     @property
     def _dt(self) -> float:
-        return CONTROL_STEPS * float(self.model.opt.timestep)
+        return float(self.model.opt.timestep)
 
     def _control_step(self, palm_pos: np.ndarray) -> None:
+        """One physics step, the hand's target and the finger drive moved first, as the world
+        moves the arm-driven hand (world.py): a target moved only every few steps jerks the hand
+        up in jumps, and grasps that the arm holds slip out."""
         self.data.mocap_pos[0] = palm_pos
         self.drive.update(self._dt)
-        mujoco.mj_step(self.model, self.data, CONTROL_STEPS)
+        mujoco.mj_step(self.model, self.data)
 
     def _close(self) -> None:
         s, drive = self.settings, self.drive

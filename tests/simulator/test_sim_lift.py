@@ -44,9 +44,12 @@ def test_a_good_grasp_lifts_the_block(tester: lift.LiftTester, block_scene: Scen
     assert r.extra["clearance"] > 0.1
 
 
-def test_an_off_centre_grasp_drops_the_block(tester: lift.LiftTester, block_scene: Scene) -> None:
+def test_an_off_centre_grasp_does_not_lift_the_block(
+    tester: lift.LiftTester, block_scene: Scene
+) -> None:
+    """The palm's centre over the block's edge: the fingers brush it or miss it."""
     r = tester.trial(_palm(0.60, 0.0, _top(block_scene) + 0.03), spread=0.0, preshape=0.6)
-    assert not r.success and r.reason == "dropped"
+    assert not r.success and r.reason in ("dropped", "nothing_grasped")
     assert r.rise < 0.05
 
 
