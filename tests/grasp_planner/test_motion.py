@@ -277,19 +277,24 @@ def simulated_tabletop() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return cloud, plane, np.array([*xy, on_box[:, 2].max()])
 
 
+def over_the_box(top: np.ndarray, spread: float = 0.0) -> Grasp:
+    """A palm-down grasp 3 cm over the top of the simulated box."""
+    return Grasp(
+        rank=1,
+        score=0.9,
+        palm_pose=Pose(position=top + np.array([0.0, 0.0, 0.03]), quaternion=DOWN),
+        spread=spread,
+        preshape=0.3,
+    )
+
+
 def test_a_plan_from_the_folded_home_pose_in_a_simulated_scene(
     simulated_tabletop: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> None:
     cloud, plane, top = simulated_tabletop
     p = MotionPlanner()
     p.set_scene(cloud, plane, key="sim", arm_joints=params.WAM_HOME)
-    grasp = Grasp(
-        rank=1,
-        score=0.9,
-        palm_pose=Pose(position=top + np.array([0.0, 0.0, 0.03]), quaternion=DOWN),
-        spread=0.0,
-        preshape=0.3,
-    )
+    grasp = over_the_box(top)
     plan = p.plan(request(grasp, start=params.WAM_HOME))
     assert plan.reason == "" and plan.rejections == [] and plan.grasp == grasp
     assert [s.name for s in plan.segments] == NAMES
@@ -314,13 +319,7 @@ def test_a_start_that_hits_the_simulated_table_is_refused(
     T[:3, 3] = [top[0], top[1] + 0.2, -0.10 + 0.07]
     q, found = kinematics.choose_solution(*kinematics.ik_palm(T), reference=params.WAM_READY)
     assert found[0]
-    grasp = Grasp(
-        rank=1,
-        score=0.9,
-        palm_pose=Pose(position=top + np.array([0.0, 0.0, 0.03]), quaternion=DOWN),
-        spread=0.0,
-        preshape=0.3,
-    )
+    grasp = over_the_box(top)
     plan = p.plan(request(grasp, start=q[0]))
     assert plan.grasp is None
     assert plan.rejections[0].startswith("grasp 1: the start collides: ")
@@ -335,13 +334,7 @@ def test_the_transit_is_checked_with_the_start_hand_the_rest_with_the_grasps(
     cloud, plane, top = simulated_tabletop
     p = MotionPlanner()
     p.set_scene(cloud, plane, key="sim", arm_joints=params.WAM_HOME)
-    grasp = Grasp(
-        rank=1,
-        score=0.9,
-        palm_pose=Pose(position=top + np.array([0.0, 0.0, 0.03]), quaternion=DOWN),
-        spread=1.5,
-        preshape=0.3,
-    )
+    grasp = over_the_box(top, spread=1.5)
     refused = p.plan(request(grasp, start=params.WAM_HOME))
     assert refused.grasp is None
     assert refused.rejections[0].startswith("grasp 1: the start collides: wam_link2_0 vs bh_f2")
