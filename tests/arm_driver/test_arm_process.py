@@ -21,18 +21,21 @@ from stair_grasp.schemas import ArmState, Health, keys
 pytestmark = pytest.mark.integration
 
 
-def test_the_driver_process_serves_the_arm_and_stops_on_sigterm(
-    router: BusConfig, sim_bus: SimBus
-) -> None:
+def driver_env(router: BusConfig, sim_bus: SimBus, wake_time: str) -> dict[str, str]:
+    """The driver's environment: the test's router, the simulated bus, the pucks' wake time."""
     host, port = sim_bus.server.address
-    env = {
-        **os.environ,
+    return {
         **router.env(),
         "STAIR_ARM_CAN_HOST": host,
         "STAIR_ARM_CAN_PORT": str(port),
-        "STAIR_ARM_WAKE_TIME": "0.05",
-        "STAIR_ARM_USE_HAND": "false",
+        "STAIR_ARM_WAKE_TIME": wake_time,
     }
+
+
+def test_the_driver_process_serves_the_arm_and_stops_on_sigterm(
+    router: BusConfig, sim_bus: SimBus
+) -> None:
+    env = {**os.environ, **driver_env(router, sim_bus, "0.05"), "STAIR_ARM_USE_HAND": "false"}
     proc = subprocess.Popen([sys.executable, "-m", "stair_grasp.arm_driver"], env=env)
     try:
         with Bus("api", router) as bus:
@@ -120,14 +123,8 @@ def test_without_a_can_server_the_driver_retries_quietly_and_stops_at_once(
 def test_sigterm_during_bring_up_ends_the_driver_with_the_arm_idle(
     router: BusConfig, sim_bus: SimBus
 ) -> None:
-    host, port = sim_bus.server.address
-    env = {
-        **router.env(),
-        "STAIR_ARM_CAN_HOST": host,
-        "STAIR_ARM_CAN_PORT": str(port),
-        "STAIR_ARM_WAKE_TIME": "30",  # the pucks' wake-up: a long step of the bring-up
-        "STAIR_ARM_USE_HAND": "false",
-    }
+    # the pucks' wake-up (30 s): a long step of the bring-up
+    env = {**driver_env(router, sim_bus, "30"), "STAIR_ARM_USE_HAND": "false"}
     driver = DriverProcess(env)
     try:
         assert driver.wait_for("waking pucks", timeout=15.0)
@@ -141,13 +138,7 @@ def test_sigterm_during_bring_up_ends_the_driver_with_the_arm_idle(
 def test_sigint_while_running_ends_the_driver_promptly_with_the_arm_idle(
     router: BusConfig, sim_bus: SimBus
 ) -> None:
-    host, port = sim_bus.server.address
-    env = {
-        **router.env(),
-        "STAIR_ARM_CAN_HOST": host,
-        "STAIR_ARM_CAN_PORT": str(port),
-        "STAIR_ARM_WAKE_TIME": "0.05",
-    }
+    env = driver_env(router, sim_bus, "0.05")
     driver = DriverProcess(env)
     try:
         assert driver.wait_for("arm driver up", timeout=15.0)
