@@ -134,12 +134,14 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def format_training(report: dict[str, Any]) -> str:
     """The classifier comparison as a table a person reads."""
+    from stair_grasp.grasp_planner.training import AUC_TOLERANCE
+
     lines = [
         f"{report['scenes']} scenes, {report['labelled']} lift tests, "
         f"{report['successes']} held; balanced set {report['balanced']}; "
         f"{report['folds']}-fold CV (paper: 85% accuracy, 10-fold, 300 grasps)",
         f"{'classifier':<10} {'accuracy':>16} {'ROC-AUC':>16}   by scene: {'accuracy':>16} "
-        f"{'ROC-AUC':>16}",
+        f"{'ROC-AUC':>16} {'ms/1000':>8}",
     ]
     for name, row in report["comparison"].items():
         cells = [
@@ -148,10 +150,15 @@ def format_training(report: dict[str, Any]) -> str:
             for m in ("accuracy", "roc_auc")
         ]
         mark = " *" if name == report["chosen"] else ""
+        ms = row.get("predict_ms_per_1000", float("nan"))
         lines.append(
-            f"{name:<10} {cells[0]:>16} {cells[1]:>16}   {'':9} {cells[2]:>16} {cells[3]:>16}{mark}"
+            f"{name:<10} {cells[0]:>16} {cells[1]:>16}   {'':9} {cells[2]:>16} {cells[3]:>16}"
+            f" {ms:>8.1f}{mark}"
         )
-    lines.append(f"* chosen (best ROC-AUC); outcomes: {report['outcomes']}")
+    lines.append(
+        f"* chosen (the fastest within {AUC_TOLERANCE} of the best ROC-AUC); ms/1000: prediction "
+        f"time per 1000 candidates; outcomes: {report['outcomes']}"
+    )
     pick = report.get("chosen_top_pick") or {}
     if pick:
         lines.append(

@@ -7,9 +7,10 @@ to one point per voxel and sampled uniformly over the voxels, so large surfaces 
 small objects.
 
 Palm poses slide in their palm plane onto the centroid of the object around their grasp point
-(`object_labels`: DBSCAN on the cloud above the table; `object_centres`, `centre_on_objects`),
-and back off along their approach until the closing fingers clear the table (`clear_of_table`),
-so that low objects get candidates whose fingertips sweep in just above it.
+(`object_labels`: connected components of the cloud above the table; `object_centres`,
+`centre_on_objects`), and back off along their approach until the closing fingers clear the
+table (`clear_of_table`), so that low objects get candidates whose fingertips sweep in just
+above it.
 
 A candidate's finger configuration (`FingerSelector`): its sampled preshape, then the configured
 options in order, are tried at its spread, and the first is kept with which (a) the open hand
@@ -26,8 +27,9 @@ from dataclasses import dataclass
 
 import coal
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-from sklearn.cluster import DBSCAN
 from sklearn.linear_model import RANSACRegressor
 
 from stair_grasp.common.robot import params
@@ -54,7 +56,7 @@ _RANSAC_TRIALS = 50  # a plane of half the points is missed with odds (1 - 0.5**
 _PALM = 0  # the palm's index among the hand's boxes
 _NO_POINTS = np.zeros((0, 3))
 _REJECTIONS = ("hand_collision", "approach_blocked", "arm_collision")
-#: Fewest points within the gap of a point for it to be part of an object (DBSCAN).
+#: Fewest points an object has; fewer are a speck of noise.
 _OBJECT_MIN_POINTS = 4
 #: Radius of the balls that test the palm's swept volume for cloud points (metres).
 _PRUNE_RADIUS = 0.02
@@ -132,10 +134,15 @@ def palm_poses(
 
 def object_labels(objects: np.ndarray, gap: float) -> np.ndarray:
     """Labels (N,) of the objects' points (N, 3): points closer than `gap` in a chain are one
-    object (DBSCAN); -1 marks a lone point."""
+    object (the connected components of the graph of such pairs); -1 marks the points of a
+    speck of fewer than _OBJECT_MIN_POINTS."""
     if len(objects) == 0:
         return np.zeros(0, int)
-    return np.asarray(DBSCAN(eps=gap, min_samples=_OBJECT_MIN_POINTS).fit_predict(objects))
+    pairs = cKDTree(objects).query_pairs(gap, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), (len(objects),) * 2)
+    _, labels = connected_components(graph, directed=False)
+    sizes = np.bincount(labels)
+    return np.asarray(np.where(sizes[labels] >= _OBJECT_MIN_POINTS, labels, -1))
 
 
 def object_centres(

@@ -88,11 +88,13 @@ def informed(
     params: OrientationParams,
     rng: np.random.Generator,
     viewpoints: np.ndarray | None = None,
+    objects: cKDTree | None = None,
 ) -> np.ndarray:
-    """n informed rotations per point, (P, n, 3, 3)."""
+    """n informed rotations per point, (P, n, 3, 3); the normals from the cloud, the principal
+    axes from `objects` (e.g. the cloud above the table, thinned; default: the cloud)."""
     P = len(points)
     normals = local_frames(points, cloud, params.normal_radius, viewpoints)[0][:, :, 2]
-    axes = local_frames(points, cloud, params.object_radius, viewpoints)[0]
+    axes = local_frames(points, cloud if objects is None else objects, params.object_radius)[0]
     horizontal = points * [1.0, 1.0, 0.0]
     norm = np.linalg.norm(horizontal, axis=1, keepdims=True)
     side = np.where(norm > 1e-6, horizontal / np.maximum(norm, 1e-12), [1.0, 0.0, 0.0])
@@ -118,8 +120,10 @@ def sample(
     params: OrientationParams,
     rng: np.random.Generator,
     viewpoints: np.ndarray | None = None,
+    objects: cKDTree | None = None,
 ) -> np.ndarray:
-    """params.per_point rotations for every point, (P, per_point, 3, 3), by params.mode."""
+    """params.per_point rotations for every point, (P, per_point, 3, 3), by params.mode
+    (`objects`: see `informed`)."""
     P, n = len(points), params.per_point
     if params.mode == "uniform":
         n_uniform = n
@@ -129,7 +133,7 @@ def sample(
         n_uniform = round(n * params.uniform_fraction)
     parts = []
     if n - n_uniform:
-        parts.append(informed(points, cloud, n - n_uniform, params, rng, viewpoints))
+        parts.append(informed(points, cloud, n - n_uniform, params, rng, viewpoints, objects))
     if n_uniform:
         parts.append(uniform(P * n_uniform, rng).reshape(P, n_uniform, 3, 3))
     return np.concatenate(parts, axis=1)

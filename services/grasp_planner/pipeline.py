@@ -133,16 +133,18 @@ class Planner:
 
         # 2. orientations -> palm poses
         with clock.stage("orientations"):
-            tree = cKDTree(scene.points)
-            rot = orientations.sample(points, tree, s.orientations, rng, scene.viewpoints)
+            above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
+            voxels, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
+            rot = orientations.sample(
+                points, cKDTree(scene.points), s.orientations, rng, scene.viewpoints,
+                cKDTree(voxels) if len(voxels) else None,
+            )  # fmt: skip
             poses, index = candidates.palm_poses(points, rot, s.orientations.standoff, rng)
             if len(poses) > s.max_candidates:
                 pick = np.sort(rng.choice(len(poses), s.max_candidates, replace=False))
                 poses, index = poses[pick], index[pick]
             counts["candidates"] = len(poses)
-            above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
             if s.orientations.centre_radius > 0.0:
-                voxels, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
                 labels = candidates.object_labels(voxels, s.orientations.object_gap)
                 centres = candidates.object_centres(
                     points, voxels, labels, s.orientations.centre_radius

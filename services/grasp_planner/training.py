@@ -3,8 +3,13 @@
 The labels come from elsewhere (the offline laboratory, `lab/training.py`, makes them
 with the simulator's lift tester); here only arrays: balancing (as many failures as successes,
 like the paper's 300), k-fold cross-validation of several classifiers (accuracy and ROC-AUC),
-the first-ranked candidate's success on held-out scenes, and the best by ROC-AUC refitted on
+the first-ranked candidate's success on held-out scenes, and the chosen classifier refitted on
 the whole set as a `GraspClassifier` with its report.
+
+The choice: the fastest to predict among those whose ROC-AUC is within AUC_TOLERANCE of the best.
+The planner scores every candidate that survives collision checking (hundreds per plan) inside
+its 100 ms budget, and an RBF SVM's cost grows with its support vectors (some 20 ms for 200
+candidates with 2300 of them), while a boosted ensemble of trees answers in a few.
 """
 
 from __future__ import annotations
@@ -35,6 +40,10 @@ from stair_grasp.grasp_planner.classifier import FEATURE_SCHEMA_HASH, GraspClass
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
 
 log = logging.getLogger(__name__)
+
+#: Classifiers whose stratified CV ROC-AUC is this close to the best are as good: the fastest
+#: of them is chosen (about one standard deviation of the folds' ROC-AUC on the shipped set).
+AUC_TOLERANCE = 0.01
 
 
 def _svm() -> Any:
@@ -99,7 +108,8 @@ def balanced(data: LabelledSet, seed: int) -> LabelledSet:
 
 def compare(data: LabelledSet, names: Sequence[str], folds: int, seed: int) -> dict[str, Any]:
     """Per classifier: k-fold CV accuracy and ROC-AUC (mean, std), shuffled stratified folds as
-    the paper, and folds that keep each scene's candidates together (a harder, fairer split)."""
+    the paper, and folds that keep each scene's candidates together (a harder, fairer split);
+    and its prediction time per 1000 candidates (ms, the stratified folds' scoring time)."""
     splits = {
         "stratified": StratifiedKFold(folds, shuffle=True, random_state=seed),
         "by_scene": StratifiedGroupKFold(folds, shuffle=True, random_state=seed),
@@ -123,6 +133,9 @@ def compare(data: LabelledSet, names: Sequence[str], folds: int, seed: int) -> d
                 ]
                 for metric in ("accuracy", "roc_auc")
             }
+            if split == "stratified":  # each fold scores its test part once per metric
+                per_row = scores["score_time"].sum() / (2 * len(data.y))
+                row["predict_ms_per_1000"] = float(per_row * 1e6)
         out[name] = row
         log.info("%s: %s", name, row)
     return out
@@ -150,9 +163,17 @@ def top_pick(raw: LabelledSet, name: str, folds: int, seed: int) -> dict[str, fl
     return {"top1_success": float(np.mean(top)), "random_success": float(np.mean(rand))}
 
 
+def choose(comparison: dict[str, Any]) -> str:
+    """The fastest classifier (predict_ms_per_1000; unknown: slowest) among those whose
+    stratified CV ROC-AUC is within AUC_TOLERANCE of the best."""
+    auc = {n: row["stratified"]["roc_auc"][0] for n, row in comparison.items()}
+    good = [n for n in comparison if auc[n] >= max(auc.values()) - AUC_TOLERANCE]
+    return min(good, key=lambda n: comparison[n].get("predict_ms_per_1000", np.inf))
+
+
 def fit_best(data: LabelledSet, comparison: dict[str, Any], seed: int) -> tuple[str, Pipeline]:
-    """The classifier with the best stratified CV ROC-AUC, fitted on the whole set."""
-    best = max(comparison, key=lambda n: comparison[n]["stratified"]["roc_auc"][0])
+    """The chosen classifier (`choose`), fitted on the whole set."""
+    best = choose(comparison)
     model = clone(make_classifier(best, seed)).fit(data.X, data.y)
     return best, model
 

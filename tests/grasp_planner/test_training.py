@@ -30,6 +30,7 @@ def test_the_comparison_measures_every_classifier_under_both_splits() -> None:
     result = training.compare(data, ["logistic", "svm"], folds=3, seed=0)
     assert set(result) == {"logistic", "svm"}
     for row in result.values():
+        assert row["predict_ms_per_1000"] > 0.0
         for split in ("stratified", "by_scene"):
             acc, auc = row[split]["accuracy"], row[split]["roc_auc"]
             assert 0.85 < acc[0] <= 1.0 and 0.9 < auc[0] <= 1.0 and acc[1] >= 0.0
@@ -38,11 +39,23 @@ def test_the_comparison_measures_every_classifier_under_both_splits() -> None:
 def test_the_best_by_roc_auc_is_refitted() -> None:
     data = training.balanced(separable(), seed=0)
     comparison = {
-        "logistic": {"stratified": {"roc_auc": [0.7, 0.1]}},
-        "svm": {"stratified": {"roc_auc": [0.9, 0.1]}},
+        "logistic": {"stratified": {"roc_auc": [0.7, 0.1]}, "predict_ms_per_1000": 0.1},
+        "svm": {"stratified": {"roc_auc": [0.9, 0.1]}, "predict_ms_per_1000": 90.0},
     }
     name, model = training.fit_best(data, comparison, seed=0)
     assert name == "svm" and model.predict_proba(data.X).shape == (len(data.y), 2)
+
+
+def test_of_classifiers_about_as_good_the_fastest_is_chosen() -> None:
+    close = 0.9 - training.AUC_TOLERANCE / 2
+    comparison = {
+        "svm": {"stratified": {"roc_auc": [0.9, 0.01]}, "predict_ms_per_1000": 90.0},
+        "boosting": {"stratified": {"roc_auc": [close, 0.01]}, "predict_ms_per_1000": 9.0},
+        "logistic": {"stratified": {"roc_auc": [0.8, 0.01]}, "predict_ms_per_1000": 0.1},
+    }
+    assert training.choose(comparison) == "boosting"
+    del comparison["boosting"]["predict_ms_per_1000"]  # a report from before the timings
+    assert training.choose(comparison) == "svm"
 
 
 def test_learn_gives_a_model_with_its_report(tmp_path) -> None:
