@@ -39,8 +39,8 @@ def register(subparsers: Any) -> None:
     train.add_argument("--folds", type=int, default=10, help="cross-validation folds (10)")
     train.add_argument(
         "--classifiers",
-        default="logistic,svm,boosting,forest",
-        help="comma-separated, among logistic, svm, boosting, forest (all)",
+        default="",
+        help="comma-separated, among logistic, svm, kernel_logistic, boosting, forest (all)",
     )
     train.add_argument("--classes", default="", help="comma-separated object classes "
                        "(default: the simulator's training classes, plate,bowl,block)")  # fmt: skip
@@ -101,7 +101,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     import json
 
     from stair_grasp.grasp_planner.errors import PlannerError
-    from stair_grasp.grasp_planner.training import LabelledSet
+    from stair_grasp.grasp_planner.training import CLASSIFIERS, LabelledSet
     from stair_grasp.lab.training import TrainingSettings, train
 
     _setup_logging()
@@ -111,7 +111,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             grasps_per_scene=args.grasps_per_scene,
             clutter_fraction=args.clutter_fraction,
             folds=args.folds,
-            classifiers=_names(args.classifiers),
+            classifiers=_names(args.classifiers) or tuple(CLASSIFIERS),
             classes=_names(args.classes),
             workers=args.workers,
             seed=args.seed,
@@ -134,13 +134,13 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def format_training(report: dict[str, Any]) -> str:
     """The classifier comparison as a table a person reads."""
-    from stair_grasp.grasp_planner.training import AUC_TOLERANCE
+    from stair_grasp.grasp_planner.training import PREDICT_BUDGET_MS
 
     lines = [
         f"{report['scenes']} scenes, {report['labelled']} lift tests, "
         f"{report['successes']} held; balanced set {report['balanced']}; "
         f"{report['folds']}-fold CV (paper: 85% accuracy, 10-fold, 300 grasps)",
-        f"{'classifier':<10} {'accuracy':>16} {'ROC-AUC':>16}   by scene: {'accuracy':>16} "
+        f"{'classifier':<15} {'accuracy':>16} {'ROC-AUC':>16}   by scene: {'accuracy':>16} "
         f"{'ROC-AUC':>16} {'ms/1000':>8}",
     ]
     for name, row in report["comparison"].items():
@@ -152,12 +152,12 @@ def format_training(report: dict[str, Any]) -> str:
         mark = " *" if name == report["chosen"] else ""
         ms = row.get("predict_ms_per_1000", float("nan"))
         lines.append(
-            f"{name:<10} {cells[0]:>16} {cells[1]:>16}   {'':9} {cells[2]:>16} {cells[3]:>16}"
+            f"{name:<15} {cells[0]:>16} {cells[1]:>16}   {'':9} {cells[2]:>16} {cells[3]:>16}"
             f" {ms:>8.1f}{mark}"
         )
     lines.append(
-        f"* chosen (the fastest within {AUC_TOLERANCE} of the best ROC-AUC); ms/1000: prediction "
-        f"time per 1000 candidates; outcomes: {report['outcomes']}"
+        f"* chosen (the best ROC-AUC predicting 1000 candidates within "
+        f"{PREDICT_BUDGET_MS:.0f} ms); outcomes: {report['outcomes']}"
     )
     pick = report.get("chosen_top_pick") or {}
     if pick:

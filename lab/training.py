@@ -8,7 +8,8 @@
    collision-free candidates and their 19 features; a random sample of them per scene is tried
    with the simulator's floating-hand lift test, and the outcome is the label.
 4. The planner's learning (`grasp_planner.training.learn`) balances the set, compares the
-   classifiers by k-fold cross-validation and refits the best by ROC-AUC, with its report.
+   classifiers by k-fold cross-validation and refits the chosen one (`training.choose`), with its
+   report.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ class TrainingSettings:
     folds: int = 10
     seed: int = 0
     workers: int = 2
-    classifiers: tuple[str, ...] = ("logistic", "svm", "boosting", "forest")
+    classifiers: tuple[str, ...] = tuple(CLASSIFIERS)
 
     def __post_init__(self) -> None:
         if self.scenes < 1 or self.grasps_per_scene < 1 or self.folds < 2 or self.workers < 1:

@@ -30,6 +30,7 @@ from typing import Protocol
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
+from threadpoolctl import ThreadpoolController
 
 from stair_grasp.common.voxels import voxel_means
 from stair_grasp.grasp_planner import candidates, image_points, orientations
@@ -81,6 +82,7 @@ class Planner:
         point_classifier: image_points.PointClassifier | None = None,
     ) -> None:
         self.settings = settings or PlannerSettings()
+        self._blas = ThreadpoolController()
         if scorer is None:
             from stair_grasp.grasp_planner.classifier import GraspClassifier
 
@@ -98,7 +100,15 @@ class Planner:
     def plan(
         self, scene: SceneInput, request_id: str = "", hand_only: bool = False, top_k: int = 0
     ) -> GraspList:
-        """Ranked grasps on the scene (raises SceneInputError on input no plan can come from)."""
+        """Ranked grasps on the scene (raises SceneInputError on input no plan can come from).
+
+        BLAS runs on one thread meanwhile: a plan's matrices are small, and BLAS's idle threads
+        spin, doubling the plan's CPU time (bench/planner.py) for no gain in wall time.
+        """
+        with self._blas.limit(limits=1, user_api="blas"):
+            return self._plan(scene, request_id, hand_only, top_k)
+
+    def _plan(self, scene: SceneInput, request_id: str, hand_only: bool, top_k: int) -> GraspList:
         s = self.settings
         top_k = top_k or s.top_k
         scene = checked(scene, s.scene_checks)

@@ -6,10 +6,10 @@ like the paper's 300), k-fold cross-validation of several classifiers (accuracy 
 the first-ranked candidate's success on held-out scenes, and the chosen classifier refitted on
 the whole set as a `GraspClassifier` with its report.
 
-The choice: the fastest to predict among those whose ROC-AUC is within AUC_TOLERANCE of the best.
-The planner scores every candidate that survives collision checking (hundreds per plan) inside
-its 100 ms budget, and an RBF SVM's cost grows with its support vectors (some 20 ms for 200
-candidates with 2300 of them), while a boosted ensemble of trees answers in a few.
+The choice: the best ROC-AUC among the classifiers that predict 1000 candidates within
+PREDICT_BUDGET_MS. The planner scores every candidate that survives collision checking (hundreds
+per plan) inside its 100 ms budget for 1000, and an RBF SVM's cost grows with its support vectors
+(some 20 ms for 200 candidates with 2300 of them).
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import numpy as np
 from sklearn.base import clone
 from sklearn.calibration import CalibratedClassifierCV
 from sklearn.ensemble import HistGradientBoostingClassifier, RandomForestClassifier
+from sklearn.kernel_approximation import Nystroem
 from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import (
     GroupKFold,
@@ -41,19 +42,30 @@ from stair_grasp.grasp_planner.features import FEATURE_NAMES
 
 log = logging.getLogger(__name__)
 
-#: Classifiers whose stratified CV ROC-AUC is this close to the best are as good: the fastest
-#: of them is chosen (about one standard deviation of the folds' ROC-AUC on the shipped set).
-AUC_TOLERANCE = 0.01
+#: The longest a chosen classifier may take to predict 1000 candidates (ms, as cross-validation
+#: timed it): half the planner's budget for the whole plan.
+PREDICT_BUDGET_MS = 50.0
 
 
 def _svm() -> Any:
     return CalibratedClassifierCV(SVC(C=3.0, gamma="scale"), ensemble=False, cv=3)
 
 
+def _kernel_logistic() -> Any:
+    """Logistic regression on a Nystroem approximation of the SVM's RBF kernel (the same width:
+    SVC's gamma="scale" on 19 standardised features): about the SVM's ROC-AUC, predicting in a
+    tenth of its time, as 500 components stand in for its thousands of support vectors."""
+    return make_pipeline(
+        Nystroem(gamma=1.0 / len(FEATURE_NAMES), n_components=500),
+        LogisticRegression(C=10.0, max_iter=5000),
+    )
+
+
 #: The classifiers `train` compares: each a scaler and an estimator with predict_proba.
 CLASSIFIERS: dict[str, Callable[[], Any]] = {
     "logistic": lambda: LogisticRegression(C=1.0, max_iter=2000),
     "svm": _svm,
+    "kernel_logistic": _kernel_logistic,
     "boosting": lambda: HistGradientBoostingClassifier(
         max_iter=300, learning_rate=0.05, max_leaf_nodes=15, l2_regularization=1.0
     ),
@@ -64,8 +76,8 @@ CLASSIFIERS: dict[str, Callable[[], Any]] = {
 def make_classifier(name: str, seed: int = 0) -> Pipeline:
     """A fresh, unfitted pipeline (standardise, then classifier `name`)."""
     estimator = CLASSIFIERS[name]()
-    if "random_state" in estimator.get_params():
-        estimator.set_params(random_state=seed)
+    seeds = [k for k in estimator.get_params() if k.split("__")[-1] == "random_state"]
+    estimator.set_params(**dict.fromkeys(seeds, seed))
     return make_pipeline(StandardScaler(), estimator)
 
 
@@ -164,11 +176,13 @@ def top_pick(raw: LabelledSet, name: str, folds: int, seed: int) -> dict[str, fl
 
 
 def choose(comparison: dict[str, Any]) -> str:
-    """The fastest classifier (predict_ms_per_1000; unknown: slowest) among those whose
-    stratified CV ROC-AUC is within AUC_TOLERANCE of the best."""
-    auc = {n: row["stratified"]["roc_auc"][0] for n, row in comparison.items()}
-    good = [n for n in comparison if auc[n] >= max(auc.values()) - AUC_TOLERANCE]
-    return min(good, key=lambda n: comparison[n].get("predict_ms_per_1000", np.inf))
+    """The classifier with the best stratified CV ROC-AUC among those within PREDICT_BUDGET_MS
+    (predict_ms_per_1000; unknown: within), or the fastest if none is."""
+    ms = {n: row.get("predict_ms_per_1000", 0.0) for n, row in comparison.items()}
+    fast = [n for n in comparison if ms[n] <= PREDICT_BUDGET_MS]
+    if not fast:
+        return min(ms, key=ms.__getitem__)
+    return max(fast, key=lambda n: comparison[n]["stratified"]["roc_auc"][0])
 
 
 def fit_best(data: LabelledSet, comparison: dict[str, Any], seed: int) -> tuple[str, Pipeline]:

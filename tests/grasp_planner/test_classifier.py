@@ -111,7 +111,11 @@ def test_every_classifier_training_compares_saves_and_loads(tmp_path: Path) -> N
     from stair_grasp.grasp_planner import training
 
     X, y = _data(80)
-    small = {"forest": {"n_estimators": 5}, "boosting": {"max_iter": 5}}  # same types, quicker
+    small = {  # the same types, quicker (and no more kernel components than samples)
+        "forest": {"n_estimators": 5},
+        "boosting": {"max_iter": 5},
+        "kernel_logistic": {"nystroem__n_components": 40},
+    }
     for name in training.CLASSIFIERS:
         pipeline = training.make_classifier(name)
         pipeline[-1].set_params(**small.get(name, {}))

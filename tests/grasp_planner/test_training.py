@@ -40,22 +40,25 @@ def test_the_best_by_roc_auc_is_refitted() -> None:
     data = training.balanced(separable(), seed=0)
     comparison = {
         "logistic": {"stratified": {"roc_auc": [0.7, 0.1]}, "predict_ms_per_1000": 0.1},
-        "svm": {"stratified": {"roc_auc": [0.9, 0.1]}, "predict_ms_per_1000": 90.0},
+        "svm": {"stratified": {"roc_auc": [0.9, 0.1]}, "predict_ms_per_1000": 9.0},
     }
     name, model = training.fit_best(data, comparison, seed=0)
     assert name == "svm" and model.predict_proba(data.X).shape == (len(data.y), 2)
 
 
-def test_of_classifiers_about_as_good_the_fastest_is_chosen() -> None:
-    close = 0.9 - training.AUC_TOLERANCE / 2
+def test_the_best_within_the_prediction_budget_is_chosen() -> None:
+    budget = training.PREDICT_BUDGET_MS
     comparison = {
-        "svm": {"stratified": {"roc_auc": [0.9, 0.01]}, "predict_ms_per_1000": 90.0},
-        "boosting": {"stratified": {"roc_auc": [close, 0.01]}, "predict_ms_per_1000": 9.0},
-        "logistic": {"stratified": {"roc_auc": [0.8, 0.01]}, "predict_ms_per_1000": 0.1},
+        "svm": {"stratified": {"roc_auc": [0.90, 0.01]}, "predict_ms_per_1000": 2 * budget},
+        "boosting": {"stratified": {"roc_auc": [0.85, 0.01]}, "predict_ms_per_1000": budget / 5},
+        "logistic": {"stratified": {"roc_auc": [0.80, 0.01]}, "predict_ms_per_1000": budget / 50},
     }
     assert training.choose(comparison) == "boosting"
-    del comparison["boosting"]["predict_ms_per_1000"]  # a report from before the timings
+    del comparison["svm"]["predict_ms_per_1000"]  # a report from before the timings
     assert training.choose(comparison) == "svm"
+    slow = {n: {**row, "predict_ms_per_1000": 3 * budget} for n, row in comparison.items()}
+    slow["logistic"]["predict_ms_per_1000"] = 2 * budget
+    assert training.choose(slow) == "logistic"  # none within: the fastest
 
 
 def test_learn_gives_a_model_with_its_report(tmp_path) -> None:
