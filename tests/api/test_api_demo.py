@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from api_fakes import FakeCell, Server
 
-from stair_grasp.api.demo import run_demo, table, wait_for_hold
+from stair_grasp.api.demo import DemoRun, run_demo, table, wait_for_hold
 from stair_grasp.api.waiting import Latest
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.deploy.router import router_in_thread
@@ -72,3 +72,31 @@ def test_the_demo_waits_for_the_arm_to_hold_after_a_reset() -> None:
         wait_for_hold(arm, since, 0.1)
     arm.put(state("hold"))
     assert wait_for_hold(arm, since, 0.1).mode == "hold"
+
+
+def test_a_job_over_its_timeout_is_canceled_and_recorded_or_raised(
+    bus_config: BusConfig, tmp_path: Path
+) -> None:
+    cell = FakeCell(bus_config)
+    cell.segment_time["approach"] = 30.0  # a job that would run far past its timeout
+    simulator = Bus("simulator", bus_config)
+    simulator.serve(keys.SIM_RESET, SimReset, lambda req: SimStatus(ok=True, objects=["box_0"]))
+    server = Server(bus_config, tmp_path)
+    try:
+        token = server.auth["Authorization"].removeprefix("Bearer ")
+
+        def demo(record_timeouts: bool) -> list[DemoRun]:
+            return run_demo(
+                bus_config, server.url, token, scenes=1, seed=0, kind="single", after="hold",
+                settle=0.0, job_timeout=1.0, record_timeouts=record_timeouts,
+            )  # fmt: skip
+
+        runs = demo(record_timeouts=True)
+        with pytest.raises(TimeoutError, match="did not finish in 1 s"):
+            demo(record_timeouts=False)
+    finally:
+        server.stop()
+        simulator.close()
+        cell.close()
+    assert len(runs) == 1 and runs[0].timed_out
+    assert runs[0].job["status"] == "canceled", table(runs)
