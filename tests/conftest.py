@@ -1,4 +1,5 @@
-"""Fixtures shared by the whole suite: free ports and a real Zenoh router process."""
+"""Fixtures shared by the whole suite: free ports and a real Zenoh router (a process or a
+thread)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from collections.abc import Iterator
 import pytest
 
 from stair_grasp.common.bus import BusConfig
+from stair_grasp.deploy.router import router_in_thread
 
 
 def free_port() -> int:
@@ -31,6 +33,13 @@ def wait_port(port: int, timeout: float = 10.0) -> None:
                 return
         time.sleep(0.02)
     raise TimeoutError(f"nothing listens on 127.0.0.1:{port}")
+
+
+@pytest.fixture
+def bus_config() -> Iterator[BusConfig]:
+    """A router in a thread of this process on a free loopback port; yields the BusConfig."""
+    with router_in_thread() as config:
+        yield config
 
 
 @pytest.fixture

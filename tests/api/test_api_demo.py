@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -13,16 +12,9 @@ from api_fakes import FakeCell, Server
 from stair_grasp.api.demo import DemoRun, run_demo, table, wait_for_hold
 from stair_grasp.api.waiting import Latest
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.deploy.router import router_in_thread
 from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
 
 pytestmark = pytest.mark.integration
-
-
-@pytest.fixture
-def bus_config() -> Iterator[BusConfig]:
-    with router_in_thread() as config:
-        yield config
 
 
 def test_demo_lays_out_scenes_and_grasps_in_each(bus_config: BusConfig, tmp_path: Path) -> None:

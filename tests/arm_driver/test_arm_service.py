@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -14,7 +13,6 @@ from arm_fakes import SimBus, fake_gravity
 from stair_grasp.arm_driver.service import ArmService
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.robot import params
-from stair_grasp.deploy.router import run_router
 from stair_grasp.schemas import (
     ArmState,
     CommandStatus,
@@ -28,12 +26,6 @@ from stair_grasp.schemas import (
 pytestmark = pytest.mark.integration
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def wait_until(predicate: Callable[[], bool], timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -41,18 +33,6 @@ def wait_until(predicate: Callable[[], bool], timeout: float) -> bool:
             return True
         time.sleep(0.01)
     return False
-
-
-@pytest.fixture
-def bus_config() -> Iterator[BusConfig]:
-    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
-    router.start()
-    time.sleep(0.2)
-    yield config
-    stop.set()
-    router.join(timeout=2.0)
 
 
 def test_service_publishes_state_and_runs_commands(sim_bus: SimBus, bus_config: BusConfig) -> None:

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
 
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.deploy import watch
-from stair_grasp.deploy.router import router_in_thread
 from stair_grasp.schemas import ArmState, Heartbeat, PointCloud, encode, keys
 
 
@@ -47,12 +45,6 @@ def test_describe_reports_undecodable_payloads() -> None:
 def test_full_key() -> None:
     assert watch.full_key("wam1", "arm/state") == "stair/wam1/arm/state"
     assert watch.full_key("wam1", "stair/wam2/**") == "stair/wam2/**"
-
-
-@pytest.fixture
-def bus_config() -> Iterator[BusConfig]:
-    with router_in_thread() as config:
-        yield config
 
 
 @pytest.mark.integration

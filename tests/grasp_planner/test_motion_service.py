@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from collections import Counter
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
 
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.robot import params
-from stair_grasp.deploy.router import run_router
 from stair_grasp.grasp_planner.motion import MotionPlanner
 from stair_grasp.grasp_planner.motion_service import motion_handler, register_motion, scene_key
 from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, Pose, Scene, keys
@@ -79,24 +74,6 @@ def test_an_unexpected_error_still_gets_a_reply() -> None:
         request(grasp())
     )
     assert "perception cache is gone" in plan.reason and counts["motion/errors"] == 1
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@pytest.fixture
-def bus_config() -> Iterator[BusConfig]:
-    config = BusConfig(robot="wam1", endpoint=f"tcp/127.0.0.1:{free_port()}")
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(config, stop), daemon=True)
-    router.start()
-    time.sleep(0.2)
-    yield config
-    stop.set()
-    router.join(timeout=2.0)
 
 
 @pytest.mark.integration
