@@ -179,8 +179,12 @@ class Output:
             self._stream.flush()
 
 
-def _port_free(port: int) -> bool:
+def port_free(port: int) -> bool:
+    """Whether a server could listen on the loopback port now. Connections of a stopped
+    instance that linger in TIME_WAIT do not count: the router and uvicorn listen with
+    SO_REUSEADDR, and so does this test."""
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError:
@@ -225,7 +229,7 @@ class Launcher:
             return None
         if "STAIR_SIM_CAN_PORT" in os.environ:
             return int(os.environ["STAIR_SIM_CAN_PORT"])
-        if _port_free(SOCKETCAND_PORT):
+        if port_free(SOCKETCAND_PORT):
             return SOCKETCAND_PORT
         with socket.socket() as s:
             s.bind(("127.0.0.1", 0))
@@ -265,7 +269,7 @@ class Launcher:
                 "stop it, or give this one its own --data-dir"
             )
         for what, port in (("bus", o.bus_port), ("HTTP", o.http_port)):
-            if not _port_free(port):
+            if not port_free(port):
                 flag = "--bus-port" if what == "bus" else "--http-port"
                 raise LaunchError(f"{what} port {port} is in use: pick another with {flag}")
         specs = []

@@ -76,6 +76,8 @@ def register(subparsers: Any) -> None:
     ev.add_argument("--workers", type=int, default=2, help="worker processes (2)")
     ev.add_argument("--seed", type=int, default=0, help="random seed (0)")
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
+    ev.add_argument("--arm", action="store_true",
+                    help="plan the candidates with the arm's IK and collision checks")  # fmt: skip
     ev.add_argument("--full-system", action="store_true",
                     help="grasp through the HTTP API of the running simulated system")  # fmt: skip
     ev.add_argument("--after", choices=("place", "hold"), default="hold",
@@ -188,6 +190,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
             workers=args.workers,
             seed=args.seed,
             model=None if args.model is None else str(args.model),
+            arm=args.arm,
         )
         result = evaluate(settings)
     except (ValueError, PlannerError) as exc:

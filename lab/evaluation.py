@@ -54,6 +54,7 @@ class EvalSettings:
     seed: int = 0
     workers: int = 2
     model: str | None = None
+    arm: bool = False  # candidates planned with the arm's IK and collision checks, as on the robot
 
     def __post_init__(self) -> None:
         if self.single_scenes < 0 or self.clutter_scenes < 0 or self.trials < 1:
@@ -90,8 +91,8 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
 
 
 def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int,
-                   model: str | None) -> list[Trial]:  # fmt: skip
-    """All trials of one scene."""
+                   model: str | None, arm: bool = False) -> list[Trial]:  # fmt: skip
+    """All trials of one scene (arm: plan with the arm's IK and collision checks)."""
     scene = make_scene(seed, clutter, classes)
     names = tuple(p.obj.name for p in scene.objects)
     kind = "clutter" if clutter else "single"
@@ -104,7 +105,7 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
         try:
             grasps = (
                 Planner(settings, scorer=scorer)
-                .plan(cloud, hand_only=True, top_k=settings.max_candidates)
+                .plan(cloud, hand_only=not arm, top_k=settings.max_candidates)
                 .grasps
             )
         except (PlannerError, ValueError) as exc:  # a planner bug fails the trial, not the run
@@ -133,7 +134,7 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
     return out
 
 
-def _scene_job(job: tuple[int, bool, tuple[str, ...], int, str | None]) -> list[Trial]:
+def _scene_job(job: tuple[int, bool, tuple[str, ...], int, str | None, bool]) -> list[Trial]:
     logging.basicConfig(level=logging.WARNING)
     return evaluate_scene(*job)
 
@@ -174,7 +175,7 @@ def evaluate(settings: EvalSettings) -> dict[str, Any]:
         raise ValueError(f"evaluation classes must not be training classes {sorted(trained_on)}")
     jobs = [
         (EVAL_SEED_BASE + settings.seed * 1000 + k, k >= settings.single_scenes,
-         tuple(classes), settings.trials, model)
+         tuple(classes), settings.trials, model, settings.arm)
         for k in range(settings.single_scenes + settings.clutter_scenes)
     ]  # fmt: skip
     trials = [t for scene in run_scenes(jobs, _scene_job, settings.workers) for t in scene]

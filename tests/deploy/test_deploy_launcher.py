@@ -260,3 +260,19 @@ module = "stair_test_stubborn"
     assert time.monotonic() - t0 < 2.0
     time.sleep(0.2)
     assert [p for p in procs if alive(p)] == []
+
+
+def test_a_port_is_free_despite_connections_in_time_wait_but_not_while_listened_on() -> None:
+    from stair_grasp.deploy.launcher import port_free
+
+    with socket.socket() as server:
+        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        port = server.getsockname()[1]
+        assert not port_free(port)
+        with socket.create_connection(("127.0.0.1", port)) as client:
+            accepted, _ = server.accept()
+            accepted.close()  # the server's side closes first: its port enters TIME_WAIT
+            client.recv(1)
+    assert port_free(port)
