@@ -3,11 +3,19 @@
 The cameras' renderers hold GL contexts, so the rig is made, used and closed on this thread; it
 is made again when the world's model changes (a reset to a new scene). Each frame goes out with
 its camera's CameraInfo; frames are stamped with wall-clock time, as a real driver's are.
+
+The cameras share one trigger, as a hardware-synchronised rig's do: each fires on the multiples
+of its period from one epoch (a late frame skips to the next multiple, keeping the phase), and
+those due together render one copy of the world, taken under its lock, with one stamp.
+Rendered one after the other from the live world, a slow renderer (the stereo pair takes longer
+than a ToF period on a loaded laptop) left their stamps further apart than perception fuses,
+and perception published ToF-only and stereo-only scenes by turns.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 
@@ -19,6 +27,12 @@ from stair_grasp.simulator.sensors import SensorRig, default_rig
 from stair_grasp.simulator.world import World
 
 log = logging.getLogger(__name__)
+
+
+def next_trigger(epoch: float, period: float, now: float) -> float:
+    """The first multiple of `period` after `epoch` that is later than `now`: a camera that
+    fired late keeps its phase, and cameras whose periods are multiples fire together."""
+    return epoch + period * (math.floor((now - epoch) / period) + 1)
 
 
 class SensorFeed:
@@ -52,7 +66,9 @@ class SensorFeed:
     def _run(self) -> None:
         rig: SensorRig | None = None
         model: mujoco.MjModel | None = None
-        due = dict.fromkeys(self.periods, time.monotonic())
+        instant: mujoco.MjData | None = None  # the world as the cameras last saw it
+        epoch = time.monotonic()  # every camera's frames fall on multiples of its period from here
+        due = dict.fromkeys(self.periods, epoch)
         try:
             while not self._stop.is_set():
                 if self.world.model is not model:
@@ -61,12 +77,14 @@ class SensorFeed:
                     with self.world.lock:
                         model = self.world.model
                         rig = default_rig(model)
-                assert rig is not None and model is not None
+                        instant = mujoco.MjData(model)
+                assert rig is not None and model is not None and instant is not None
                 now = time.monotonic()
-                for name, period in self.periods.items():
-                    if period is not None and now >= due[name]:
-                        due[name] = max(due[name] + period, now)
-                        self._capture(rig, model, name)
+                ready = {n: p for n, p in self.periods.items() if p is not None and now >= due[n]}
+                for name, period in ready.items():
+                    due[name] = next_trigger(epoch, period, now)
+                if ready:
+                    self._capture(rig, model, instant, list(ready))
                 waits = [due[n] for n, p in self.periods.items() if p is not None]
                 self._stop.wait(max(0.0, min(waits) - time.monotonic()))
         except Exception:
@@ -76,19 +94,24 @@ class SensorFeed:
             if rig is not None:
                 rig.close()
 
-    def _capture(self, rig: SensorRig, model: mujoco.MjModel, name: str) -> None:
+    def _capture(
+        self, rig: SensorRig, model: mujoco.MjModel, instant: mujoco.MjData, names: list[str]
+    ) -> None:
+        """Copy the world into `instant` and render the cameras `names` from it, one stamp."""
         stamp = time.time()
-        guard = _SameModel(self.world, model)
         try:
+            with _SameModel(self.world, model):
+                mujoco.mj_copyData(instant, model, self.world.data)
+        except _ModelChangedError:
+            return  # a reset rebuilt the world: the next loop makes a new rig
+        for name in names:
             if name == "tof":
-                self._pub["tof"].put(rig.tof.capture(self.world.data, stamp, guard))
+                self._pub["tof"].put(rig.tof.capture(instant, stamp))
                 self._pub["tof_info"].put(rig.tof.info(stamp))
             else:
-                self._pub["stereo"].put(rig.stereo.capture(self.world.data, stamp, guard))
+                self._pub["stereo"].put(rig.stereo.capture(instant, stamp))
                 self._pub["stereo_info"].put(rig.stereo.info(stamp))
-        except _ModelChangedError:
-            return  # a reset rebuilt the world mid-frame: the next loop makes a new rig
-        self.bus.health.count(f"frames/{name}")
+            self.bus.health.count(f"frames/{name}")
 
 
 class _ModelChangedError(Exception):
