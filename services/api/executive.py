@@ -253,13 +253,22 @@ class Executive:
         request, started = job.request, time.monotonic()
         guard.check()  # every service it needs is on the bus, or abort at once
 
-        # 1. perceive: a scene perception publishes after the job started
+        # 1. perceive: a scene perception publishes after the job started, made by every sensor
+        # unless none is within complete_scene_wait (one sensor's cloud alone is sparser)
+        def fresh() -> Scene | None:
+            scene = self._scenes.newer_than(started)
+            if scene is None or not scene.sensors_missing:
+                return scene
+            return scene if time.monotonic() > started + s.complete_scene_wait else None
+
         with self._stage(guard, job.id, "perceive"):
             scene = guard.wait(
-                lambda: self._scenes.newer_than(started),
+                fresh,
                 s.scene_timeout,
                 f"perception published no scene within {s.scene_timeout:.0f} s",
             )
+            if scene.sensors_missing:
+                log.warning("job %s plans on a scene without %s", job.id, scene.sensors_missing)
 
         # 2. plan: ranked grasps, then the planner tries them in order for an arm motion
         with self._stage(guard, job.id, "plan"):

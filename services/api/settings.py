@@ -21,6 +21,7 @@ class ExecutiveSettings:
     """How long the executive waits for each exchange, and how it judges a lift. Seconds, metres."""
 
     scene_timeout: float = 10.0  # for a scene newer than the job's start
+    complete_scene_wait: float = 2.0  # for one every sensor made, before a partial one will do
     plan_timeout: float = 30.0  # PlanRequest -> GraspList
     motion_timeout: float = 30.0  # MotionRequest -> MotionPlan
     motion_planning_time: float = 1.0  # given to the planner per grasp

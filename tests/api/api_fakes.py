@@ -133,6 +133,7 @@ class FakeCell:
         self.closed_fingers = (1.2, 1.25, 1.1)  # where the fingers stall on the object
         self.object_lifts = True  # the object leaves the table when the lift ends
         self.publish_scenes = True
+        self.sensors_missing: list[str] = []  # in each scene perception publishes
         self.commands: list[str] = []  # command ids, in the order received
         self.cancels: list[Cancel] = []
         self.beats: list[float] = []  # heartbeat arrival times
@@ -180,7 +181,11 @@ class FakeCell:
             cloud = cloud[:500]
         self._scene_pub.put(
             Scene(
-                stamp=time.time(), seq=0, points=cloud, table_plane=np.array([0.0, 0.0, 1.0, 0.0])
+                stamp=time.time(),
+                seq=0,
+                points=cloud,
+                table_plane=np.array([0.0, 0.0, 1.0, 0.0]),
+                sensors_missing=list(self.sensors_missing),
             )
         )
 
@@ -293,6 +298,7 @@ class Rig:
 
 SETTINGS = ExecutiveSettings(
     scene_timeout=1.0,
+    complete_scene_wait=0.3,
     command_margin=1.0,
     hand_timeout=1.0,
     plan_timeout=2.0,

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from api_fakes import CLOSED, STEP, Rig, running_rig, wait_until
+from api_fakes import CLOSED, SETTINGS, STEP, Rig, running_rig, wait_until
 
 from stair_grasp.api.arm_link import BLOCKED
 from stair_grasp.arm_driver.control import NOT_REACHED
@@ -190,3 +190,13 @@ def test_a_lift_blocked_short_of_its_goal_aborts(rig: Rig) -> None:
     job = rig.finish(rig.submit())
     assert job.status == "aborted" and job.stage == "lift"
     assert BLOCKED == NOT_REACHED  # the API reads the driver's reason
+
+
+def test_a_scene_without_a_sensor_is_taken_only_when_no_complete_one_comes(rig: Rig) -> None:
+    wait = SETTINGS.complete_scene_wait
+    job_id = rig.submit(after="hold")
+    assert rig.finish(job_id).timings["perceive"] < wait  # complete scenes: the first one
+    rig.cell.sensors_missing, rig.cell.on_table = ["stereo"], True  # a new object, one sensor
+    job = rig.finish(rig.submit(after="hold"))
+    assert job.status == "succeeded", job.reason
+    assert job.timings["perceive"] >= wait  # then a partial one rather than none
