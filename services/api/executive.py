@@ -1,13 +1,13 @@
 """The job executive: runs one grasp job at a time through the bus, stage by stage.
 
-perceive (a scene newer than the job) → plan (ranked grasps, then arm motions for them, tried in
-order by the planner, the transit checked with the hand as it is) → move (to the pre-grasp, preshape
-the hand there, in free space, approach) → grasp (close until the fingers
-stall) → lift → verify (fingers still blocked, the object gone from the table) → place (the
-default: set it down, open, retreat along the approach, the hand back to its start shape, return)
-→ done. Each stage is timed into the
-job; any failure ends it aborted with a reason, a cancel ends it canceled, the arm holding.
-Nothing is retried or sent twice.
+perceive (a scene newer than the job, every sensor's if one comes soon) → plan (ranked grasps,
+then arm motions for them, tried in order by the planner, the transit checked with the hand as it
+is) → move (to the pre-grasp, preshape the hand there, in free space; the approach is guarded: a
+hand blocked a little early stays there) → grasp (close until the fingers stall) → lift → verify
+(fingers still blocked, the object gone from the table) → place (the default: set it down, open,
+retreat along the approach, the hand back to its start shape, return) → done. Each stage is timed
+into the job; any failure ends it aborted with a reason, a cancel ends it canceled, the arm
+holding. Nothing is retried or sent twice.
 """
 
 from __future__ import annotations
@@ -313,13 +313,14 @@ class Executive:
         self._arm.heartbeat(True)
 
         # 3. move: to the pre-grasp with the hand as it is, preshape it there, then bring the
-        # palm to the grasp pose
+        # palm to the grasp pose: a guarded move, since a hand that meets the object (or the
+        # table) a little early and stops there, blocked, closes from where it stopped
         with self._stage(guard, job.id, "move"):
             cut = _after(approach, "pre_grasp")
             self._moves(guard, job.id, approach[:cut])
             fingers = np.full(3, grasp.preshape)
             self._hand(guard, job.id, "preshape", spread=grasp.spread, fingers=fingers)
-            self._moves(guard, job.id, approach[cut:])
+            self._moves(guard, job.id, approach[cut:], blocked_ok=True)
 
         # 4. grasp: close until the fingers stall on the object
         with self._stage(guard, job.id, "grasp"):

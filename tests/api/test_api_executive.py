@@ -184,6 +184,15 @@ def test_an_object_set_down_early_ends_the_place_not_the_job(rig: Rig) -> None:
     assert _steps(rig, job.id)[-4:] == ["hand-open", "retreat", "hand-restore", "return"]
 
 
+def test_an_approach_blocked_short_of_the_grasp_closes_where_it_stopped(rig: Rig) -> None:
+    rig.cell.abort_segment = "approach"  # the hand met the object a little early
+    rig.cell.abort_reason = f"{NOT_REACHED}: 0.027 rad off after settling"
+    job_id = rig.submit(after="hold")
+    job = rig.finish(job_id)
+    assert job.status == "succeeded", job.reason
+    assert _steps(rig, job_id)[2:5] == ["approach", "hand-close", "lift"]
+
+
 def test_a_lift_blocked_short_of_its_goal_aborts(rig: Rig) -> None:
     rig.cell.abort_segment = "lift"
     rig.cell.abort_reason = f"{NOT_REACHED}: 0.036 rad off after settling"
