@@ -17,8 +17,8 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -27,6 +27,7 @@ from stair_grasp.common.barrett import SOCKETCAND_PORT
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.process import stop_event_on_signals
 from stair_grasp.common.scheduling import parse as parse_scheduling
+from stair_grasp.common.settings import env_values
 from stair_grasp.schemas import keys
 from stair_grasp.schemas.grasp import Pose
 from stair_grasp.schemas.simulator import (
@@ -82,22 +83,12 @@ class SimSettings:
             raise SimulatorError(f"can_{exc}") from None
 
     @classmethod
-    def from_env(cls) -> SimSettings:
-        """Read STAIR_SIM_{CAN_PORT, SCENE, SEED, SCENE_FILE, RTF, LOCKSTEP, CONTROL_PERIOD,
-        TOF_HZ, STEREO_HZ, CAN_SCHEDULING} (LOCKSTEP: elapsed, period or off)."""
-        env = os.environ
-        return cls(
-            can_port=int(env.get("STAIR_SIM_CAN_PORT", SOCKETCAND_PORT)),
-            scene=env.get("STAIR_SIM_SCENE", cls.scene),
-            seed=int(env.get("STAIR_SIM_SEED", 0)),
-            scene_file=env.get("STAIR_SIM_SCENE_FILE", ""),
-            realtime_factor=float(env.get("STAIR_SIM_RTF", 1.0)),
-            lockstep=env.get("STAIR_SIM_LOCKSTEP", cls.lockstep),
-            control_period=float(env.get("STAIR_SIM_CONTROL_PERIOD", cls.control_period)),
-            tof_hz=float(env.get("STAIR_SIM_TOF_HZ", cls.tof_hz)),
-            stereo_hz=float(env.get("STAIR_SIM_STEREO_HZ", cls.stereo_hz)),
-            can_scheduling=env.get("STAIR_SIM_CAN_SCHEDULING", cls.can_scheduling),
-        )
+    def from_env(cls, env: Mapping[str, str] | None = None) -> SimSettings:
+        """Read the STAIR_SIM_<FIELD> variables (e.g. STAIR_SIM_SEED, STAIR_SIM_TOF_HZ,
+        STAIR_SIM_LOCKSTEP: elapsed, period or off) of `env` (default: the process's);
+        SimulatorError names a variable whose value does not convert."""
+        source = os.environ if env is None else env
+        return cls(**env_values(cls, "STAIR_SIM_", source, SimulatorError))
 
 
 def make_scene(
@@ -213,7 +204,12 @@ class SimulatorService:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the simulator until SIGINT or SIGTERM."""
-    env = SimSettings.from_env()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        env = SimSettings.from_env()
+    except SimulatorError as exc:
+        log.error("simulator cannot start: %s", exc)
+        return 2
     parser = argparse.ArgumentParser(prog="stair-grasp-sim", description=__doc__.splitlines()[0])
     parser.add_argument(
         "--scene", default=env.scene, choices=("single", "clutter", "file", "empty")
@@ -232,10 +228,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--tof-hz", type=float, default=env.tof_hz)
     parser.add_argument("--stereo-hz", type=float, default=env.stereo_hz)
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     sys.setswitchinterval(SWITCH_INTERVAL)
-    settings = SimSettings(
-        can_host=env.can_host,
+    settings = replace(
+        env,  # what has no argument (the CAN thread's scheduling, the classes) as the env says
         can_port=args.can_port,
         scene=args.scene,
         seed=args.seed,

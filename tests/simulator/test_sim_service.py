@@ -33,6 +33,22 @@ def test_make_scene_by_name(tmp_path: Path) -> None:
         service.make_scene("stack")
 
 
+def test_settings_come_from_the_environment_with_clear_errors() -> None:
+    env = {
+        "STAIR_SIM_SEED": "7",
+        "STAIR_SIM_TOF_HZ": "3.5",
+        "STAIR_SIM_REALTIME_FACTOR": "2",
+        "STAIR_SIM_CLASSES": "mug, can",
+        "STAIR_SIM_CAN_SCHEDULING": "nice:5",
+    }
+    s = service.SimSettings.from_env(env)
+    assert (s.seed, s.tof_hz, s.realtime_factor) == (7, 3.5, 2.0)
+    assert s.classes == ("mug", "can") and s.can_scheduling == "nice:5"
+    assert service.SimSettings.from_env({}) == service.SimSettings()
+    with pytest.raises(SimulatorError, match="STAIR_SIM_SEED='x'"):
+        service.SimSettings.from_env({"STAIR_SIM_SEED": "x"})
+
+
 def test_ground_truth_and_reset_without_the_bus() -> None:
     svc = service.SimulatorService(service.SimSettings(scene="single", seed=2, can_port=0))
     truth = service.ground_truth(svc.world)
