@@ -132,38 +132,38 @@ def palm_poses(
     return T, index
 
 
-def object_labels(objects: np.ndarray, gap: float) -> np.ndarray:
-    """Labels (N,) of the objects' points (N, 3): points closer than `gap` in a chain are one
-    object (the connected components of the graph of such pairs); -1 marks the points of a
-    speck of fewer than _OBJECT_MIN_POINTS."""
-    if len(objects) == 0:
+def object_labels(objects: cKDTree, gap: float) -> np.ndarray:
+    """Labels (N,) of the objects' points (a KD-tree of N points): points closer than `gap` in a
+    chain are one object (the connected components of the graph of such pairs); -1 marks the
+    points of a speck of fewer than _OBJECT_MIN_POINTS."""
+    if objects.n == 0:
         return np.zeros(0, int)
-    pairs = cKDTree(objects).query_pairs(gap, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), (len(objects),) * 2)
+    pairs = objects.query_pairs(gap, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), (objects.n,) * 2)
     _, labels = connected_components(graph, directed=False)
     sizes = np.bincount(labels)
     return np.asarray(np.where(sizes[labels] >= _OBJECT_MIN_POINTS, labels, -1))
 
 
 def object_centres(
-    points: np.ndarray, objects: np.ndarray, labels: np.ndarray, radius: float
+    points: np.ndarray, objects: cKDTree, labels: np.ndarray, radius: float
 ) -> np.ndarray:
     """Per grasp point (P, 3): the centroid (P, 3) of the object around it, NaN where none.
 
-    The object around a grasp point: the points of its object (labels from `object_labels`,
-    the nearest object point's) within `radius` of it, the part a hand there can hold.
+    The object around a grasp point: the points of its object (a KD-tree; labels from
+    `object_labels`, the nearest object point's) within `radius` of it, the part a hand there
+    can hold.
     """
     centres = np.full((len(points), 3), np.nan)
-    if len(objects) == 0 or len(points) == 0:
+    if objects.n == 0 or len(points) == 0:
         return centres
-    tree = cKDTree(objects)
-    _, nearest = tree.query(points, k=1)
-    for p, near in enumerate(tree.query_ball_point(points, radius)):
+    _, nearest = objects.query(points, k=1)
+    for p, near in enumerate(objects.query_ball_point(points, radius)):
         own = np.asarray(near, int)
         if labels[nearest[p]] >= 0:
             own = own[labels[own] == labels[nearest[p]]]
         if len(own):
-            centres[p] = objects[own].mean(axis=0)
+            centres[p] = objects.data[own].mean(axis=0)
     return centres
 
 

@@ -145,9 +145,10 @@ class Planner:
         with clock.stage("orientations"):
             above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
             voxels, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
+            voxel_tree = cKDTree(voxels.reshape(-1, 3))  # the cloud above the table, thinned
             rot = orientations.sample(
                 points, cKDTree(scene.points), s.orientations, rng, scene.viewpoints,
-                cKDTree(voxels) if len(voxels) else None,
+                voxel_tree if voxel_tree.n else None,
             )  # fmt: skip
             poses, index = candidates.palm_poses(points, rot, s.orientations.standoff, rng)
             if len(poses) > s.max_candidates:
@@ -155,9 +156,9 @@ class Planner:
                 poses, index = poses[pick], index[pick]
             counts["candidates"] = len(poses)
             if s.orientations.centre_radius > 0.0:
-                labels = candidates.object_labels(voxels, s.orientations.object_gap)
+                labels = candidates.object_labels(voxel_tree, s.orientations.object_gap)
                 centres = candidates.object_centres(
-                    points, voxels, labels, s.orientations.centre_radius
+                    points, voxel_tree, labels, s.orientations.centre_radius
                 )
                 poses = candidates.centre_on_objects(poses, centres[index])
             spread = rng.choice(np.asarray(s.fingers.spreads, float), size=len(poses))

@@ -216,7 +216,7 @@ def test_clear_of_table_backs_a_low_hand_off_until_its_closing_fingers_skim_the_
 def test_object_centres_keep_to_one_object() -> None:
     left = box(np.array([0.6, -0.05, TABLE_Z + 0.05]), BOX_HALF)
     right = box(np.array([0.6, 0.05, TABLE_Z + 0.05]), BOX_HALF)  # 4 cm apart: another object
-    objects = np.r_[left, right]
+    objects = cKDTree(np.r_[left, right])
     labels = candidates.object_labels(objects, 0.015)
     assert len(set(labels[: len(left)])) == 1 and len(set(labels[len(left) :])) == 1
     assert labels[0] != labels[-1]
