@@ -33,6 +33,7 @@ from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
 from stair_grasp.api.waiting import POLL, JobGuard, Latest
 from stair_grasp.common.bus import Bus, BusError
+from stair_grasp.common.ramps import minimum_jerk
 from stair_grasp.common.robot import params
 from stair_grasp.schemas import (
     ArmState,
@@ -331,7 +332,8 @@ class Executive:
 
         # 5. lift
         with self._stage(guard, job.id, "lift"):
-            self._moves(guard, job.id, lift)
+            # the closing hand may have pushed the wrist off the plan; the lift starts there
+            self._moves(guard, job.id, lift, fade=True)
 
         # 6. verify: still held, and gone from where it stood
         with self._stage(guard, job.id, "verify"):
@@ -364,16 +366,21 @@ class Executive:
         return state
 
     def _moves(
-        self, guard: JobGuard, job_id: str, segments: Segments, blocked_ok: bool = False
+        self,
+        guard: JobGuard,
+        job_id: str,
+        segments: Segments,
+        blocked_ok: bool = False,
+        fade: bool = False,
     ) -> None:
-        """Run the segments in turn. Each starts where the arm is, when that is within
-        `rebase_tolerance` of its first waypoint: contacts (closing fingers, an object set down)
-        push the arm a little off the plan."""
+        """Run the segments in turn, each from where the arm is (`start_where_the_arm_is`):
+        contacts (closing fingers, an object set down) push the arm a little off the plan.
+        With `fade`, an offset up to `lift_rebase_tolerance` is faded out over the segment."""
+        s = self._settings
         for seg in segments:
-            positions = np.array(seg.positions, dtype=float)
             q = self._arm.current(guard).positions
-            if np.max(np.abs(positions[0] - q)) <= self._settings.rebase_tolerance:
-                positions[0] = q
+            limit = s.lift_rebase_tolerance if fade else 0.0
+            positions = start_where_the_arm_is(seg, q, s.rebase_tolerance, limit)
             self._arm.move(
                 guard, f"{job_id}-{seg.name}", seg.times, positions, seg.name, blocked_ok
             )
@@ -438,6 +445,29 @@ def _after(segments: Segments, name: str) -> int:
     """The index just after the segment called `name` (0 if there is none)."""
     names = [seg.name for seg in segments]
     return names.index(name) + 1 if name in names else 0
+
+
+def start_where_the_arm_is(
+    segment: TrajectorySegment, q: np.ndarray, tolerance: float, fade_tolerance: float = 0.0
+) -> np.ndarray:
+    """The segment's waypoints, started at the arm's positions q when they are near the first.
+
+    Within `tolerance` (rad, every joint) the first waypoint becomes q and the driver's
+    interpolation absorbs the step. Beyond it, within `fade_tolerance`, the offset q - first is
+    added to every waypoint and faded out along a minimum-jerk ramp over the segment's time: it
+    starts at q and ends on the plan. Farther off, the plan is sent as it is (the driver refuses a
+    trajectory that does not start at the arm, with a reason).
+    """
+    positions = np.array(segment.positions, dtype=float)
+    offset = np.asarray(q, dtype=float) - positions[0]
+    worst = float(np.max(np.abs(offset)))
+    if worst <= tolerance:
+        positions[0] = q
+    elif worst <= fade_tolerance:
+        times = np.asarray(segment.times, dtype=float)
+        u = (times - times[0]) / max(float(times[-1] - times[0]), 1e-9)
+        positions += (1.0 - minimum_jerk(u))[:, None] * offset
+    return positions
 
 
 def hand_shape(hand: np.ndarray) -> np.ndarray:

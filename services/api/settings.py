@@ -31,6 +31,7 @@ class ExecutiveSettings:
     state_max_age: float = 0.5  # an ArmState older than this is not the arm's state
     arm_ready_timeout: float = 3.0  # for a faulted arm (e.g. just after a reset) to hold
     rebase_tolerance: float = 0.1  # rad: a segment starts where the arm is if this close
+    lift_rebase_tolerance: float = 0.3  # rad: a lift fades out an offset this large (see _moves)
     heartbeat_rate: float = 20.0  # Hz while the arm moves
     top_k: int = 10  # grasps asked of the planner
     lift_height: float = 0.20

@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stair_grasp.common.ramps import minimum_jerk
 from stair_grasp.common.robot import params
 from stair_grasp.common.robot.urdf import hand_urdf
 from stair_grasp.simulator import hand, physics
@@ -154,7 +155,7 @@ class LiftTester:
         # approach along +z of the palm
         n = max(1, round(s.approach_distance / s.approach_speed / self._dt))
         for k in range(1, n + 1):
-            self._control_step(start + (T[:3, 3] - start) * _smooth(k / n))
+            self._control_step(start + (T[:3, 3] - start) * minimum_jerk(k / n))
         # close until every finger stalls
         self._close()
         touched = self._touch_counts()
@@ -164,7 +165,7 @@ class LiftTester:
         # lift straight up, then hold
         top = T[:3, 3] + np.array([0.0, 0.0, s.lift_height])
         n = max(1, round(s.lift_height / s.lift_speed / self._dt))
-        path = [T[:3, 3] + (top - T[:3, 3]) * _smooth(k / n) for k in range(1, n + 1)]
+        path = [T[:3, 3] + (top - T[:3, 3]) * minimum_jerk(k / n) for k in range(1, n + 1)]
         path += [top] * round(s.hold_time / self._dt)
         untouched = 0
         for k, pos in enumerate(path):
@@ -291,11 +292,6 @@ def _float_hand(spec: mujoco.MjSpec) -> None:
     weld.solref = list(WELD_SOLREF)
     for name in (hand.PALM_BODY, *hand.FINGER_BODIES, "bh_f1_spread_link", "bh_f2_spread_link"):
         spec.body(name).gravcomp = 1.0
-
-
-def _smooth(u: float) -> float:
-    """A minimum-jerk ramp from 0 to 1: no step in velocity or acceleration at either end."""
-    return u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
 
 
 def lift_trial(
