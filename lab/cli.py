@@ -82,6 +82,8 @@ def register(subparsers: Any) -> None:
                     help="grasp through the HTTP API of the running simulated system")  # fmt: skip
     ev.add_argument("--after", choices=("place", "hold"), default="hold",
                     help="--full-system: what follows a verified lift (hold)")  # fmt: skip
+    ev.add_argument("--attempts", type=int,
+                    help="--full-system: tries per job (default: the API's)")  # fmt: skip
     ev.add_argument("--job-timeout", type=float, default=900.0,
                     help="--full-system: seconds before a job is canceled (900)")  # fmt: skip
     runtime.add_client_args(ev)
@@ -227,6 +229,7 @@ def cmd_eval_full_system(args: argparse.Namespace) -> int:
             classes=_names(args.classes),
             after=args.after,
             job_timeout=args.job_timeout,
+            **({} if args.attempts is None else {"attempts": args.attempts}),
         )
         with instance(args, command="eval"):
             token = read_token(runtime.data_dir(args) / "token")

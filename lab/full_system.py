@@ -23,6 +23,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from stair_grasp.api.demo import DemoRun, run_demo
+from stair_grasp.api.models import DEFAULT_ATTEMPTS
 from stair_grasp.common.bus import BusConfig
 from stair_grasp.lab.evaluation import EVAL_SEED_BASE, PAPER, wilson
 from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
@@ -52,13 +53,15 @@ TARGETS = {"single": 0.85, "clutter": 0.80, "post_to_motion_median": 1.0}
 @dataclass(frozen=True)
 class FullSystemSettings:
     """Grasps per kind, the seed block (scene seeds start at EVAL_SEED_BASE + 1000 * seed), the
-    classes (() = the simulator's novel classes), what follows a lift, and the job timeout."""
+    classes (() = the simulator's novel classes), what follows a lift, the tries per job and the
+    job timeout."""
 
     single: int = 10
     clutter: int = 5
     seed: int = 0
     classes: tuple[str, ...] = ()
     after: str = "hold"
+    attempts: int = DEFAULT_ATTEMPTS
     job_timeout: float = 900.0
 
     def __post_init__(self) -> None:
@@ -70,6 +73,8 @@ class FullSystemSettings:
             raise ValueError("seed must be >= 0")
         if self.after not in ("place", "hold"):
             raise ValueError(f"after must be place or hold, got {self.after!r}")
+        if not 1 <= self.attempts <= 5:
+            raise ValueError(f"attempts must be 1 to 5, got {self.attempts}")
         if self.job_timeout <= 0:
             raise ValueError("the job timeout must be positive")
         trained = sorted(set(self.classes) & set(TRAIN_CLASSES))
@@ -105,6 +110,7 @@ class Outcome:
     post_to_motion: float | None
     timings: dict[str, float] = field(default_factory=dict)
     rejections: tuple[str, ...] = ()
+    tries: int = 1  # the job's tries: the one it reports and those that missed before it
 
 
 def rejection_kind(rejection: str) -> str:
@@ -163,12 +169,15 @@ def _plan_bucket(reason: str, rejections: Sequence[str]) -> str:
 
 def post_to_motion(job: dict[str, Any]) -> float | None:
     """Seconds from POST to the first arm command (None: the job never reached the move stage):
-    the time outside the stages (the queue, an upper bound) plus perceive and plan."""
+    the time outside the stages (the queue, an upper bound) plus the first try's perceive and
+    plan (the job's timings add up every try's)."""
     timings: dict[str, float] = job["timings"]
     if "move" not in timings:
         return None
     outside = max(0.0, float(job["updated"] - job["created"]) - sum(timings.values()))
-    return outside + timings.get("perceive", 0.0) + timings.get("plan", 0.0)
+    tries = job.get("attempts") or []
+    first: dict[str, float] = tries[0]["timings"] if tries else timings
+    return outside + first.get("perceive", 0.0) + first.get("plan", 0.0)
 
 
 def outcome(run: DemoRun, kind: str) -> Outcome:
@@ -187,6 +196,7 @@ def outcome(run: DemoRun, kind: str) -> Outcome:
         post_to_motion=post_to_motion(job),
         timings=dict(job["timings"]),
         rejections=tuple(job.get("rejections") or ()),
+        tries=1 + len(job.get("attempts") or ()),
     )
 
 
@@ -206,6 +216,7 @@ def summarise(outcomes: Sequence[Outcome]) -> dict[str, Any]:
         if not rows:
             continue
         ok = sum(not o.bucket for o in rows)
+        first = sum(not o.bucket and o.tries == 1 for o in rows)
         lo, hi = wilson(ok, len(rows))
         buckets = {b: n for b in BUCKETS if (n := sum(o.bucket == b for o in rows))}
         rejections: dict[str, int] = {}
@@ -220,6 +231,8 @@ def summarise(outcomes: Sequence[Outcome]) -> dict[str, Any]:
             "successes": ok,
             "rate": ok / len(rows),
             "ci95": [lo, hi],
+            "first_try": {"successes": first, "rate": first / len(rows)},
+            "tries": sum(o.tries for o in rows),
             "paper": PAPER[kind],
             "target": TARGETS[kind],
             "post_to_end": _times([o.post_to_end for o in rows]),
@@ -260,6 +273,7 @@ def run_full_system(
             seed=settings.first_seed(kind),
             kind=kind,
             after=settings.after,
+            attempts=settings.attempts,
             job_timeout=settings.job_timeout,
             classes=settings.chosen_classes,
             on_run=judged,
@@ -281,7 +295,7 @@ def format_outcome(o: Outcome) -> str:
         ", ".join(o.objects) if len(o.objects) < 2 else f"{len(o.objects)}: {', '.join(o.objects)}"
     )
     return (
-        f"{o.kind:<8} {o.seed:>6}  {objects[:28]:<28} {o.status:<10} "
+        f"{o.kind:<8} {o.seed:>6}  {objects[:28]:<28} {o.status:<10} {o.tries:>5} "
         f"{o.stage or '-':<8} {o.bucket or 'ok':<12} {o.post_to_end:7.1f} {motion:>7}  {reason}"
     )
 
@@ -292,14 +306,18 @@ def format_report(result: dict[str, Any]) -> str:
     lines = [
         f"full system through HTTP: {sum(r['grasps'] for r in summary.values())} grasps, "
         f"classes {', '.join(result['settings']['classes'])}, after {result['settings']['after']}, "
-        f"{result['seconds'] / 60:.1f} min",
-        f"{'kind':<8} {'grasps':>6}  {'success (95% CI)':<24} {'target':>6}  paper",
+        f"up to {result['settings']['attempts']} tries each, {result['seconds'] / 60:.1f} min",
+        f"{'kind':<8} {'grasps':>6}  {'success (95% CI)':<24} {'first try':>9} {'tries':>5} "
+        f"{'target':>6}  paper",
     ]
     for kind, row in summary.items():
         lo, hi = row["ci95"]
         cell = f"{row['rate']:.1%} [{lo:.1%}, {hi:.1%}]"
         paper = ", ".join(f"{k} {v:.0%}" for k, v in row["paper"].items())
-        lines.append(f"{kind:<8} {row['grasps']:>6}  {cell:<24} {row['target']:>6.0%}  {paper}")
+        lines.append(
+            f"{kind:<8} {row['grasps']:>6}  {cell:<24} {row['first_try']['rate']:>9.0%} "
+            f"{row['tries']:>5} {row['target']:>6.0%}  {paper}"
+        )
     lines.append(
         f"seconds  {'POST→end median':>16} {'max':>7}   {'POST→first motion median':>24} {'max':>6}"
         f"   (target median ≤ {TARGETS['post_to_motion_median']:.0f} s)"
@@ -323,7 +341,8 @@ def format_report(result: dict[str, Any]) -> str:
             dropped = ", ".join(f"{k} {n}" for k, n in sorted(row["rejections"].items()))
             lines.append(f"{kind} grasps the motion planner dropped: {dropped}")
     lines.append(
-        f"{'kind':<8} {'seed':>6}  {'objects':<28} {'status':<10} {'stage':<8} {'bucket':<12} "
+        f"{'kind':<8} {'seed':>6}  {'objects':<28} {'status':<10} {'tries':>5} {'stage':<8} "
+        f"{'bucket':<12} "
         f"{'end s':>7} {'motion':>7}  reason"
     )
     lines += [format_outcome(Outcome(**g)) for g in result["grasps"]]

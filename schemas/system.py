@@ -9,7 +9,7 @@ from stair_grasp.schemas.grasp import Grasp
 from stair_grasp.schemas.types import struct
 
 JOB_STATUSES = ("accepted", "executing", "canceling", "succeeded", "canceled", "aborted")
-JOB_STAGES = ("perceive", "plan", "move", "grasp", "lift", "verify", "place", "done")
+JOB_STAGES = ("perceive", "plan", "move", "grasp", "lift", "verify", "place", "recover", "done")
 HEALTH_STATES = ("starting", "ok", "degraded", "error")
 
 

@@ -45,6 +45,7 @@ def run_demo(
     seed: int,
     kind: str,
     after: str,
+    attempts: int | None = None,
     job_timeout: float = 180.0,
     settle: float = SETTLE,
     arm_timeout: float = ARM_HOLD_TIMEOUT,
@@ -53,7 +54,8 @@ def run_demo(
     record_timeouts: bool = False,
 ) -> list[DemoRun]:
     """Lay out `scenes` scenes from `seed` on (of `classes`, () the simulator's all), grasp in
-    each; the finished jobs, each also given to `on_run` as it ends. A job over `job_timeout` is
+    each (`attempts` tries per job; None: the API's default); the finished jobs, each also given
+    to `on_run` as it ends. A job over `job_timeout` is
     canceled, then raises TimeoutError, or with `record_timeouts` is waited for and recorded."""
     runs = []
     headers = {"Authorization": f"Bearer {token}"}
@@ -67,7 +69,10 @@ def run_demo(
                 raise BusError(f"the simulator refused scene {s}: {status.reason}")
             wait_for_hold(arm, time.monotonic(), arm_timeout)
             time.sleep(settle)
-            r = http.post("/grasp", json={"after": after})
+            body: dict[str, Any] = {"after": after}
+            if attempts is not None:
+                body["attempts"] = attempts
+            r = http.post("/grasp", json=body)
             r.raise_for_status()
             location, deadline = r.headers["location"], time.monotonic() + job_timeout
             job, timed_out = r.json(), False

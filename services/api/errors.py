@@ -27,5 +27,15 @@ class JobAbortedError(ApiError):
     """A running job cannot go on; the message is the reason a person reads."""
 
 
+class GraspMissedError(JobAbortedError):
+    """The hand closed on nothing, or the object slipped out: another try may do better.
+
+    `lifted`: the arm is above the grasp (it missed at verify), not at it."""
+
+    def __init__(self, reason: str, lifted: bool) -> None:
+        super().__init__(reason)
+        self.lifted = lifted
+
+
 class JobCanceledError(ApiError):
     """A running job was canceled and has stopped."""

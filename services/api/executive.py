@@ -7,7 +7,10 @@ hand blocked a little early stays there) → grasp (close until the fingers stal
 (fingers still blocked, the object gone from the table) → place (the default: set it down, open,
 retreat along the approach, the hand back to its start shape, return) → done. Each stage is timed
 into the job; any failure ends it aborted with a reason, a cancel ends it canceled, the arm
-holding. Nothing is retried or sent twice.
+holding. A try that misses (the hand closed on nothing, the object slipped out) is the one
+failure tried again, up to the request's `attempts`: recover (whatever the hand holds set down,
+the hand opened, backed off, returned) and a new try from perceive, without the grasps near those
+that missed. No command is sent twice.
 """
 
 from __future__ import annotations
@@ -26,9 +29,15 @@ import numpy as np
 
 from stair_grasp.api import verify
 from stair_grasp.api.arm_link import ArmLink
-from stair_grasp.api.errors import JobAbortedError, JobCanceledError, JobStateError
+from stair_grasp.api.errors import (
+    GraspMissedError,
+    JobAbortedError,
+    JobCanceledError,
+    JobStateError,
+)
 from stair_grasp.api.events import JobEvents
 from stair_grasp.api.presence import Presence
+from stair_grasp.api.retry import untried
 from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
 from stair_grasp.api.waiting import POLL, JobGuard, Latest
@@ -186,8 +195,8 @@ class Executive:
         try:
             yield
         finally:
-            timings = dict(self._store.get(job_id).timings)
-            timings[stage] = round(time.monotonic() - t0, 4)
+            timings = dict(self._store.get(job_id).timings)  # a stage tried again adds up
+            timings[stage] = round(timings.get(stage, 0.0) + time.monotonic() - t0, 4)
             self._change(job_id, timings=timings)
 
     # --- the worker ------------------------------------------------------------------------
@@ -250,11 +259,38 @@ class Executive:
         return guard.wait(done, timeout + 1.0, f"{what}: no answer within {timeout:.0f} s")
 
     def _execute(self, job: JobRow, guard: JobGuard) -> None:
+        """Up to the request's `attempts` tries; each one that misses is recorded in the job."""
+        guard.check()  # every service it needs is on the bus, or abort at once
+        tries = int(job.request["attempts"])
+        tried: list[Grasp] = []
+        for n in range(1, tries + 1):
+            before = dict(self._store.get(job.id).timings)
+            try:
+                self._attempt(job, guard, tried, n, last=n == tries)
+                return
+            except GraspMissedError as miss:
+                if n == tries:
+                    raise
+                stored = self._store.get(job.id)
+                timings = {k: round(v - before.get(k, 0.0), 4) for k, v in stored.timings.items()}
+                stage = "verify" if miss.lifted else "grasp"
+                missed = {"rank": tried[-1].rank, "stage": stage, "reason": str(miss)}
+                attempts = [*stored.attempts, {**missed, "timings": timings}]
+                self._change(job.id, attempts=attempts, grasp=None)
+                log.info("job %s: try %d of %d missed (%s); trying again", job.id, n, tries, miss)
+
+    def _attempt(
+        self, job: JobRow, guard: JobGuard, tried: list[Grasp], n: int, last: bool
+    ) -> None:
+        """Try `n`: perceive, plan (grasps near those tried dropped), move, grasp, lift, verify,
+        then place or hold. A miss (GraspMissedError) that is not the `last` try first brings
+        the hand back: the object set down if lifted, the hand opened, backed off, returned.
+        The arm's commands are named <job id>-<step>, from the second try <job id>-try<n>-<step>."""
         s = self._settings
         request, started = job.request, time.monotonic()
-        guard.check()  # every service it needs is on the bus, or abort at once
+        tag = job.id if n == 1 else f"{job.id}-try{n}"
 
-        # 1. perceive: a scene perception publishes after the job started, made by every sensor
+        # 1. perceive: a scene perception publishes after the try started, made by every sensor
         # unless none is within complete_scene_wait (one sensor's cloud alone is sparser)
         def fresh() -> Scene | None:
             scene = self._scenes.newer_than(started)
@@ -283,6 +319,11 @@ class Executive:
             )
             if not grasps.grasps:
                 raise JobAbortedError(f"the planner found no grasp: {grasps.reason or 'none'}")
+            candidates = untried(grasps.grasps, tried, s.retry_distance, s.retry_angle)
+            if not candidates:
+                raise JobAbortedError(
+                    f"every grasp the planner found is one tried already ({len(tried)} missed)"
+                )
             start = self._holding_arm(guard)
             start_hand = hand_shape(start.hand)
             motion = self._call(
@@ -290,7 +331,7 @@ class Executive:
                 keys.PLANNER_MOTION,
                 MotionRequest(
                     request_id=job.id,
-                    grasps=grasps.grasps,
+                    grasps=candidates,
                     start=start.positions,
                     start_hand=start_hand,
                     planner=request["planner"],
@@ -305,12 +346,12 @@ class Executive:
             if motion.grasp is None:
                 first = f" (first: {motion.rejections[0]})" if motion.rejections else ""
                 raise JobAbortedError(
-                    f"no reachable grasp among {len(grasps.grasps)}: "
-                    f"{motion.reason or 'none'}{first}"
+                    f"no reachable grasp among {len(candidates)}: {motion.reason or 'none'}{first}"
                 )
             self._change(job.id, grasp=motion.grasp.to_json())
-            approach, lift, place, retreat = _split(motion.segments, request["after"])
+            approach, lift, place, retreat = _split(motion.segments)
         grasp = motion.grasp
+        tried.append(grasp)
         self._arm.heartbeat(True)
 
         # 3. move: to the pre-grasp with the hand as it is, preshape it there, then bring the
@@ -318,40 +359,54 @@ class Executive:
         # table) a little early and stops there, blocked, closes from where it stopped
         with self._stage(guard, job.id, "move"):
             cut = _after(approach, "pre_grasp")
-            self._moves(guard, job.id, approach[:cut])
+            self._moves(guard, tag, approach[:cut])
             fingers = np.full(3, grasp.preshape)
-            self._hand(guard, job.id, "preshape", spread=grasp.spread, fingers=fingers)
-            self._moves(guard, job.id, approach[cut:], blocked_ok=True)
+            self._hand(guard, tag, "preshape", spread=grasp.spread, fingers=fingers)
+            self._moves(guard, tag, approach[cut:], blocked_ok=True)
 
-        # 4. grasp: close until the fingers stall on the object
-        with self._stage(guard, job.id, "grasp"):
-            self._hand(guard, job.id, "close")
-            hand = self._arm.current(guard, since=time.monotonic()).hand
-            if not verify.holds_object(hand, s.empty_hand_margin):
-                raise JobAbortedError(_empty_hand(hand))
+        try:
+            # 4. grasp: close until the fingers stall on the object
+            with self._stage(guard, job.id, "grasp"):
+                self._hand(guard, tag, "close")
+                hand = self._arm.current(guard, since=time.monotonic()).hand
+                if not verify.holds_object(hand, s.empty_hand_margin):
+                    raise GraspMissedError(_empty_hand(hand), lifted=False)
 
-        # 5. lift
-        with self._stage(guard, job.id, "lift"):
-            # the closing hand may have pushed the wrist off the plan; the lift starts there
-            self._moves(guard, job.id, lift, fade=True)
+            # 5. lift
+            with self._stage(guard, job.id, "lift"):
+                # the closing hand may have pushed the wrist off the plan; the lift starts there
+                self._moves(guard, tag, lift, fade=True)
 
-        # 6. verify: still held, and gone from where it stood
-        with self._stage(guard, job.id, "verify"):
-            self._verify(guard, grasp, scene)
+            # 6. verify: still held, and gone from where it stood
+            with self._stage(guard, job.id, "verify"):
+                self._verify(guard, grasp, scene)
+        except GraspMissedError as miss:
+            if last:
+                raise
+            with self._stage(guard, job.id, "recover"):
+                if miss.lifted:  # whatever the hand may still hold goes back down
+                    self._moves(guard, tag, place, blocked_ok=True)
+                self._back_off(guard, tag, retreat, start_hand)
+            raise
 
         # 7. place (the default: set it down, open, retreat) or hold
         if request["after"] == "place":
             with self._stage(guard, job.id, "place"):
                 # the object may meet the table before the plan's pose: set down there
-                self._moves(guard, job.id, place, blocked_ok=True)
-                self._hand(guard, job.id, "open")
-                # the transit back ("return") was checked with the hand as it was at the start
-                cut = _after(retreat, "retreat")
-                self._moves(guard, job.id, retreat[:cut])
-                spread, preshape = start_hand
-                fingers = np.full(3, preshape)
-                self._hand(guard, job.id, "restore", spread=spread, fingers=fingers)
-                self._moves(guard, job.id, retreat[cut:])
+                self._moves(guard, tag, place, blocked_ok=True)
+                self._back_off(guard, tag, retreat, start_hand)
+
+    def _back_off(
+        self, guard: JobGuard, tag: str, retreat: Segments, start_hand: np.ndarray
+    ) -> None:
+        """Open the hand at the grasp, back off along the approach, give the hand back its start
+        shape and return to the start (the transit was checked with the hand as it was then)."""
+        self._hand(guard, tag, "open")
+        cut = _after(retreat, "retreat")
+        self._moves(guard, tag, retreat[:cut], fade=True)
+        spread, preshape = start_hand
+        self._hand(guard, tag, "restore", spread=spread, fingers=np.full(3, preshape))
+        self._moves(guard, tag, retreat[cut:])
 
     def _holding_arm(self, guard: JobGuard) -> ArmState:
         """A fresh arm state in mode hold; a fault (a reset's jump, a brief overload) is given
@@ -368,7 +423,7 @@ class Executive:
     def _moves(
         self,
         guard: JobGuard,
-        job_id: str,
+        tag: str,
         segments: Segments,
         blocked_ok: bool = False,
         fade: bool = False,
@@ -381,20 +436,19 @@ class Executive:
             q = self._arm.current(guard).positions
             limit = s.lift_rebase_tolerance if fade else 0.0
             positions = start_where_the_arm_is(seg, q, s.rebase_tolerance, limit)
-            self._arm.move(
-                guard, f"{job_id}-{seg.name}", seg.times, positions, seg.name, blocked_ok
-            )
+            self._arm.move(guard, f"{tag}-{seg.name}", seg.times, positions, seg.name, blocked_ok)
 
-    def _hand(self, guard: JobGuard, job_id: str, what: str, **kwargs: Any) -> None:
+    def _hand(self, guard: JobGuard, tag: str, what: str, **kwargs: Any) -> None:
         action = "move" if what in ("preshape", "restore") else what
-        command = HandCommand(id=f"{job_id}-hand-{what}", action=action, **kwargs)
+        command = HandCommand(id=f"{tag}-hand-{what}", action=action, **kwargs)
         self._arm.hand(guard, command, f"hand {what}")
 
     def _verify(self, guard: JobGuard, grasp: Grasp, before: Scene) -> None:
         s = self._settings
         hand = self._arm.current(guard, since=time.monotonic()).hand
         if not verify.holds_object(hand, s.empty_hand_margin):
-            raise JobAbortedError("the object slipped out during the lift: " + _empty_hand(hand))
+            reason = "the object slipped out during the lift: " + _empty_hand(hand)
+            raise GraspMissedError(reason, lifted=True)
         # the first scene to arrive may have been captured during the lift: take the second
         seen = self._scenes.count
         after = guard.wait(
@@ -414,27 +468,26 @@ class Executive:
                 f"cannot verify the lift: only {n0} cloud points near the grasp before lifting"
             )
         if n1 > s.verify_keep_fraction * n0:
-            raise JobAbortedError(
+            raise GraspMissedError(
                 f"the object still stands on the table after the lift ({n1} of {n0} points "
-                "remain): the hand may hold only part of it or something else"
+                "remain): the hand may hold only part of it or something else",
+                lifted=True,
             )
 
 
 Segments = list[TrajectorySegment]
 
 
-def _split(segments: Segments, after: str) -> tuple[Segments, Segments, Segments, Segments]:
+def _split(segments: Segments) -> tuple[Segments, Segments, Segments, Segments]:
     """The plan's segments as (to the grasp, lift, set-down, retreat), by the planner's names.
 
-    Those before "lift" bring the palm to the grasp; "lift" (and any up to "place") lifts; for
-    `after` == "place", "place" sets the object down and those after it retreat.
+    Those before "lift" bring the palm to the grasp; "lift" (and any up to "place") lifts;
+    "place" sets the object down (or a missed grasp's hand back) and those after it retreat.
     """
     names = [seg.name for seg in segments]
     if "lift" not in names:
         raise JobAbortedError(f"the motion plan has no lift segment (segments: {names})")
     cut = names.index("lift")
-    if after != "place":
-        return segments[:cut], segments[cut : cut + 1], [], []
     if "place" not in names[cut:]:
         raise JobAbortedError(f"the motion plan has no place segment (segments: {names})")
     put = names.index("place", cut)

@@ -8,8 +8,11 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from stair_grasp.api.store import JobRow
 
+#: Tries per job unless the request says otherwise (GraspRequest.attempts).
+DEFAULT_ATTEMPTS = 3
+
 Status = Literal["accepted", "executing", "canceling", "succeeded", "canceled", "aborted"]
-Stage = Literal["perceive", "plan", "move", "grasp", "lift", "verify", "place", "done"]
+Stage = Literal["perceive", "plan", "move", "grasp", "lift", "verify", "place", "recover", "done"]
 
 
 class GraspRequest(BaseModel):
@@ -27,6 +30,15 @@ class GraspRequest(BaseModel):
     scene: Literal["latest"] = Field(
         default="latest",
         description="plan on the first scene perception publishes after the request",
+    )
+    attempts: int = Field(
+        default=DEFAULT_ATTEMPTS,
+        ge=1,
+        le=5,
+        description=(
+            "grasps tried in turn: when the hand closes on nothing or the object slips out,"
+            " it is set down, the hand opens and backs off, and the next try perceives anew"
+        ),
     )
 
 
@@ -47,6 +59,15 @@ class GraspOut(BaseModel):
     features: dict[str, float]
 
 
+class AttemptOut(BaseModel):
+    """A try of the job that missed, before the one the job reports."""
+
+    rank: int = Field(description="the grasp's rank in that try's plan")
+    stage: Stage = Field(description="where it missed: grasp or verify")
+    reason: str
+    timings: dict[str, float] = Field(description="seconds spent in each stage of that try")
+
+
 class JobOut(BaseModel):
     """A grasp job: its status (ROS 2 action states), stage, chosen grasp, timings, reason."""
 
@@ -59,6 +80,7 @@ class JobOut(BaseModel):
     grasp: GraspOut | None
     timings: dict[str, float] = Field(description="seconds spent in each stage")
     rejections: list[str] = Field(description="grasps the motion planner dropped, and why")
+    attempts: list[AttemptOut] = Field(description="earlier tries that missed, in order")
     created: float = Field(description="Unix time")
     updated: float = Field(description="Unix time")
 
@@ -73,6 +95,7 @@ class JobOut(BaseModel):
             grasp=GraspOut(**job.grasp) if job.grasp is not None else None,
             timings=job.timings,
             rejections=job.rejections,
+            attempts=[AttemptOut(**a) for a in job.attempts],
             created=job.created,
             updated=job.updated,
         )

@@ -34,6 +34,8 @@ class ExecutiveSettings:
     lift_rebase_tolerance: float = 0.3  # rad: a lift fades out an offset this large (see _moves)
     heartbeat_rate: float = 20.0  # Hz while the arm moves
     top_k: int = 10  # grasps asked of the planner
+    retry_distance: float = 0.02  # m: a new try drops grasps this near (and within
+    retry_angle: float = 0.35  # rad of) one that missed
     lift_height: float = 0.20
     empty_hand_margin: float = 0.15  # rad below full closure that counts as a blocked finger
     verify_radius: float = 0.06  # around the grasp point, in the table plane

@@ -37,15 +37,19 @@ CREATE TABLE IF NOT EXISTS jobs (
     timings TEXT NOT NULL,
     rejections TEXT NOT NULL,
     idempotency_key TEXT UNIQUE,
+    attempts TEXT NOT NULL DEFAULT '[]',
     created REAL NOT NULL,
     updated REAL NOT NULL
 );
 CREATE INDEX IF NOT EXISTS jobs_created ON jobs (created);
 """
 _INSERT = (
-    "INSERT INTO jobs VALUES (?, ?, ?, ?, ?, NULL, '{}', '[]', ?, ?, ?)"
+    "INSERT INTO jobs (id, status, stage, reason, request, grasp, timings, rejections,"
+    " idempotency_key, created, updated) VALUES (?, ?, ?, ?, ?, NULL, '{}', '[]', ?, ?, ?)"
     " ON CONFLICT (idempotency_key) DO NOTHING"
 )
+#: Columns added since the first release, with their definitions: added to an older file.
+_ADDED_COLUMNS = {"attempts": "TEXT NOT NULL DEFAULT '[]'"}
 CHECKPOINT_PERIOD = 0.5  # s between WAL checkpoints
 WAL_FRAMES_LIMIT = 8192  # pages (32 MiB): a WAL this long is cut back, writers held meanwhile
 
@@ -65,6 +69,7 @@ class JobRow:
     timings: dict[str, float] = field(default_factory=dict)
     rejections: list[str] = field(default_factory=list)
     idempotency_key: str | None = None
+    attempts: list[dict[str, Any]] = field(default_factory=list)  # earlier tries that missed
 
     @property
     def finished(self) -> bool:
@@ -82,6 +87,7 @@ def _row(r: sqlite3.Row) -> JobRow:
         timings=json.loads(r["timings"]),
         rejections=json.loads(r["rejections"]),
         idempotency_key=r["idempotency_key"],
+        attempts=json.loads(r["attempts"]),
         created=r["created"],
         updated=r["updated"],
     )
@@ -99,6 +105,10 @@ class JobStore:
         wal = self._db.execute("PRAGMA journal_mode=WAL").fetchone()[0] == "wal"
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.executescript(_SCHEMA)
+        have = {r["name"] for r in self._db.execute("PRAGMA table_info(jobs)")}
+        for column, definition in _ADDED_COLUMNS.items():
+            if column not in have:
+                self._db.execute(f"ALTER TABLE jobs ADD COLUMN {column} {definition}")
         self._closed = threading.Event()
         self._checkpointer: threading.Thread | None = None
         if wal:
@@ -184,12 +194,13 @@ class JobStore:
         return [_row(r) for r in rows]
 
     def update(self, job: JobRow) -> JobRow:
-        """Write `job`'s mutable fields (status, stage, reason, grasp, timings, rejections)."""
+        """Write `job`'s mutable fields (status, stage, reason, grasp, timings, rejections,
+        attempts)."""
         job = replace(job, updated=time.time())
         with self._lock:
             cur = self._db.execute(
                 "UPDATE jobs SET status=?, stage=?, reason=?, grasp=?, timings=?, rejections=?,"
-                " updated=? WHERE id=?",
+                " attempts=?, updated=? WHERE id=?",
                 (
                     job.status,
                     job.stage,
@@ -197,6 +208,7 @@ class JobStore:
                     None if job.grasp is None else json.dumps(job.grasp),
                     json.dumps(job.timings),
                     json.dumps(job.rejections),
+                    json.dumps(job.attempts),
                     job.updated,
                     job.id,
                 ),

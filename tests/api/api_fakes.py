@@ -24,6 +24,7 @@ import numpy as np
 
 from stair_grasp.api.events import JobEvents
 from stair_grasp.api.executive import NEEDS, Executive
+from stair_grasp.api.models import GraspRequest
 from stair_grasp.api.presence import Presence
 from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
@@ -69,9 +70,14 @@ def wait_until(predicate, timeout: float) -> bool:  # type: ignore[no-untyped-de
     return False
 
 
-def the_grasp() -> Grasp:
-    pose = Pose(position=np.array([0.6, 0.0, 0.12]), quaternion=np.array([1.0, 0.0, 0.0, 0.0]))
-    return Grasp(rank=1, score=0.9, palm_pose=pose, spread=0.0, preshape=0.6, joints=np.zeros(7))
+def the_grasp(rank: int = 1) -> Grasp:
+    """The planner double's grasp of `rank`; each next one 3 cm further along y."""
+    y = 0.03 * (rank - 1)
+    pose = Pose(position=np.array([0.6, y, 0.12]), quaternion=np.array([1.0, 0.0, 0.0, 0.0]))
+    return Grasp(
+        rank=rank, score=1.0 - 0.1 * rank, palm_pose=pose, spread=0.0, preshape=0.6,
+        joints=np.zeros(7),
+    )  # fmt: skip
 
 
 def object_cloud() -> np.ndarray:
@@ -126,11 +132,13 @@ class FakeCell:
         """Back to the default behaviour and an empty record (between tests)."""
         self.segment_time: dict[str, float] = {}  # seconds per segment, default 0.05
         self.no_grasps = False  # the planner finds none
+        self.grasps_per_plan = 1  # the planner's answer: the_grasp(1), the_grasp(2), ...
         self.unreachable = False  # the motion planner rejects every grasp
         self.abort_segment = ""  # the driver aborts this segment (a lost CAN link)
         self.abort_reason = "lost CAN link: no position replies from pucks 1-7"
         self.trajectories: dict[str, np.ndarray] = {}  # positions sent, by segment name
         self.closed_fingers = (1.2, 1.25, 1.1)  # where the fingers stall on the object
+        self.empty_closes = 0  # this many closes first close on nothing
         self.object_lifts = True  # the object leaves the table when the lift ends
         self.publish_scenes = True
         self.sensors_missing: list[str] = []  # in each scene perception publishes
@@ -194,7 +202,8 @@ class FakeCell:
     def _plan(self, req: PlanRequest) -> GraspList:
         if self.no_grasps:
             return GraspList(request_id=req.request_id, stamp=time.time(), reason="no candidates")
-        return GraspList(request_id=req.request_id, stamp=time.time(), grasps=[the_grasp()])
+        grasps = [the_grasp(k) for k in range(1, self.grasps_per_plan + 1)]
+        return GraspList(request_id=req.request_id, stamp=time.time(), grasps=grasps)
 
     def _motion(self, req: MotionRequest) -> MotionPlan:
         rejections = ["grasp 2: collides with the table"]
@@ -245,7 +254,9 @@ class FakeCell:
             if then == "lifted" and self.object_lifts:
                 self.on_table = False
             if then == "closed":
-                self.hand[:3] = self.closed_fingers
+                empty = self.empty_closes > 0
+                self.empty_closes -= empty
+                self.hand[:3] = (CLOSED,) * 3 if empty else self.closed_fingers
             if then == "opened":
                 self.hand[:3] = 0.0
             state = "aborted" if reason else "succeeded"
@@ -286,8 +297,8 @@ class Rig:
     published: list[GraspJob]
     bus: Bus
 
-    def submit(self, after: str = "place") -> str:
-        job, _ = self.store.create({"after": after, "planner": "prm", "scene": "latest"})
+    def submit(self, after: str = "place", attempts: int = 1) -> str:
+        job, _ = self.store.create(GraspRequest(after=after, attempts=attempts).model_dump())
         self.executive.submit(job)
         return job.id
 

@@ -133,6 +133,49 @@ def test_fingers_closing_on_nothing_abort_before_the_lift(rig: Rig) -> None:
     assert "lift" not in _steps(rig, job_id)
 
 
+def test_a_missed_grasp_is_backed_off_from_and_the_next_one_tried(rig: Rig) -> None:
+    rig.cell.empty_closes = 1
+    rig.cell.grasps_per_plan = 2
+    job_id = rig.submit(attempts=2)
+    job = rig.finish(job_id)
+    assert job.status == "succeeded", job.reason
+    first = ["pre_grasp", "hand-preshape", "approach", "hand-close"]
+    back = ["hand-open", "retreat", "hand-restore", "return"]
+    again = [f"try2-{step}" for step in [*first, "lift", "place", *back]]
+    assert _steps(rig, job_id) == [*first, *back, *again]
+    assert len(set(rig.cell.commands)) == len(rig.cell.commands)  # nothing sent twice
+    [missed] = job.attempts
+    assert missed["rank"] == 1 and missed["stage"] == "grasp"
+    assert "closed on nothing" in missed["reason"]
+    assert set(missed["timings"]) == {"perceive", "plan", "move", "grasp", "recover"}
+    assert job.grasp is not None and job.grasp["rank"] == 2  # the tried grasp was dropped
+    assert job.timings["recover"] > 0.0
+    assert job.timings["move"] > missed["timings"]["move"]  # both tries' moves add up
+
+
+def test_a_grasp_that_slips_is_set_down_before_the_next_try(rig: Rig) -> None:
+    rig.cell.object_lifts = False
+    rig.cell.grasps_per_plan = 2
+    job_id = rig.submit(after="hold", attempts=2)
+    job = rig.finish(job_id)
+    assert job.status == "aborted" and job.stage == "verify"
+    assert "still stands on the table" in job.reason
+    steps = _steps(rig, job_id)
+    lifted = ["pre_grasp", "hand-preshape", "approach", "hand-close", "lift"]
+    back = ["place", "hand-open", "retreat", "hand-restore", "return"]
+    again = [f"try2-{step}" for step in lifted]
+    assert steps == [*lifted, *back, *again]  # the last try's miss is not backed off from
+    assert [a["stage"] for a in job.attempts] == ["verify"]
+
+
+def test_no_new_try_takes_the_grasp_that_missed(rig: Rig) -> None:
+    rig.cell.empty_closes = 1
+    job = rig.finish(rig.submit(attempts=3))
+    assert job.status == "aborted" and job.stage == "plan"
+    assert job.reason == "every grasp the planner found is one tried already (1 missed)"
+    assert len(job.attempts) == 1
+
+
 def test_an_object_left_on_the_table_fails_verify(rig: Rig) -> None:
     rig.cell.object_lifts = False
     job_id = rig.submit()

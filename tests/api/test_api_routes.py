@@ -78,7 +78,7 @@ def test_post_grasp_accepts_and_locates_the_job(api: Api) -> None:
     job = r.json()
     assert r.headers["location"] == f"/grasp/{job['id']}"
     assert job["status"] == "accepted" and job["stage"] is None
-    assert job["request"] == {"after": "place", "planner": "prm", "scene": "latest"}
+    assert job["request"] == {"after": "place", "planner": "prm", "scene": "latest", "attempts": 3}
     assert api.runner.submitted == [job["id"]]
     got = api.client.get(r.headers["location"])
     assert got.status_code == 200 and got.json()["id"] == job["id"]
@@ -89,7 +89,8 @@ def test_post_grasp_body_choices_and_bad_bodies(api: Api) -> None:
     assert r.status_code == 202
     assert r.json()["request"]["after"] == "hold"
     assert r.json()["request"]["planner"] == "rrtconnect"
-    for bad in ({"after": "drop"}, {"planner": "astar"}, {"scene": "old"}, {"extra": 1}, [1]):
+    wrong = ({"after": "drop"}, {"planner": "astar"}, {"scene": "old"}, {"attempts": 0})
+    for bad in (*wrong, {"attempts": 9}, {"extra": 1}, [1]):
         r = api.client.post("/grasp", headers=AUTH, json=bad)
         assert r.status_code == 422, bad
         assert r.json()["detail"]

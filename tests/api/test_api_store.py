@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import sqlite3
 import threading
 import time
 from dataclasses import replace
@@ -34,6 +36,7 @@ def test_create_get_update_round_trip(store: JobStore) -> None:
             grasp=grasp,
             timings={"perceive": 0.1},
             rejections=["r1"],
+            attempts=[{"rank": 1, "stage": "grasp", "reason": "missed", "timings": {}}],
         )
     )
     again = store.get(job.id)
@@ -42,6 +45,31 @@ def test_create_get_update_round_trip(store: JobStore) -> None:
         again.grasp == grasp and again.timings == {"perceive": 0.1} and again.rejections == ["r1"]
     )
     assert again.updated >= job.updated
+
+
+def test_a_file_from_before_attempts_were_stored_gets_the_column(tmp_path: Path) -> None:
+    path = tmp_path / "old.sqlite3"
+    with sqlite3.connect(path) as db:  # the first release's table
+        db.execute(
+            "CREATE TABLE jobs (id TEXT PRIMARY KEY, status TEXT NOT NULL, stage TEXT NOT NULL,"
+            " reason TEXT NOT NULL, request TEXT NOT NULL, grasp TEXT, timings TEXT NOT NULL,"
+            " rejections TEXT NOT NULL, idempotency_key TEXT UNIQUE, created REAL NOT NULL,"
+            " updated REAL NOT NULL)"
+        )
+        db.execute(
+            "INSERT INTO jobs VALUES ('j1', 'succeeded', 'done', '', ?, NULL, '{}', '[]',"
+            " NULL, 1.0, 2.0)",
+            (json.dumps(BODY),),
+        )
+    db.close()
+    store = JobStore(path)
+    try:
+        assert store.get("j1").attempts == []
+        job, _ = store.create(BODY)
+        store.update(replace(job, attempts=[{"rank": 2}]))
+        assert store.get(job.id).attempts == [{"rank": 2}]
+    finally:
+        store.close()
 
 
 def test_unknown_job_is_a_typed_error(store: JobStore) -> None:

@@ -18,6 +18,7 @@ from arm_fakes import fake_gravity, running_sim
 
 from stair_grasp.api.events import JobEvents
 from stair_grasp.api.executive import NEEDS, Executive
+from stair_grasp.api.models import GraspRequest
 from stair_grasp.api.presence import Presence
 from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
@@ -38,7 +39,7 @@ class Cell:
         self.fakes, self.store, self.executive, self.arm = fakes, store, executive, arm
 
     def run(self, after: str = "place") -> JobRow:
-        job, _ = self.store.create({"after": after, "planner": "prm", "scene": "latest"})
+        job, _ = self.store.create(GraspRequest(after=after, attempts=1).model_dump())
         self.executive.submit(job)
         assert wait_until(lambda: self.store.get(job.id).finished, 30), self.store.get(job.id)
         return self.store.get(job.id)
@@ -94,7 +95,7 @@ def test_fingers_closing_on_nothing_abort_with_the_real_driver(cell: Cell) -> No
 
 def test_cancel_mid_approach_stops_the_real_arm(cell: Cell) -> None:
     cell.fakes.segment_time = {"approach": 4.0}
-    job, _ = cell.store.create({"after": "place", "planner": "prm", "scene": "latest"})
+    job, _ = cell.store.create(GraspRequest(attempts=1).model_dump())
     cell.executive.submit(job)
     approach = f"{job.id}-approach"
 

@@ -45,6 +45,7 @@ def job(
     timings: dict[str, float] | None = None,
     rejections: list[str] | None = None,
     queued: float = 0.3,
+    attempts: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
     """A finished job as GET /grasp/<id> returns it."""
     timings = dict(SUCCESS_TIMINGS if timings is None else timings)
@@ -53,11 +54,12 @@ def job(
         "status": status,
         "stage": stage,
         "reason": reason,
-        "request": {"after": "hold", "planner": "prm", "scene": "latest"},
+        "request": {"after": "hold", "planner": "prm", "scene": "latest", "attempts": 3},
         "frame_id": "base",
         "grasp": None,
         "timings": timings,
         "rejections": rejections or [],
+        "attempts": attempts or [],
         "created": T0,
         "updated": T0 + queued + sum(timings.values()),
     }
@@ -139,6 +141,16 @@ def test_post_to_motion_is_the_queue_perceive_and_plan_and_only_once_the_arm_mov
     assert (judged.bucket, judged.objects, judged.kind) == ("", ("mug_0",), "single")
 
 
+def test_a_retried_job_times_its_first_motion_by_its_first_try() -> None:
+    first = {"perceive": 0.2, "plan": 0.4, "move": 3.0, "grasp": 1.0, "recover": 4.0}
+    both = {k: SUCCESS_TIMINGS.get(k, 0.0) + first.get(k, 0.0) for k in {*first, *SUCCESS_TIMINGS}}
+    missed = {"rank": 1, "stage": "grasp", "reason": "closed on nothing", "timings": first}
+    retried = job(timings=both, queued=0.3, attempts=[missed])
+    assert post_to_motion(retried) == pytest.approx(0.3 + 0.2 + 0.4)
+    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=retried), "single")
+    assert judged.tries == 2 and judged.bucket == ""
+
+
 def runs() -> list[tuple[DemoRun, str]]:
     return [
         (DemoRun(seed=50_000, objects=["mug_0"], job=job(queued=0.2)), "single"),
@@ -161,13 +173,14 @@ def test_the_summary_counts_successes_with_wilson_intervals_beside_the_paper() -
     assert single["post_to_motion"]["n"] == 3 and clutter["post_to_motion"]["n"] == 1
     assert single["post_to_motion"]["median"] == pytest.approx(0.3 + 0.6 + 0.9)  # the middle one
     assert single["stage_median"]["plan"] == pytest.approx(0.9)
+    assert single["first_try"] == {"successes": 2, "rate": 2 / 3} and single["tries"] == 3
 
 
 def test_the_table_shows_rates_times_buckets_and_each_grasp() -> None:
     outcomes = [outcome(run, kind) for run, kind in runs()]
     result = {
         "summary": summarise(outcomes),
-        "settings": {"classes": ["mug", "can"], "after": "hold"},
+        "settings": {"classes": ["mug", "can"], "after": "hold", "attempts": 3},
         "seconds": 600.0,
         "grasps": [asdict(o) for o in outcomes],
     }
@@ -210,6 +223,7 @@ def test_scenes_come_from_the_evaluation_range_with_novel_classes(monkeypatch) -
         (["--classes", "teapot"], "unknown object classes ['teapot']"),
         (["--single", "0", "--clutter", "0"], "no grasps"),
         (["--job-timeout", "0"], "job timeout"),
+        (["--attempts", "0"], "attempts must be 1 to 5"),
     ],
 )
 def test_bad_settings_fail_clearly_before_any_system_starts(argv, message, capsys, tmp_path):
