@@ -51,6 +51,8 @@ def cmd_grasp(args: argparse.Namespace) -> int:
         print(f"stair-grasp grasp: {exc}", file=sys.stderr)
         return 2
     body = {"after": args.after, "planner": args.planner}
+    if args.attempts is not None:
+        body["attempts"] = args.attempts
     try:
         r = httpx.post(f"{url}/grasp", headers=headers, json=body, timeout=10)
         if r.status_code != 202:
@@ -186,6 +188,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     g = subparsers.add_parser("grasp", help="start a grasp job and follow it to its end")
     g.add_argument("--after", choices=("place", "hold"), default="place")
     g.add_argument("--planner", choices=("prm", "rrtconnect"), default="prm")
+    g.add_argument("--attempts", type=int, help="tries if a grasp misses (default: the API's)")
     g.add_argument("--no-wait", action="store_true", help="print the job and return")
     _client_args(g)
     g.set_defaults(func=cmd_grasp)

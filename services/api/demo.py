@@ -108,12 +108,13 @@ def wait_for_hold(arm: Latest[ArmState], since: float, timeout: float) -> ArmSta
 
 def table(runs: list[DemoRun]) -> str:
     """The runs as lines a person reads, then the success count."""
-    lines = [f"{'seed':>5}  {'objects':<24} {'status':<10} {'stage':<8} seconds  reason"]
+    lines = [f"{'seed':>5}  {'objects':<24} {'status':<10} tries {'stage':<8} seconds  reason"]
     for run in runs:
         job = run.job
         seconds = sum(job["timings"].values())
+        tries = 1 + len(job.get("attempts") or ())
         lines.append(
-            f"{run.seed:>5}  {', '.join(run.objects)[:24]:<24} {job['status']:<10} "
+            f"{run.seed:>5}  {', '.join(run.objects)[:24]:<24} {job['status']:<10} {tries:>5} "
             f"{job['stage'] or '-':<8} {seconds:7.1f}  {job['reason']}"
         )
     ok = sum(run.job["status"] == "succeeded" for run in runs)
