@@ -132,6 +132,12 @@ def failure_bucket(job: dict[str, Any], timed_out: bool = False) -> str:
         return "timeout"
     if status == "canceled":
         return "cancelled"
+    tries = job.get("attempts") or []
+    if tries and stage in ("perceive", "plan"):  # a retry found nothing left to grasp: the
+        last = tries[-1]  # object was pushed away or off the table by the miss before
+        return failure_bucket(
+            {"status": "aborted", "stage": last["stage"], "reason": last["reason"]}
+        )
     if "on the bus" in reason:  # the guard: a service the job needs is gone
         return (
             "perception" if "perception" in reason else "arm" if "arm_driver" in reason else "other"

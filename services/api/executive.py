@@ -259,25 +259,29 @@ class Executive:
         return guard.wait(done, timeout + 1.0, f"{what}: no answer within {timeout:.0f} s")
 
     def _execute(self, job: JobRow, guard: JobGuard) -> None:
-        """Up to the request's `attempts` tries; each one that misses is recorded in the job."""
+        """Up to the request's `attempts` tries (`_attempt`); the last one's miss ends the job."""
         guard.check()  # every service it needs is on the bus, or abort at once
         tries = int(job.request["attempts"])
         tried: list[Grasp] = []
         for n in range(1, tries + 1):
-            before = dict(self._store.get(job.id).timings)
             try:
                 self._attempt(job, guard, tried, n, last=n == tries)
                 return
             except GraspMissedError as miss:
                 if n == tries:
                     raise
-                stored = self._store.get(job.id)
-                timings = {k: round(v - before.get(k, 0.0), 4) for k, v in stored.timings.items()}
-                stage = "verify" if miss.lifted else "grasp"
-                missed = {"rank": tried[-1].rank, "stage": stage, "reason": str(miss)}
-                attempts = [*stored.attempts, {**missed, "timings": timings}]
-                self._change(job.id, attempts=attempts, grasp=None)
                 log.info("job %s: try %d of %d missed (%s); trying again", job.id, n, tries, miss)
+
+    def _missed(
+        self, job_id: str, grasp: Grasp, miss: GraspMissedError, before: dict[str, float]
+    ) -> None:
+        """Record a missed try in the job: its grasp's rank, stage, reason, and timings (the
+        job's minus `before`, those at the try's start); the job has no chosen grasp again."""
+        stored = self._store.get(job_id)
+        timings = {k: round(v - before.get(k, 0.0), 4) for k, v in stored.timings.items()}
+        stage = "verify" if miss.lifted else "grasp"
+        missed = {"rank": grasp.rank, "stage": stage, "reason": str(miss), "timings": timings}
+        self._change(job_id, attempts=[*stored.attempts, missed], grasp=None)
 
     def _attempt(
         self, job: JobRow, guard: JobGuard, tried: list[Grasp], n: int, last: bool
@@ -289,6 +293,7 @@ class Executive:
         s = self._settings
         request, started = job.request, time.monotonic()
         tag = job.id if n == 1 else f"{job.id}-try{n}"
+        before = dict(self._store.get(job.id).timings)
 
         # 1. perceive: a scene perception publishes after the try started, made by every sensor
         # unless none is within complete_scene_wait (one sensor's cloud alone is sparser)
@@ -383,6 +388,7 @@ class Executive:
         except GraspMissedError as miss:
             if last:
                 raise
+            self._missed(job.id, grasp, miss, before)
             with self._stage(guard, job.id, "recover"):
                 if miss.lifted:  # whatever the hand may still hold goes back down
                     self._moves(guard, tag, place, blocked_ok=True)

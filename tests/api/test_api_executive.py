@@ -147,7 +147,7 @@ def test_a_missed_grasp_is_backed_off_from_and_the_next_one_tried(rig: Rig) -> N
     [missed] = job.attempts
     assert missed["rank"] == 1 and missed["stage"] == "grasp"
     assert "closed on nothing" in missed["reason"]
-    assert set(missed["timings"]) == {"perceive", "plan", "move", "grasp", "recover"}
+    assert set(missed["timings"]) == {"perceive", "plan", "move", "grasp"}
     assert job.grasp is not None and job.grasp["rank"] == 2  # the tried grasp was dropped
     assert job.timings["recover"] > 0.0
     assert job.timings["move"] > missed["timings"]["move"]  # both tries' moves add up
@@ -166,6 +166,20 @@ def test_a_grasp_that_slips_is_set_down_before_the_next_try(rig: Rig) -> None:
     again = [f"try2-{step}" for step in lifted]
     assert steps == [*lifted, *back, *again]  # the last try's miss is not backed off from
     assert [a["stage"] for a in job.attempts] == ["verify"]
+
+
+def test_cancel_while_recovering_stops_the_arm_and_tries_no_more(rig: Rig) -> None:
+    rig.cell.empty_closes = 1
+    rig.cell.grasps_per_plan = 2
+    rig.cell.segment_time = {"retreat": 5.0}
+    job_id = rig.submit(attempts=3)
+    assert wait_until(lambda: f"{job_id}-retreat" in rig.cell.commands, 5)
+    rig.executive.cancel(job_id)
+    job = rig.finish(job_id, timeout=3.0)
+    assert job.status == "canceled" and job.stage == "recover"
+    assert [c.id for c in rig.cell.cancels] == [f"{job_id}-retreat"]
+    assert _steps(rig, job_id)[-1] == "retreat"  # no further try
+    assert [a["stage"] for a in job.attempts] == ["grasp"]  # why it was recovering
 
 
 def test_no_new_try_takes_the_grasp_that_missed(rig: Rig) -> None:

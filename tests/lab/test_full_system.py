@@ -151,6 +151,14 @@ def test_a_retried_job_times_its_first_motion_by_its_first_try() -> None:
     assert judged.tries == 2 and judged.bucket == ""
 
 
+def test_a_retry_that_finds_nothing_left_counts_as_the_miss_before_it() -> None:
+    missed = {"rank": 1, "stage": "grasp", "reason": "the hand closed on nothing", "timings": {}}
+    reason = "the planner found no grasp: nothing above the table: the cloud holds only the table"
+    gone = job("aborted", "plan", reason, PLAN, attempts=[missed])
+    assert failure_bucket(gone) == "missed"
+    assert failure_bucket(job("aborted", "plan", reason, PLAN)) == "perception"
+
+
 def runs() -> list[tuple[DemoRun, str]]:
     return [
         (DemoRun(seed=50_000, objects=["mug_0"], job=job(queued=0.2)), "single"),
