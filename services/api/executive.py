@@ -347,7 +347,10 @@ class Executive:
                 s.motion_timeout,
                 "motion planning",
             )
-            self._change(job.id, rejections=list(motion.rejections))
+            # each try's drops add up; those of a later try say which
+            earlier = self._store.get(job.id).rejections if n > 1 else []
+            marked = [r if n == 1 else f"try {n}: {r}" for r in motion.rejections]
+            self._change(job.id, rejections=[*earlier, *marked])
             if motion.grasp is None:
                 first = f" (first: {motion.rejections[0]})" if motion.rejections else ""
                 raise JobAbortedError(

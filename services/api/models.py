@@ -79,7 +79,9 @@ class JobOut(BaseModel):
     frame_id: Literal["base"] = "base"
     grasp: GraspOut | None
     timings: dict[str, float] = Field(description="seconds spent in each stage")
-    rejections: list[str] = Field(description="grasps the motion planner dropped, and why")
+    rejections: list[str] = Field(
+        description="grasps the motion planner dropped, and why (a later try's marked `try <n>:`)"
+    )
     attempts: list[AttemptOut] = Field(description="earlier tries that missed, in order")
     created: float = Field(description="Unix time")
     updated: float = Field(description="Unix time")

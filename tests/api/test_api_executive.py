@@ -149,6 +149,8 @@ def test_a_missed_grasp_is_backed_off_from_and_the_next_one_tried(rig: Rig) -> N
     assert "closed on nothing" in missed["reason"]
     assert set(missed["timings"]) == {"perceive", "plan", "move", "grasp"}
     assert job.grasp is not None and job.grasp["rank"] == 2  # the tried grasp was dropped
+    drop = "grasp 2: collides with the table"
+    assert job.rejections == [drop, f"try 2: {drop}"]
     assert job.timings["recover"] > 0.0
     assert job.timings["move"] > missed["timings"]["move"]  # both tries' moves add up
 
