@@ -38,11 +38,11 @@ from stair_grasp.api.errors import (
 from stair_grasp.api.events import JobEvents
 from stair_grasp.api.presence import Presence
 from stair_grasp.api.retry import untried
+from stair_grasp.api.segments import Segments, index_after, split, start_where_the_arm_is
 from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
 from stair_grasp.api.waiting import POLL, JobGuard, Latest
 from stair_grasp.common.bus import Bus, BusError
-from stair_grasp.common.ramps import minimum_jerk
 from stair_grasp.common.robot import params
 from stair_grasp.schemas import (
     ArmState,
@@ -56,7 +56,6 @@ from stair_grasp.schemas import (
     PlanRequest,
     Pose,
     Scene,
-    TrajectorySegment,
     keys,
 )
 
@@ -357,7 +356,7 @@ class Executive:
                     f"no reachable grasp among {len(candidates)}: {motion.reason or 'none'}{first}"
                 )
             self._change(job.id, grasp=motion.grasp.to_json())
-            approach, lift, place, retreat = _split(motion.segments)
+            approach, lift, place, retreat = split(motion.segments)
         grasp = motion.grasp
         tried.append(grasp)
         self._arm.heartbeat(True)
@@ -366,7 +365,7 @@ class Executive:
         # palm to the grasp pose: a guarded move, since a hand that meets the object (or the
         # table) a little early and stops there, blocked, closes from where it stopped
         with self._stage(guard, job.id, "move"):
-            cut = _after(approach, "pre_grasp")
+            cut = index_after(approach, "pre_grasp")
             self._moves(guard, tag, approach[:cut])
             fingers = np.full(3, grasp.preshape)
             self._hand(guard, tag, "preshape", spread=grasp.spread, fingers=fingers)
@@ -411,7 +410,7 @@ class Executive:
         """Open the hand at the grasp, back off along the approach, give the hand back its start
         shape and return to the start (the transit was checked with the hand as it was then)."""
         self._hand(guard, tag, "open")
-        cut = _after(retreat, "retreat")
+        cut = index_after(retreat, "retreat")
         self._moves(guard, tag, retreat[:cut], fade=True)
         spread, preshape = start_hand
         self._hand(guard, tag, "restore", spread=spread, fingers=np.full(3, preshape))
@@ -482,54 +481,6 @@ class Executive:
                 "remain): the hand may hold only part of it or something else",
                 lifted=True,
             )
-
-
-Segments = list[TrajectorySegment]
-
-
-def _split(segments: Segments) -> tuple[Segments, Segments, Segments, Segments]:
-    """The plan's segments as (to the grasp, lift, set-down, retreat), by the planner's names.
-
-    Those before "lift" bring the palm to the grasp; "lift" (and any up to "place") lifts;
-    "place" sets the object down (or a missed grasp's hand back) and those after it retreat.
-    """
-    names = [seg.name for seg in segments]
-    if "lift" not in names:
-        raise JobAbortedError(f"the motion plan has no lift segment (segments: {names})")
-    cut = names.index("lift")
-    if "place" not in names[cut:]:
-        raise JobAbortedError(f"the motion plan has no place segment (segments: {names})")
-    put = names.index("place", cut)
-    return segments[:cut], segments[cut:put], segments[put : put + 1], segments[put + 1 :]
-
-
-def _after(segments: Segments, name: str) -> int:
-    """The index just after the segment called `name` (0 if there is none)."""
-    names = [seg.name for seg in segments]
-    return names.index(name) + 1 if name in names else 0
-
-
-def start_where_the_arm_is(
-    segment: TrajectorySegment, q: np.ndarray, tolerance: float, fade_tolerance: float = 0.0
-) -> np.ndarray:
-    """The segment's waypoints, started at the arm's positions q when they are near the first.
-
-    Within `tolerance` (rad, every joint) the first waypoint becomes q and the driver's
-    interpolation absorbs the step. Beyond it, within `fade_tolerance`, the offset q - first is
-    added to every waypoint and faded out along a minimum-jerk ramp over the segment's time: it
-    starts at q and ends on the plan. Farther off, the plan is sent as it is (the driver refuses a
-    trajectory that does not start at the arm, with a reason).
-    """
-    positions = np.array(segment.positions, dtype=float)
-    offset = np.asarray(q, dtype=float) - positions[0]
-    worst = float(np.max(np.abs(offset)))
-    if worst <= tolerance:
-        positions[0] = q
-    elif worst <= fade_tolerance:
-        times = np.asarray(segment.times, dtype=float)
-        u = (times - times[0]) / max(float(times[-1] - times[0]), 1e-9)
-        positions += (1.0 - minimum_jerk(u))[:, None] * offset
-    return positions
 
 
 def hand_shape(hand: np.ndarray) -> np.ndarray:

@@ -13,9 +13,7 @@ import pytest
 from api_fakes import CLOSED, SETTINGS, STEP, Rig, running_rig, wait_until
 
 from stair_grasp.api.arm_link import BLOCKED
-from stair_grasp.api.executive import start_where_the_arm_is
 from stair_grasp.arm_driver.control import NOT_REACHED
-from stair_grasp.schemas import TrajectorySegment
 
 pytestmark = pytest.mark.integration
 
@@ -272,34 +270,3 @@ def test_a_scene_without_a_sensor_is_taken_only_when_no_complete_one_comes(rig: 
     job = rig.finish(rig.submit(after="hold"))
     assert job.status == "succeeded", job.reason
     assert job.timings["perceive"] >= wait  # then a partial one rather than none
-
-
-def _segment(times: list[float], positions: np.ndarray) -> TrajectorySegment:
-    return TrajectorySegment(name="lift", times=np.array(times), positions=positions)
-
-
-def test_a_segment_starts_at_the_arm_within_the_tolerance() -> None:
-    seg = _segment([0.0, 1.0], np.array([np.zeros(7), np.ones(7)]))
-    q = np.full(7, 0.05)
-    np.testing.assert_allclose(start_where_the_arm_is(seg, q, 0.1), [q, np.ones(7)])
-    # farther off and no fade: the plan as it is, for the driver to refuse
-    np.testing.assert_allclose(start_where_the_arm_is(seg, 3 * q, 0.1), seg.positions)
-
-
-def test_a_larger_offset_fades_out_smoothly_over_the_segment() -> None:
-    times = np.linspace(0.0, 2.0, 21)
-    plan = np.outer(times, np.ones(7))
-    q = plan[0] + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0])  # the wrist pushed 0.2 rad
-    sent = start_where_the_arm_is(_segment(list(times), plan), q, 0.1, 0.3)
-    np.testing.assert_allclose(sent[0], q)
-    np.testing.assert_allclose(sent[-1], plan[-1])
-    offset = (sent - plan)[:, 5]
-    assert np.all(np.diff(offset) <= 1e-12)  # shrinks monotonically
-    # no step in velocity at either end: the first and last steps follow the plan's
-    np.testing.assert_allclose(np.diff(sent[:2], axis=0), np.diff(plan[:2], axis=0), atol=2e-3)
-    np.testing.assert_allclose(np.diff(sent[-2:], axis=0), np.diff(plan[-2:], axis=0), atol=2e-3)
-    # beyond the fade's tolerance: the plan as it is
-    far = plan[0] + 0.4
-    np.testing.assert_allclose(
-        start_where_the_arm_is(_segment(list(times), plan), far, 0.1, 0.3), plan
-    )

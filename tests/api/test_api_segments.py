@@ -1,0 +1,60 @@
+"""The plan's segments as the executive runs them: split by name, started where the arm is."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stair_grasp.api.errors import JobAbortedError
+from stair_grasp.api.segments import index_after, split, start_where_the_arm_is
+from stair_grasp.schemas import TrajectorySegment
+
+NAMES = ("pre_grasp", "approach", "lift", "place", "retreat", "return")
+
+
+def _named(name: str) -> TrajectorySegment:
+    return TrajectorySegment(name=name, times=np.array([0.0, 1.0]), positions=np.zeros((2, 7)))
+
+
+def test_the_plan_splits_at_the_lift_and_the_place() -> None:
+    parts = split([_named(n) for n in NAMES])
+    assert [[seg.name for seg in part] for part in parts] == [
+        ["pre_grasp", "approach"],
+        ["lift"],
+        ["place"],
+        ["retreat", "return"],
+    ]
+    assert index_after(parts[3], "retreat") == 1 and index_after(parts[3], "hover") == 0
+    with pytest.raises(JobAbortedError, match="no place segment"):
+        split([_named(n) for n in NAMES[:3]])
+
+
+def _segment(times: list[float], positions: np.ndarray) -> TrajectorySegment:
+    return TrajectorySegment(name="lift", times=np.array(times), positions=positions)
+
+
+def test_a_segment_starts_at_the_arm_within_the_tolerance() -> None:
+    seg = _segment([0.0, 1.0], np.array([np.zeros(7), np.ones(7)]))
+    q = np.full(7, 0.05)
+    np.testing.assert_allclose(start_where_the_arm_is(seg, q, 0.1), [q, np.ones(7)])
+    # farther off and no fade: the plan as it is, for the driver to refuse
+    np.testing.assert_allclose(start_where_the_arm_is(seg, 3 * q, 0.1), seg.positions)
+
+
+def test_a_larger_offset_fades_out_smoothly_over_the_segment() -> None:
+    times = np.linspace(0.0, 2.0, 21)
+    plan = np.outer(times, np.ones(7))
+    q = plan[0] + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0])  # the wrist pushed 0.2 rad
+    sent = start_where_the_arm_is(_segment(list(times), plan), q, 0.1, 0.3)
+    np.testing.assert_allclose(sent[0], q)
+    np.testing.assert_allclose(sent[-1], plan[-1])
+    offset = (sent - plan)[:, 5]
+    assert np.all(np.diff(offset) <= 1e-12)  # shrinks monotonically
+    # no step in velocity at either end: the first and last steps follow the plan's
+    np.testing.assert_allclose(np.diff(sent[:2], axis=0), np.diff(plan[:2], axis=0), atol=2e-3)
+    np.testing.assert_allclose(np.diff(sent[-2:], axis=0), np.diff(plan[-2:], axis=0), atol=2e-3)
+    # beyond the fade's tolerance: the plan as it is
+    far = plan[0] + 0.4
+    np.testing.assert_allclose(
+        start_where_the_arm_is(_segment(list(times), plan), far, 0.1, 0.3), plan
+    )
