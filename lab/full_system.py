@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from stair_grasp.api.demo import DemoRun, run_demo
-from stair_grasp.api.models import DEFAULT_ATTEMPTS
+from stair_grasp.api.models import DEFAULT_ATTEMPTS, MAX_ATTEMPTS
 from stair_grasp.common.bus import BusConfig
 from stair_grasp.lab.evaluation import EVAL_SEED_BASE, PAPER, wilson
 from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
@@ -73,8 +73,8 @@ class FullSystemSettings:
             raise ValueError("seed must be >= 0")
         if self.after not in ("place", "hold"):
             raise ValueError(f"after must be place or hold, got {self.after!r}")
-        if not 1 <= self.attempts <= 5:
-            raise ValueError(f"attempts must be 1 to 5, got {self.attempts}")
+        if not 1 <= self.attempts <= MAX_ATTEMPTS:
+            raise ValueError(f"attempts must be 1 to {MAX_ATTEMPTS}, got {self.attempts}")
         if self.job_timeout <= 0:
             raise ValueError("the job timeout must be positive")
         trained = sorted(set(self.classes) & set(TRAIN_CLASSES))

@@ -8,8 +8,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from stair_grasp.api.store import JobRow
 
-#: Tries per job unless the request says otherwise (GraspRequest.attempts).
+#: Tries per job unless the request says otherwise, and the most it may ask (GraspRequest.attempts).
 DEFAULT_ATTEMPTS = 3
+MAX_ATTEMPTS = 5
 
 Status = Literal["accepted", "executing", "canceling", "succeeded", "canceled", "aborted"]
 Stage = Literal["perceive", "plan", "move", "grasp", "lift", "verify", "place", "recover", "done"]
@@ -34,7 +35,7 @@ class GraspRequest(BaseModel):
     attempts: int = Field(
         default=DEFAULT_ATTEMPTS,
         ge=1,
-        le=5,
+        le=MAX_ATTEMPTS,
         description=(
             "grasps tried in turn: when the hand closes on nothing or the object slips out,"
             " it is set down, the hand opens and backs off, and the next try perceives anew"
