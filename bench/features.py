@@ -59,15 +59,17 @@ def main() -> None:
     spreads = rng.choice([0.0, np.pi / 3], m)
     preshapes = rng.choice([0.35, 0.7, 1.1], m)
     default = features.FEATURE_VOXEL
+    table = (0.0, 0.0, 1.0, 0.0)  # the table top is z = 0
     print(f"{len(cloud)} points ({'no table' if args.no_table else 'with table'}), {m} candidates")
     print(f"{'voxel (m)':>10} {'median (ms)':>12} {'min (ms)':>9} {'pairs':>9}")
     for voxel in (0.01, default, 0.02):
         features.FEATURE_VOXEL = voxel
-        features.compute_features(cloud, T, spreads, preshapes)  # warm the hand-geometry caches
+        # warm the hand-geometry caches
+        features.compute_features(cloud, T, spreads, preshapes, table)
         times = []
         for _ in range(args.repeats):
             t0 = time.perf_counter()
-            features.compute_features(cloud, T, spreads, preshapes)
+            features.compute_features(cloud, T, spreads, preshapes, table)
             times.append(time.perf_counter() - t0)
         centroids, _ = voxel_means(cloud, features.FEATURE_VOXEL)
         centres = T[:, :3, 3] + features.HAND_CENTRE_DEPTH * T[:, :3, 2]

@@ -5,7 +5,7 @@
 2. Each scene is perceived as the robot perceives it (`lab.scenes.perceive`: the simulator's
    time-of-flight and stereo cameras, fused by perception into a cloud with the table plane).
 3. The planner's own pipeline (hand-only: no arm IK, as for the floating hand) makes the
-   collision-free candidates and their 19 features; a random sample of them per scene is tried
+   collision-free candidates and their features; a random sample of them per scene is tried
    with the simulator's floating-hand lift test, and the outcome is the label.
 4. The planner's learning (`grasp_planner.training.learn`) balances the set, compares the
    classifiers by k-fold cross-validation and refits the chosen one (`training.choose`), with its
@@ -77,8 +77,10 @@ class ConstantScorer:
 
 
 def features_of(grasps: Sequence[Grasp]) -> np.ndarray:
-    """The grasps' features (G, 19) in FEATURE_NAMES order."""
-    return np.array([[g.features[n] for n in FEATURE_NAMES] for g in grasps]).reshape(-1, 19)
+    """The grasps' features (G, len(FEATURE_NAMES)) in FEATURE_NAMES order."""
+    return np.array([[g.features[n] for n in FEATURE_NAMES] for g in grasps]).reshape(
+        -1, len(FEATURE_NAMES)
+    )
 
 
 def all_candidates(
@@ -104,7 +106,8 @@ def training_planner_settings(seed: int) -> PlannerSettings:
 
 @dataclass(frozen=True)
 class SceneLabels:
-    """What one training scene gave: features (G, 19), labels (G,), lift outcomes, timings."""
+    """What one training scene gave: features (G, len(FEATURE_NAMES)), labels (G,), lift
+    outcomes, timings."""
 
     seed: int
     kind: str

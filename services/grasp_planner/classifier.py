@@ -1,4 +1,4 @@
-"""Stage 6 of Table 1: the grasp classifier, P(success | the 19 features), and its model file.
+"""Stage 6 of Table 1: the grasp classifier, P(success | the features), and its model file.
 
 A model file is skops' safe format (no pickle): a dict holding the file format and version, the
 feature schema hash it was trained on, the feature names, the fitted scikit-learn estimator and
@@ -55,7 +55,7 @@ FEATURE_SCHEMA_HASH = _schema_hash()
 
 
 class GraspClassifier:
-    """A fitted scikit-learn classifier of the 19 features (class 1 = the grasp held).
+    """A fitted scikit-learn classifier of the features (FEATURE_NAMES) (class 1 = the grasp held).
 
     estimator: anything with predict_proba of shape (n, 2), e.g. a Pipeline; report: what
     training measured (JSON-ready), saved with the model.
@@ -67,10 +67,12 @@ class GraspClassifier:
         self.schema_hash = FEATURE_SCHEMA_HASH
 
     def predict_proba(self, X: ArrayLike) -> np.ndarray:
-        """P(success) (M,) of features X of shape (M, 19)."""
+        """P(success) (M,) of features X of shape (M, len(FEATURE_NAMES))."""
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] != len(features.FEATURE_NAMES):
-            raise ModelError(f"features must have shape (M, 19), got {X.shape}")
+            raise ModelError(
+                f"features must have shape (M, {len(features.FEATURE_NAMES)}), got {X.shape}"
+            )
         if len(X) == 0:
             return np.zeros(0)
         if not np.all(np.isfinite(X)):

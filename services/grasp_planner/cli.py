@@ -22,7 +22,7 @@ def register(subparsers: Any) -> None:
         help="rank grasps on a scene file (.npz bundle, .pcd or .ply, metres in `base`)",
         description=(
             "Rank grasps on a scene file: the paper's pipeline (grasp points, orientations, arm "
-            "IK, finger configuration and collision, 19 features, classifier). Exit status 0 "
+            "IK, finger configuration and collision, features, classifier). Exit status 0 "
             "with grasps, 1 when none was found (the reason on stderr), 2 on unusable input."
         ),
     )

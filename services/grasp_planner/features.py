@@ -1,4 +1,5 @@
-"""Stage 5 of Table 1: the paper's 19 features of a grasp candidate, from its hand's local cloud.
+"""Stage 5 of Table 1: the features of a grasp candidate: the paper's 19, from its hand's local
+cloud, then those of `grasp_geometry` (the hand and the table, the shape between the fingers).
 
 All computed at once for M candidates (palm poses (M, 4, 4) in `base`, spreads and preshapes (M,)):
 
@@ -11,7 +12,7 @@ Regions (palm frame of conventions.md; h = +y, the closing axis; the "vertical" 
 - edge: local points between the palm surface and the fingertips' reach along the approach,
   0 <= z <= the highest point the fingertips pass while closing from the preshape.
 
-Features (FEATURE_NAMES, in order):
+The paper's features (PAPER_FEATURE_NAMES, in order):
 - contact (3): the points in each region, as visible surface area in cm^2: the count times the
   cloud's area per point (`_area_per_point`), so a denser sensor barely changes them;
 - stability (4): |1/2 - above / (above + below)| along v, counting every point (its sign about c)
@@ -42,8 +43,13 @@ from scipy.spatial import cKDTree
 from stair_grasp.common.robot import params
 from stair_grasp.common.voxels import voxel_means
 from stair_grasp.grasp_planner import hand_model
+from stair_grasp.grasp_planner.grasp_geometry import (
+    GEOMETRY_FEATURE_NAMES,
+    geometry_features,
+    table_frame,
+)
 
-FEATURES_VERSION = 1
+FEATURES_VERSION = 2
 LOCAL_RADIUS = 0.10
 #: The hand centre c: knuckle height plus half the proximal link, on +z of the palm (m).
 HAND_CENTRE_DEPTH = params.KNUCKLE_HEIGHT + params.PROXIMAL_LENGTH / 2
@@ -59,24 +65,34 @@ _FINGER_SPAN = params.KNUCKLE_HEIGHT + params.PROXIMAL_LENGTH + params.DISTAL_LE
 _REACH_SAMPLES = 15
 
 _REGIONS = ("local", "edge")
-FEATURE_NAMES: tuple[str, ...] = (
+PAPER_FEATURE_NAMES: tuple[str, ...] = (
     "contact_local",
     "contact_grasp",
     "contact_edge",
     *(f"stability_{r}_{c}" for r in _REGIONS for c in ("all", "outside")),
     *(f"force_{r}_{k}{i}" for r in _REGIONS for k in ("s", "d") for i in (1, 2, 3)),
 )
+#: Every feature the classifier sees: the paper's, then grasp_geometry's.
+FEATURE_NAMES: tuple[str, ...] = PAPER_FEATURE_NAMES + GEOMETRY_FEATURE_NAMES
 
 
 def compute_features(
-    points_base: ArrayLike, palm_poses: ArrayLike, spreads: ArrayLike, preshapes: ArrayLike
+    points_base: ArrayLike,
+    palm_poses: ArrayLike,
+    spreads: ArrayLike,
+    preshapes: ArrayLike,
+    table_plane: ArrayLike | None,
 ) -> np.ndarray:
-    """Features (M, 19) float64, columns FEATURE_NAMES, of M candidates on one cloud.
+    """Features (M, len(FEATURE_NAMES)) float64, columns FEATURE_NAMES, of M candidates on one
+    cloud.
 
     points_base: (N, 3) cloud in `base` (N may be 0); palm_poses: (M, 4, 4) in `base`;
-    spreads, preshapes: (M,) radians. Raises ValueError on shapes or values it cannot use.
+    spreads, preshapes: (M,) radians; table_plane: (a, b, c, d) in `base`, with ax + by + cz + d
+    = 0 on the table, or None (grasp_geometry.table_frame). Raises ValueError on shapes or values
+    it cannot use.
     """
     pts, T, spread, preshape = _check(points_base, palm_poses, spreads, preshapes)
+    table = table_frame(table_plane, pts)
     m = len(T)
     centroids, counts = voxel_means(pts, FEATURE_VOXEL)
     weights = counts.astype(float)
@@ -104,7 +120,7 @@ def compute_features(
     w = weights[idx]
     hist = np.bincount(code, weights=w, minlength=m * 36).reshape(m, 2, 2, 3, 3)
     by_region = np.stack([hist.sum(axis=1), hist[:, 1]], axis=1)  # (m, local/edge, 2, 3, 3)
-    out = np.empty((m, len(FEATURE_NAMES)))
+    out = np.empty((m, len(PAPER_FEATURE_NAMES)))
     out[:, 0] = area * by_region[:, 0].sum(axis=(1, 2, 3))
     out[:, 1] = area * by_region[:, 0, 1].sum(axis=(1, 2))
     out[:, 2] = area * by_region[:, 1].sum(axis=(1, 2, 3))
@@ -122,7 +138,9 @@ def compute_features(
     distinct[:, 0] += distinct[:, 1]
     for r in range(2):
         out[:, 7 + 6 * r : 13 + 6 * r] = _force(moments[:, r], distinct[:, r])
-    return out
+    pairs = (cand, loc, centroids[idx], w, grasp)
+    hand = geometry_features(T, spread, preshape, reach, table, pairs, area)
+    return np.concatenate([out, hand], axis=1)
 
 
 def _in_palm_frames(d: np.ndarray, R: np.ndarray, cand: np.ndarray) -> np.ndarray:

@@ -10,7 +10,8 @@
     3. ik            arm inverse kinematics (skipped hand-only)
     4. fingers       a finger configuration with which neither hand nor arm collides and whose
                      approach is clear
-    5. features      the 19 features of each remaining candidate's local cloud
+    5. features      the paper's 19 features of each remaining candidate's local cloud, and
+                     those of the hand's pose and what lies between its fingers
     6. score         the grasp classifier's probability of success
     7. rank          best first, the top k as Grasps
 
@@ -46,7 +47,7 @@ STAGES = ("points", "orientations", "ik", "fingers", "features", "score", "rank"
 
 
 class Scorer(Protocol):
-    """The grasp classifier: `predict_proba(features (M, 19)) -> (M,)` in [0, 1]."""
+    """The grasp classifier: `predict_proba(features (M, len(FEATURE_NAMES))) -> (M,)` in [0, 1]."""
 
     def predict_proba(self, features: np.ndarray) -> np.ndarray: ...
 
@@ -201,7 +202,7 @@ class Planner:
 
         # 5. features
         with clock.stage("features"):
-            features = compute_features(scene.points, poses, spread, preshape)
+            features = compute_features(scene.points, poses, spread, preshape, plane)
 
         # 6. score
         with clock.stage("score"):

@@ -1,4 +1,4 @@
-"""Stage 6 learning: fit and compare grasp classifiers on a labelled set of the 19 features.
+"""Stage 6 learning: fit and compare grasp classifiers on a labelled set of the features.
 
 The labels come from elsewhere (the offline laboratory, `lab/training.py`, makes them
 with the simulator's lift tester); here only arrays: balancing (as many failures as successes,
@@ -53,7 +53,7 @@ def _svm() -> Any:
 
 def _kernel_logistic() -> Any:
     """Logistic regression on a Nystroem approximation of the SVM's RBF kernel (the same width:
-    SVC's gamma="scale" on 19 standardised features): about the SVM's ROC-AUC, predicting in a
+    SVC's gamma="scale" on standardised features): about the SVM's ROC-AUC, predicting in a
     tenth of its time, as 500 components stand in for its thousands of support vectors."""
     return make_pipeline(
         Nystroem(gamma=1.0 / len(FEATURE_NAMES), n_components=500),
@@ -83,7 +83,8 @@ def make_classifier(name: str, seed: int = 0) -> Pipeline:
 
 @dataclass(frozen=True)
 class LabelledSet:
-    """Features X (n, 19), labels y (n,), each row's scene seed (n,) and lift outcome (n,)."""
+    """Features X (n, len(FEATURE_NAMES)), labels y (n,), each row's scene seed (n,) and lift
+    outcome (n,)."""
 
     X: np.ndarray
     y: np.ndarray

@@ -14,11 +14,14 @@ from sklearn.preprocessing import StandardScaler
 from stair_grasp.grasp_planner import classifier, features
 from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.errors import ModelError
+from stair_grasp.grasp_planner.features import FEATURE_NAMES
+
+N_FEATURES = len(FEATURE_NAMES)
 
 
 def _data(n: int = 200, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
-    X = rng.normal(size=(n, 19))
+    X = rng.normal(size=(n, N_FEATURES))
     return X, (X[:, 1] - X[:, 7] > 0).astype(int)
 
 
@@ -34,10 +37,12 @@ def test_scores_are_probabilities_of_success(fitted: GraspClassifier) -> None:
     p = fitted.predict_proba(X)
     assert p.shape == (100,) and np.all((p >= 0) & (p <= 1))
     assert np.mean((p > 0.5) == y) > 0.9
-    assert fitted.predict_proba(np.zeros((0, 19))).shape == (0,)
+    assert fitted.predict_proba(np.zeros((0, N_FEATURES))).shape == (0,)
 
 
-@pytest.mark.parametrize("bad", [np.zeros((3, 18)), np.zeros(19), np.full((2, 19), np.nan)])
+@pytest.mark.parametrize(
+    "bad", [np.zeros((3, N_FEATURES - 1)), np.zeros(N_FEATURES), np.full((2, N_FEATURES), np.nan)]
+)
 def test_bad_features_are_refused(fitted: GraspClassifier, bad: np.ndarray) -> None:
     with pytest.raises(ModelError):
         fitted.predict_proba(bad)

@@ -1,4 +1,4 @@
-"""The 19 features on synthetic clouds whose answers are known."""
+"""The paper's 19 features on synthetic clouds whose answers are known."""
 
 from __future__ import annotations
 
@@ -10,11 +10,13 @@ from stair_grasp.grasp_planner import features as ft
 
 IDX = {name: k for k, name in enumerate(ft.FEATURE_NAMES)}
 C = ft.HAND_CENTRE_DEPTH
+#: A table 30 cm below `base`'s origin (the grasp_geometry features, tested on their own, use it).
+TABLE = (0.0, 0.0, 1.0, 0.3)
 
 
 def feats(points: np.ndarray, pose: np.ndarray | None = None, spread=0.0, preshape=0.7):
     T = np.eye(4) if pose is None else pose
-    return ft.compute_features(points, T[None], [spread], [preshape])[0]
+    return ft.compute_features(points, T[None], [spread], [preshape], TABLE)[0]
 
 
 def grid(xs, ys, zs) -> np.ndarray:
@@ -22,7 +24,7 @@ def grid(xs, ys, zs) -> np.ndarray:
 
 
 def test_names_are_the_papers_19_in_three_groups() -> None:
-    names = ft.FEATURE_NAMES
+    names = ft.PAPER_FEATURE_NAMES
     assert len(names) == 19 and len(set(names)) == 19
     assert sum(n.startswith("contact_") for n in names) == 3
     assert sum(n.startswith("stability_") for n in names) == 4
@@ -118,7 +120,8 @@ def test_a_region_of_two_points_has_neutral_axes() -> None:
     assert f[IDX["force_local_d1"]] == 0.25
 
 
-def test_features_move_with_the_hand_and_the_cloud_together() -> None:
+def test_the_papers_features_move_with_the_hand_and_the_cloud_together() -> None:
+    """They are local to the hand (the geometry features after them depend on the table)."""
     rng = np.random.default_rng(3)
     cloud = grid(*[np.arange(-0.08, 0.081, 0.02)] * 2, [0.02, 0.06]) + rng.normal(0, 1e-4, 3)
     pose = np.eye(4)
@@ -129,7 +132,8 @@ def test_features_move_with_the_hand_and_the_cloud_together() -> None:
     move[:3, 3] = (0.6, -0.1, 0.2)
     before = feats(cloud, pose, spread=np.pi / 3)
     after = feats(cloud @ move[:3, :3].T + move[:3, 3], move @ pose, spread=np.pi / 3)
-    np.testing.assert_allclose(after, before, atol=1e-9)
+    paper = len(ft.PAPER_FEATURE_NAMES)
+    np.testing.assert_allclose(after[:paper], before[:paper], atol=1e-9)
 
 
 def test_a_batch_equals_one_candidate_at_a_time() -> None:
@@ -139,13 +143,13 @@ def test_a_batch_equals_one_candidate_at_a_time() -> None:
     poses[:, :3, :3] = Rotation.random(6, random_state=1).as_matrix()
     poses[:, :3, 3] = rng.normal(0, 0.02, (6, 3))
     spreads, preshapes = [0, 1, 0, 2, 0, 1], [0.7, 0.7, 1.1, 0.35, 0.7, 0.7]
-    batch = ft.compute_features(cloud, poses, spreads, preshapes)
+    batch = ft.compute_features(cloud, poses, spreads, preshapes, TABLE)
     single = [
-        ft.compute_features(cloud, p[None], [s], [q])[0]
+        ft.compute_features(cloud, p[None], [s], [q], TABLE)[0]
         for p, s, q in zip(poses, spreads, preshapes, strict=True)
     ]
     np.testing.assert_allclose(batch, np.array(single))
-    assert batch.shape == (6, 19) and batch.dtype == np.float64
+    assert batch.shape == (6, len(ft.FEATURE_NAMES)) and batch.dtype == np.float64
 
 
 @pytest.mark.parametrize(
@@ -162,12 +166,12 @@ def test_a_batch_equals_one_candidate_at_a_time() -> None:
 )
 def test_bad_input_is_refused(points, poses, spreads, preshapes) -> None:
     with pytest.raises(ValueError):
-        ft.compute_features(points, poses, spreads, preshapes)
+        ft.compute_features(points, poses, spreads, preshapes, TABLE)
 
 
 def test_no_candidates_give_an_empty_table() -> None:
-    out = ft.compute_features(np.zeros((4, 3)), np.zeros((0, 4, 4)), [], [])
-    assert out.shape == (0, 19)
+    out = ft.compute_features(np.zeros((4, 3)), np.zeros((0, 4, 4)), [], [], TABLE)
+    assert out.shape == (0, len(ft.FEATURE_NAMES))
 
 
 def test_the_grasp_region_count_is_the_hand_models() -> None:

@@ -7,14 +7,17 @@ import pytest
 
 from stair_grasp.grasp_planner import training
 from stair_grasp.grasp_planner.classifier import FEATURE_SCHEMA_HASH, GraspClassifier
+from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.training import LabelledSet
+
+N_FEATURES = len(FEATURE_NAMES)
 
 
 def separable(n: int = 240, positives: float = 0.25, seed: int = 0) -> LabelledSet:
     rng = np.random.default_rng(seed)
     y = (rng.random(n) < positives).astype(int)
-    X = rng.normal(size=(n, 19))
-    X[:, 0] += 3.0 * y  # contact: successes have more of the object in the hand
+    X = rng.normal(size=(n, N_FEATURES))
+    X[:, :3] += 3.0 * y[:, None]  # contact: successes have more of the object in the hand
     return LabelledSet(X, y, np.arange(n) // 8, np.where(y == 1, "lifted", "dropped"))
 
 

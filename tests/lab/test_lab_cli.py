@@ -11,8 +11,11 @@ import pytest
 from stair_grasp.deploy.cli import build_parser
 from stair_grasp.grasp_planner import cli as planner_cli
 from stair_grasp.grasp_planner.classifier import GraspClassifier
+from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.training import LabelledSet
 from stair_grasp.lab import cli
+
+N_FEATURES = len(FEATURE_NAMES)
 
 
 def test_train_and_eval_are_registered_on_the_command_line() -> None:
@@ -37,7 +40,7 @@ def test_the_stair_grasp_command_has_them_from_the_lab_not_the_planner() -> None
 def test_train_from_saved_data_writes_the_model(tmp_path, capsys) -> None:
     rng = np.random.default_rng(0)
     y = (rng.random(120) < 0.4).astype(int)
-    X = rng.normal(size=(120, 19))
+    X = rng.normal(size=(120, N_FEATURES))
     X[:, 0] += 3.0 * y
     LabelledSet(X, y, np.arange(120) // 6, np.where(y == 1, "lifted", "dropped")).save(
         tmp_path / "d.npz"

@@ -7,8 +7,11 @@ import pytest
 from sklearn.linear_model import LogisticRegression
 
 from stair_grasp.grasp_planner.classifier import GraspClassifier
+from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.lab import evaluation
 from stair_grasp.lab.evaluation import EvalSettings, Trial
+
+N_FEATURES = len(FEATURE_NAMES)
 
 
 @pytest.mark.parametrize(
@@ -61,7 +64,7 @@ def test_training_classes_cannot_be_evaluation_classes() -> None:
 def test_one_scenes_trials_run_the_planner_and_the_baseline(tmp_path) -> None:
     # a stand-in model that prefers more contact: the real chain around it is what is tested
     rng = np.random.default_rng(0)
-    X = rng.normal(size=(60, 19))
+    X = rng.normal(size=(60, N_FEATURES))
     model = GraspClassifier(LogisticRegression().fit(X, (X[:, 0] > 0).astype(int)))
     path = model.save(tmp_path / "m.skops")
     trials = evaluation.evaluate_scene(50_001, False, ("box",), trials=1, model=str(path))

@@ -6,17 +6,20 @@ import numpy as np
 import pytest
 
 from stair_grasp.grasp_planner.classifier import GraspClassifier
+from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.training import LabelledSet
 from stair_grasp.lab import training
 from stair_grasp.lab.training import TrainingSettings
 from stair_grasp.simulator.objects import TRAIN_CLASSES
+
+N_FEATURES = len(FEATURE_NAMES)
 
 
 def labelled(n: int = 160, seed: int = 0) -> LabelledSet:
     """Lift labels that the first feature separates (successes had more contact)."""
     rng = np.random.default_rng(seed)
     y = (rng.random(n) < 0.3).astype(int)
-    X = rng.normal(size=(n, 19))
+    X = rng.normal(size=(n, N_FEATURES))
     X[:, 0] += 3.0 * y
     return LabelledSet(X, y, np.arange(n) // 8, np.where(y == 1, "lifted", "dropped"))
 
@@ -57,7 +60,7 @@ def test_given_classes_replace_the_training_classes() -> None:
 def test_a_simulated_scene_gives_lift_labels_for_planner_candidates() -> None:
     # a real chain: simulator scene and cameras, perception, the planner's candidates, lift tests
     labels = training.label_scene(10_004, clutter=False, classes=("block",), grasps=4)
-    assert labels.features.shape == (len(labels.labels), 19) and 0 < len(labels.labels) <= 4
+    assert labels.features.shape == (len(labels.labels), N_FEATURES) and 0 < len(labels.labels) <= 4
     assert labels.candidates >= len(labels.labels)
     assert set(labels.reasons) <= {
         "lifted",
