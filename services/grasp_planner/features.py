@@ -138,8 +138,9 @@ def compute_features(
     distinct[:, 0] += distinct[:, 1]
     for r in range(2):
         out[:, 7 + 6 * r : 13 + 6 * r] = _force(moments[:, r], distinct[:, r])
-    pairs = (cand, loc, centroids[idx], w, grasp)
-    hand = geometry_features(T, spread, preshape, reach, table, pairs, area)
+    heights = centroids @ table[0] + table[1]
+    pairs = (cand, idx, loc, w, grasp)
+    hand = geometry_features(T, spread, preshape, reach, table, pairs, heights, area)
     return np.concatenate([out, hand], axis=1)
 
 

@@ -81,16 +81,18 @@ def geometry_features(
     reaches: np.ndarray,
     table: tuple[np.ndarray, float],
     pairs: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    heights: np.ndarray,
     area_per_point: float,
 ) -> np.ndarray:
     """Features (M, len(GEOMETRY_FEATURE_NAMES)) of M candidates.
 
     poses (M, 4, 4) in `base`; spreads, preshapes and the fingertips' reaches (M,); the table
-    (`table_frame`); pairs: per (candidate, centroid) pair, grouped by candidate, the candidate's
-    index, the centroid's offset in that palm frame (P, 3) and its position in `base` (P, 3), its
-    weight (points) and whether it lies in the grasp region; area_per_point in cm^2.
+    (`table_frame`); pairs: per (candidate, centroid) pair, grouped by candidate, the
+    candidate's index, the centroid's index, its offset in that palm frame (P, 3), its weight
+    (points) and whether it lies in the grasp region; heights: each centroid's above the table;
+    area_per_point in cm^2.
     """
-    cand, loc, world, weight, grasp = pairs
+    cand, centroid, loc, weight, grasp = pairs
     m = len(poses)
     normal, offset = table
     out = np.zeros((m, len(GEOMETRY_FEATURE_NAMES)))
@@ -99,30 +101,30 @@ def geometry_features(
     out[:, 2] = down
     out[:, 3] = poses[:, :3, 3] @ normal + offset
     out[:, 4] = out[:, 3] - reaches * down
-    x, y, z = loc[:, 0], loc[:, 1], loc[:, 2]
-    front = (z > 0.0) & (z <= PALM_FRONT_DEPTH)
-    front &= (np.abs(x) <= params.PALM_HALF_X) & (np.abs(y) <= params.PALM_HALF_Y)
+    ahead = np.flatnonzero((loc[:, 2] > 0.0) & (loc[:, 2] <= PALM_FRONT_DEPTH))
+    on_palm = np.abs(loc[ahead, :2]) <= (params.PALM_HALF_X, params.PALM_HALF_Y)
+    front = ahead[on_palm.all(axis=1)]
     out[:, 5] = area_per_point * np.bincount(cand[front], weight[front], minlength=m)
 
     g = np.flatnonzero(grasp)
     gc, gw = cand[g], weight[g]
+    x, y, z = loc[g].T
     total = np.bincount(gc, gw, minlength=m)
     some = total > 0.0
 
     def mean(q: np.ndarray) -> np.ndarray:
         return np.divide(np.bincount(gc, gw * q, minlength=m), total, np.zeros(m), where=some)
 
-    mx, my, mz = mean(x[g]), mean(y[g]), mean(z[g])
+    mx, my, mz = mean(x), mean(y), mean(z)
     out[:, 6], out[:, 7] = np.abs(my), np.abs(mx)
-    out[:, 8] = np.sqrt(np.maximum(mean(y[g] ** 2) - my**2, 0.0))
-    out[:, 9] = np.sqrt(np.maximum(mean(x[g] ** 2) - mx**2, 0.0))
+    out[:, 8] = np.sqrt(np.maximum(mean(y**2) - my**2, 0.0))
+    out[:, 9] = np.sqrt(np.maximum(mean(x**2) - mx**2, 0.0))
     out[:, 10] = mz
-    out[:, 11] = _extreme(np.minimum, gc, z[g], m)
-    out[:, 12] = _extreme(np.maximum, gc, z[g], m)
-    f3_side = np.bincount(gc[y[g] > 0.0], gw[y[g] > 0.0], minlength=m)
+    out[:, 11] = _extreme(np.minimum, gc, z, m)
+    out[:, 12] = _extreme(np.maximum, gc, z, m)
+    f3_side = np.bincount(gc[y > 0.0], gw[y > 0.0], minlength=m)
     out[:, 13] = np.abs(0.5 - np.divide(f3_side, total, np.full(m, 0.5), where=some))
-    heights = world[g] @ normal + offset
-    out[:, 14] = _extreme(np.maximum, gc, heights, m)
+    out[:, 14] = _extreme(np.maximum, gc, heights[centroid[g]], m)
     return out
 
 
