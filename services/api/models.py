@@ -12,6 +12,8 @@ from stair_grasp.api.store import JobRow
 DEFAULT_ATTEMPTS = 3
 MAX_ATTEMPTS = 5
 
+#: schemas.JOB_STATUSES and JOB_STAGES spelled out: mypy needs a Literal's values written here
+#: (a test holds them equal).
 Status = Literal["accepted", "executing", "canceling", "succeeded", "canceled", "aborted"]
 Stage = Literal["perceive", "plan", "move", "grasp", "lift", "verify", "place", "recover", "done"]
 
