@@ -381,8 +381,10 @@ class Executive:
 
             # 5. lift
             with self._stage(guard, job.id, "lift"):
-                # the closing hand may have pushed the wrist off the plan; the lift starts there
-                self._moves(guard, tag, lift, fade=True)
+                # the closing hand may have pushed the wrist off the plan; the lift starts there.
+                # A lift the load or a neighbour holds short of its goal goes on to verify,
+                # which judges whether the object came up (a miss is then set down, tried again)
+                self._moves(guard, tag, lift, blocked_ok=True, fade=True)
 
             # 6. verify: still held, and gone from where it stood
             with self._stage(guard, job.id, "verify"):

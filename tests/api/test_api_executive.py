@@ -254,12 +254,21 @@ def test_an_approach_blocked_short_of_the_grasp_closes_where_it_stopped(rig: Rig
     assert _steps(rig, job_id)[2:5] == ["approach", "hand-close", "lift"]
 
 
-def test_a_lift_blocked_short_of_its_goal_aborts(rig: Rig) -> None:
+def test_a_lift_held_short_of_its_goal_is_verified(rig: Rig) -> None:
+    rig.cell.abort_segment = "lift"  # the load holds the arm a little short of the lift's goal
+    rig.cell.abort_reason = f"{NOT_REACHED}: 0.029 rad off after settling"
+    job = rig.finish(rig.submit())
+    assert job.status == "succeeded", job.reason
+    assert _steps(rig, job.id)[3:5] == ["hand-close", "lift"]
+    assert BLOCKED == NOT_REACHED  # the API reads the driver's reason
+
+
+def test_a_lift_stopped_for_another_reason_ends_the_job(rig: Rig) -> None:
     rig.cell.abort_segment = "lift"
-    rig.cell.abort_reason = f"{NOT_REACHED}: 0.036 rad off after settling"
+    rig.cell.abort_reason = "watchdog: CAN position replies stopped"
     job = rig.finish(rig.submit())
     assert job.status == "aborted" and job.stage == "lift"
-    assert BLOCKED == NOT_REACHED  # the API reads the driver's reason
+    assert "CAN position replies stopped" in job.reason
 
 
 def test_a_scene_without_a_sensor_is_taken_only_when_no_complete_one_comes(rig: Rig) -> None:
