@@ -34,6 +34,14 @@ def register(subparsers: Any) -> None:
         "--grasps-per-scene", type=int, default=50, help="candidates lift-tested per scene (50)"
     )
     train.add_argument(
+        "--perturbations",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also try each grasp K times "
+        "from a jittered pose and label it by the majority (even K; 0: the exact pose only)",
+    )
+    train.add_argument(
         "--clutter-fraction", type=float, default=0.25, help="share of clutter scenes (0.25)"
     )
     train.add_argument("--folds", type=int, default=10, help="cross-validation folds (10)")
@@ -113,6 +121,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         settings = TrainingSettings(
             scenes=args.scenes,
             grasps_per_scene=args.grasps_per_scene,
+            perturbations=args.perturbations,
             clutter_fraction=args.clutter_fraction,
             folds=args.folds,
             classifiers=_names(args.classifiers) or tuple(CLASSIFIERS),

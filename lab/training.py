@@ -6,7 +6,11 @@
    time-of-flight and stereo cameras, fused by perception into a cloud with the table plane).
 3. The planner's own pipeline (hand-only: no arm IK, as for the floating hand) makes the
    collision-free candidates and their features; a random sample of them per scene is tried
-   with the simulator's floating-hand lift test, and the outcome is the label.
+   with the simulator's floating-hand lift test, and the outcome is the label. With
+   `perturbations` K > 0, each grasp is also tried K times from a pose jittered by the error of
+   executing it (PERTURB_SHIFT, PERTURB_TILT), and the label is the majority of the 1 + K
+   outcomes: a grasp that holds only at its exact pose is labelled a failure (a robust label, as
+   Dex-Net's robust grasp metrics).
 4. The planner's learning (`grasp_planner.training.learn`) balances the set, compares the
    classifiers by k-fold cross-validation and refits the chosen one (`training.choose`), with its
    report.
@@ -21,6 +25,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.errors import PlannerError
@@ -39,6 +44,10 @@ log = logging.getLogger(__name__)
 
 #: Scene seeds of training start here (evaluation draws its own, from another range).
 TRAIN_SEED_BASE = 10_000
+#: A perturbed trial's pose error: a shift of this standard deviation along each axis (m) and a
+#: rotation of this standard deviation (rad) about a random axis.
+PERTURB_SHIFT = 0.004
+PERTURB_TILT = np.radians(3.0)
 
 
 @dataclass(frozen=True)
@@ -48,6 +57,7 @@ class TrainingSettings:
     scenes: int = 48
     clutter_fraction: float = 0.25  # share of the scenes that are clutter of the training classes
     grasps_per_scene: int = 50  # candidates lift-tested per scene (fewer if fewer exist)
+    perturbations: int = 0  # extra trials per grasp from jittered poses (0: the exact pose only)
     classes: tuple[str, ...] = ()  # () = the simulator's training classes
     folds: int = 10
     seed: int = 0
@@ -57,6 +67,8 @@ class TrainingSettings:
     def __post_init__(self) -> None:
         if self.scenes < 1 or self.grasps_per_scene < 1 or self.folds < 2 or self.workers < 1:
             raise ValueError("scenes, grasps_per_scene, workers must be >= 1 and folds >= 2")
+        if self.perturbations < 0 or self.perturbations % 2:
+            raise ValueError("perturbations must be an even number >= 0 (the vote needs no ties)")
         if not 0.0 <= self.clutter_fraction <= 1.0:
             raise ValueError("clutter_fraction must be in [0, 1]")
         unknown = set(self.classifiers) - set(CLASSIFIERS)
@@ -106,8 +118,8 @@ def training_planner_settings(seed: int) -> PlannerSettings:
 
 @dataclass(frozen=True)
 class SceneLabels:
-    """What one training scene gave: features (G, len(FEATURE_NAMES)), labels (G,), lift
-    outcomes, timings."""
+    """What one training scene gave: features (G, len(FEATURE_NAMES)), labels (G,), the lift
+    outcome at each grasp's exact pose, timings."""
 
     seed: int
     kind: str
@@ -118,8 +130,21 @@ class SceneLabels:
     seconds: dict[str, float] = field(default_factory=dict)
 
 
-def label_scene(seed: int, clutter: bool, classes: Sequence[str], grasps: int) -> SceneLabels:
-    """Make, perceive and plan on one scene; lift-test up to `grasps` random candidates."""
+def perturbed(palm: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The palm pose (4, 4) moved by a random execution error (PERTURB_SHIFT, PERTURB_TILT)."""
+    moved = palm.copy()
+    axis = rng.normal(size=3)
+    tilt = Rotation.from_rotvec(axis / np.linalg.norm(axis) * rng.normal(0.0, PERTURB_TILT))
+    moved[:3, :3] = tilt.as_matrix() @ palm[:3, :3]
+    moved[:3, 3] += rng.normal(0.0, PERTURB_SHIFT, 3)
+    return moved
+
+
+def label_scene(
+    seed: int, clutter: bool, classes: Sequence[str], grasps: int, perturbations: int = 0
+) -> SceneLabels:
+    """Make, perceive and plan on one scene; lift-test up to `grasps` random candidates, each at
+    its pose and `perturbations` times near it; the label is the majority of the outcomes."""
     clock = {"start": time.perf_counter()}
     scene = make_scene(seed, clutter, classes)
     (cloud,) = perceive(scene, seed)
@@ -133,7 +158,13 @@ def label_scene(seed: int, clutter: bool, classes: Sequence[str], grasps: int) -
     rng = np.random.default_rng(seed)
     chosen = [found[i] for i in np.sort(rng.permutation(len(found))[:grasps])]
     tester = LiftTester(scene)
-    results = [tester.trial(palm_matrix(g), g.spread, g.preshape) for g in chosen]
+    results, labels = [], []
+    for g in chosen:
+        palm = palm_matrix(g)
+        poses = [palm] + [perturbed(palm, rng) for _ in range(perturbations)]
+        outcomes = [tester.trial(p, g.spread, g.preshape) for p in poses]
+        results.append(outcomes[0])
+        labels.append(2 * sum(r.success for r in outcomes) > len(outcomes))
     clock["lifted"] = time.perf_counter()
     steps = list(clock.values())
     names = ("perceive", "plan", "lift")
@@ -141,14 +172,14 @@ def label_scene(seed: int, clutter: bool, classes: Sequence[str], grasps: int) -
         seed=seed,
         kind="clutter" if clutter else "single",
         features=features_of(chosen),
-        labels=np.array([r.success for r in results], dtype=int),
+        labels=np.array(labels, dtype=int),
         reasons=tuple(r.reason for r in results),
         candidates=len(found),
         seconds={n: b - a for n, a, b in zip(names, steps, steps[1:], strict=False)},
     )
 
 
-def _label_job(job: tuple[int, bool, tuple[str, ...], int]) -> SceneLabels:
+def _label_job(job: tuple[int, bool, tuple[str, ...], int, int]) -> SceneLabels:
     logging.basicConfig(level=logging.WARNING)
     return label_scene(*job)
 
@@ -162,6 +193,7 @@ def generate(settings: TrainingSettings) -> tuple[LabelledSet, list[SceneLabels]
             k < n_clutter,
             settings.object_classes,
             settings.grasps_per_scene,
+            settings.perturbations,
         )
         for k in range(settings.scenes)
     ]

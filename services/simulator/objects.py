@@ -9,7 +9,7 @@ novel classes; both sets are named here.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +20,9 @@ from stair_grasp.simulator.errors import ObjectError
 from stair_grasp.simulator.shapes import GeomSpec, Quat
 
 TRAIN_CLASSES = ("plate", "bowl", "block")
+#: Random unions of convex primitives (Tobin et al., 2018), a training class beside the paper's:
+#: `stair-grasp train --classes plate,bowl,block,procedural`.
+PROCEDURAL_CLASSES = ("procedural",)
 NOVEL_CLASSES = (
     "mug",
     "cup",
@@ -35,7 +38,7 @@ NOVEL_CLASSES = (
     "ring",
     "stapler",
 )
-ALL_CLASSES = TRAIN_CLASSES + NOVEL_CLASSES
+ALL_CLASSES = TRAIN_CLASSES + PROCEDURAL_CLASSES + NOVEL_CLASSES
 
 #: Objects lighter or heavier than this are clipped into the range (kg).
 MASS_RANGE = (0.02, 1.5)
@@ -150,6 +153,76 @@ def _block(rng: np.random.Generator) -> _Draw:
         rng.uniform(0.4, 0.7),
         _colour(rng, (0.72, 0.55, 0.35)),
         _any_face_down(rng),
+    )
+
+
+#: A procedural object's primitive kinds, and the range of each half-extent or radius (m).
+_PRIMITIVES = ("box", "cylinder", "capsule", "sphere", "ellipsoid", "mesh")
+_PRIMITIVE_HALF = (0.006, 0.045)
+
+
+def _moved(g: GeomSpec, offset: np.ndarray) -> GeomSpec:
+    x, y, z = np.asarray(g.pos) + offset
+    return replace(g, pos=(float(x), float(y), float(z)))
+
+
+def _primitive(rng: np.random.Generator, centre: np.ndarray) -> GeomSpec:
+    """One convex primitive of a random kind, size and orientation, centred at `centre`."""
+    kind = _PRIMITIVES[int(rng.integers(len(_PRIMITIVES)))]
+    half = rng.uniform(*_PRIMITIVE_HALF, 3)
+    R = Rotation.random(random_state=rng).as_matrix()
+    if kind == "box":
+        return shapes.box(half, centre, R)
+    if kind == "sphere":
+        return shapes.sphere(half[0], centre)
+    if kind in ("cylinder", "capsule"):
+        axis = R[:, 2] * half[1]
+        return shapes.segment(kind, min(half[0], 0.04), centre - axis, centre + axis)
+    if kind == "ellipsoid":
+        g = shapes.ellipsoid(half, centre)
+        return replace(g, quat=shapes.quat_from_matrix(R))
+    directions = rng.normal(size=(12, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    return _moved(shapes.mesh(directions * half), centre)
+
+
+def _inner_point(g: GeomSpec, rng: np.random.Generator) -> np.ndarray:
+    """A random point inside the convex geom g, 30 to 90 % of the way from its centre to its
+    surface (in the object's frame)."""
+    u = rng.uniform(0.3, 0.9)
+    d = rng.normal(size=3)
+    size = np.asarray(g.size)
+    if g.kind == "box":
+        local = size * d / np.max(np.abs(d)) * u
+    elif g.kind in ("sphere", "ellipsoid"):
+        local = (size if g.kind == "ellipsoid" else size[0]) * d / np.linalg.norm(d) * u
+    elif g.kind in ("cylinder", "capsule"):
+        radial = d[:2] / np.linalg.norm(d[:2]) * size[0] * u
+        local = np.array([*radial, size[1] * rng.uniform(-0.9, 0.9)])
+    else:
+        vertices = np.asarray(g.vertices)
+        middle = vertices.mean(axis=0)
+        local = middle + u * (vertices[int(rng.integers(len(vertices)))] - middle)
+    point: np.ndarray = np.asarray(g.pos) + g.rotation @ local
+    return point
+
+
+def _procedural(rng: np.random.Generator) -> _Draw:
+    """Tobin et al. (2018)'s random objects: a union of one to four convex primitives, each
+    centred inside one before it so that they overlap, laid in any orientation (the settling
+    finds a stable one)."""
+    geoms = [_primitive(rng, np.zeros(3))]
+    for _ in range(int(rng.integers(0, 4))):
+        parent = geoms[int(rng.integers(len(geoms)))]
+        geoms.append(_primitive(rng, _inner_point(parent, rng)))
+    centre = shapes.bounds(geoms).mean(axis=0)
+    geoms = [_moved(g, -centre) for g in geoms]
+    return _Draw(
+        geoms,
+        rng.uniform(200, 1200),
+        rng.uniform(0.3, 1.0),
+        _colour(rng, rng.uniform(0.15, 0.85, 3).tolist()),
+        Rotation.random(random_state=rng),
     )
 
 
@@ -325,6 +398,7 @@ _BUILDERS: dict[str, Callable[[np.random.Generator], _Draw]] = {
     "plate": _plate,
     "bowl": _bowl,
     "block": _block,
+    "procedural": _procedural,
     "mug": _mug,
     "cup": _cup,
     "can": _can,

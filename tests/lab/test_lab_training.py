@@ -10,6 +10,7 @@ from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.training import LabelledSet
 from stair_grasp.lab import training
 from stair_grasp.lab.training import TrainingSettings
+from stair_grasp.simulator.lift import LiftResult
 from stair_grasp.simulator.objects import TRAIN_CLASSES
 
 N_FEATURES = len(FEATURE_NAMES)
@@ -45,7 +46,14 @@ def test_one_outcome_only_is_a_clear_error() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"scenes": 0}, {"folds": 1}, {"clutter_fraction": 1.5}, {"classifiers": ("tree",)}],
+    [
+        {"scenes": 0},
+        {"folds": 1},
+        {"clutter_fraction": 1.5},
+        {"classifiers": ("tree",)},
+        {"perturbations": -2},
+        {"perturbations": 3},
+    ],
 )
 def test_bad_training_settings_are_refused(kwargs) -> None:
     with pytest.raises(ValueError):
@@ -71,3 +79,36 @@ def test_a_simulated_scene_gives_lift_labels_for_planner_candidates() -> None:
     }
     assert list(labels.labels) == [r == "lifted" for r in labels.reasons]
     assert set(labels.seconds) == {"perceive", "plan", "lift"}
+
+
+def test_a_perturbed_pose_is_a_small_rigid_move() -> None:
+    palm = np.eye(4)
+    palm[:3, 3] = (0.5, 0.1, 0.2)
+    moves = [training.perturbed(palm, np.random.default_rng(k)) for k in range(200)]
+    shifts = np.array([m[:3, 3] - palm[:3, 3] for m in moves])
+    angles = np.array([np.arccos(np.clip((np.trace(m[:3, :3]) - 1) / 2, -1, 1)) for m in moves])
+    assert all(np.allclose(m[:3, :3] @ m[:3, :3].T, np.eye(3)) for m in moves)
+    assert np.std(shifts) == pytest.approx(training.PERTURB_SHIFT, rel=0.15)
+    assert 0.0 < np.median(angles) < 2 * training.PERTURB_TILT
+    assert np.array_equal(moves[0], training.perturbed(palm, np.random.default_rng(0)))
+
+
+def test_perturbed_labels_are_the_majority_of_the_trials(monkeypatch) -> None:
+    """With two jittered trials per grasp, a grasp that lifts once in three is a failure even
+    where its exact pose lifted, and one that lifts twice is a success where it did not."""
+    outcomes = iter([True, False, False, False, True, True])
+
+    class Tester:
+        def __init__(self, scene) -> None:
+            pass
+
+        def trial(self, palm, spread, preshape):
+            ok = next(outcomes)
+            return LiftResult(ok, "lifted" if ok else "dropped")
+
+    monkeypatch.setattr(training, "LiftTester", Tester)
+    labels = training.label_scene(
+        10_004, clutter=False, classes=("block",), grasps=2, perturbations=2
+    )
+    assert list(labels.labels) == [0, 1]
+    assert labels.reasons == ("lifted", "dropped")

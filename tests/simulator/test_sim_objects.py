@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pytest
@@ -17,6 +19,7 @@ def test_class_lists_are_named_and_cover_the_paper() -> None:
     assert objects.TRAIN_CLASSES == ("plate", "bowl", "block")
     assert len(objects.NOVEL_CLASSES) >= 10
     assert not set(objects.TRAIN_CLASSES) & set(objects.NOVEL_CLASSES)
+    assert not set(objects.PROCEDURAL_CLASSES) & set(objects.NOVEL_CLASSES)
 
 
 @pytest.mark.parametrize("cls", objects.ALL_CLASSES)
@@ -38,6 +41,35 @@ def test_random_draws_differ_between_seeds() -> None:
     a = objects.make_object("bowl", np.random.default_rng(1))
     b = objects.make_object("bowl", np.random.default_rng(2))
     assert a != b
+
+
+def test_procedural_objects_are_one_body_of_varied_primitives() -> None:
+    """Every part of a procedural object touches another (MuJoCo finds contacts between the
+    parts placed as free bodies), the union is centred, and the draws mix kinds and part counts."""
+    rng = np.random.default_rng(11)
+    drawn = [objects.make_object("procedural", rng) for _ in range(40)]
+    assert {len(o.geoms) for o in drawn} == {1, 2, 3, 4}
+    assert {g.kind for o in drawn for g in o.geoms} == set(shapes.GEOM_KINDS)
+    for obj in drawn:
+        b = obj.bounds()
+        assert np.allclose(b.mean(axis=0), 0.0, atol=1e-9)
+        assert np.all(b[1] - b[0] < 0.3)
+        if len(obj.geoms) > 1:
+            parts = tuple(
+                PlacedObject(replace(obj, name=f"p{i}", geoms=(g,)), (0, 0, 1), (0, 0, 0, 1))
+                for i, g in enumerate(obj.geoms)
+            )
+            model = physics.compile_spec(scenes.build_spec(Scene(parts)))
+            data = mujoco.MjData(model)
+            mujoco.mj_forward(model, data)
+            touching = {
+                frozenset((model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]))
+                for c in data.contact[: data.ncon]
+            }
+            linked = {model.body(parts[0].body_name).id}
+            for _ in parts:
+                linked |= {b for pair in touching if pair & linked for b in pair}
+            assert len(linked) == len(parts), obj
 
 
 def test_unknown_class_is_a_typed_error() -> None:
