@@ -21,9 +21,10 @@ def register(subparsers: Any) -> None:
         "train",
         help="label simulated grasps with the lift tester, compare classifiers, write a model",
         description=(
-            "Make scenes of the training classes (plates, bowls, blocks) in the simulator, "
-            "perceive them, plan hand-only candidates, label a sample of them with the "
-            "floating-hand lift test, balance the set, compare classifiers by k-fold "
+            "Make scenes of the training classes (plates, bowls, blocks and procedural random "
+            "objects) in the simulator, perceive them, plan hand-only candidates, label a "
+            "sample of them with the floating-hand lift test (--perturbations: by the majority "
+            "of jittered trials), balance the set, compare classifiers by k-fold "
             "cross-validation (accuracy, ROC-AUC) and write the best as a model file."
         ),
     )
@@ -51,7 +52,7 @@ def register(subparsers: Any) -> None:
         help="comma-separated, among logistic, svm, kernel_logistic, boosting, forest (all)",
     )
     train.add_argument("--classes", default="", help="comma-separated object classes "
-                       "(default: the simulator's training classes, plate,bowl,block)")  # fmt: skip
+                       "(default: plate,bowl,block,procedural)")  # fmt: skip
     train.add_argument("--workers", type=int, default=2, help="worker processes (2)")
     train.add_argument("--seed", type=int, default=0, help="random seed (0)")
     train.add_argument("--save-data", type=Path, default=None, metavar="NPZ",

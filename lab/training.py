@@ -1,7 +1,8 @@
 """`stair-grasp train`: label candidates in simulation, compare classifiers, write the model.
 
-1. Scenes of the training classes (the simulator's TRAIN_CLASSES: the paper's plates, bowls and
-   blocks), single objects and a share of clutter, drawn by the simulator from seeds.
+1. Scenes of the training classes (DEFAULT_CLASSES: the paper's plates, bowls and blocks, the
+   simulator's TRAIN_CLASSES, and its procedural random objects, which widen the shapes the
+   classifier learns from), single objects and a share of clutter, drawn from seeds.
 2. Each scene is perceived as the robot perceives it (`lab.scenes.perceive`: the simulator's
    time-of-flight and stereo cameras, fused by perception into a cloud with the table plane).
 3. The planner's own pipeline (hand-only: no arm IK, as for the floating hand) makes the
@@ -38,10 +39,12 @@ from stair_grasp.grasp_planner.training import CLASSIFIERS, LabelledSet, learn
 from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
 from stair_grasp.schemas import Grasp, GraspList
 from stair_grasp.simulator.lift import LiftTester
-from stair_grasp.simulator.objects import TRAIN_CLASSES
+from stair_grasp.simulator.objects import PROCEDURAL_CLASSES, TRAIN_CLASSES
 
 log = logging.getLogger(__name__)
 
+#: The classes `train` draws scenes from unless told otherwise.
+DEFAULT_CLASSES = TRAIN_CLASSES + PROCEDURAL_CLASSES
 #: Scene seeds of training start here (evaluation draws its own, from another range).
 TRAIN_SEED_BASE = 10_000
 #: A perturbed trial's pose error: a shift of this standard deviation along each axis (m) and a
@@ -58,7 +61,7 @@ class TrainingSettings:
     clutter_fraction: float = 0.25  # share of the scenes that are clutter of the training classes
     grasps_per_scene: int = 50  # candidates lift-tested per scene (fewer if fewer exist)
     perturbations: int = 0  # extra trials per grasp from jittered poses (0: the exact pose only)
-    classes: tuple[str, ...] = ()  # () = the simulator's training classes
+    classes: tuple[str, ...] = ()  # () = DEFAULT_CLASSES
     folds: int = 10
     seed: int = 0
     workers: int = 2
@@ -78,7 +81,7 @@ class TrainingSettings:
     @property
     def object_classes(self) -> tuple[str, ...]:
         """The classes scenes are drawn from."""
-        return tuple(self.classes or TRAIN_CLASSES)
+        return tuple(self.classes or DEFAULT_CLASSES)
 
 
 class ConstantScorer:

@@ -3,7 +3,7 @@
 Every class builder draws its size, density, friction and resting orientation from a numpy
 Generator, so an object is reproducible from the Generator's state. Concave shapes are unions
 of convex geoms (shapes.py). The paper trains on plates, bowls and wooden blocks and tests on
-novel classes; both sets are named here.
+novel classes; both sets are named here, beside procedural random objects to train on too.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from stair_grasp.simulator.errors import ObjectError
 from stair_grasp.simulator.shapes import GeomSpec, Quat
 
 TRAIN_CLASSES = ("plate", "bowl", "block")
-#: Random unions of convex primitives (Tobin et al., 2018), a training class beside the paper's:
-#: `stair-grasp train --classes plate,bowl,block,procedural`.
+#: Random unions of convex primitives (Tobin et al., 2018): a training class beside the paper's
+#: that widens the shapes a classifier learns from, none of them a novel class.
 PROCEDURAL_CLASSES = ("procedural",)
 NOVEL_CLASSES = (
     "mug",

@@ -9,9 +9,8 @@ from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.training import LabelledSet
 from stair_grasp.lab import training
-from stair_grasp.lab.training import TrainingSettings
+from stair_grasp.lab.training import DEFAULT_CLASSES, TrainingSettings
 from stair_grasp.simulator.lift import LiftResult
-from stair_grasp.simulator.objects import TRAIN_CLASSES
 
 N_FEATURES = len(FEATURE_NAMES)
 
@@ -30,11 +29,11 @@ def test_train_on_a_given_set_reports_its_settings_and_time(tmp_path) -> None:
     settings = TrainingSettings(folds=3, classifiers=("logistic",), workers=1)
     model, report, raw = training.train(settings, data)
     assert raw is data and report is model.report and report["chosen"] == "logistic"
-    assert report["settings"]["classes"] == list(TRAIN_CLASSES)
+    assert report["settings"]["classes"] == list(DEFAULT_CLASSES)
     assert report["settings"]["folds"] == 3 and report["seconds"]["total"] >= 0.0
     assert report["labelled"] == len(data.y) and report["trained_at"].endswith("Z")
     loaded = GraspClassifier.load(model.save(tmp_path / "m.skops"))
-    assert loaded.report["settings"]["classes"] == list(TRAIN_CLASSES)
+    assert loaded.report["settings"]["classes"] == list(DEFAULT_CLASSES)
 
 
 def test_one_outcome_only_is_a_clear_error() -> None:
@@ -62,7 +61,7 @@ def test_bad_training_settings_are_refused(kwargs) -> None:
 
 def test_given_classes_replace_the_training_classes() -> None:
     assert TrainingSettings(classes=("block",)).object_classes == ("block",)
-    assert TrainingSettings().object_classes == tuple(TRAIN_CLASSES)
+    assert TrainingSettings().object_classes == tuple(DEFAULT_CLASSES)
 
 
 def test_a_simulated_scene_gives_lift_labels_for_planner_candidates() -> None:
