@@ -1,6 +1,7 @@
-"""Benchmark of the 19 features: candidates per call on a tabletop cloud, by voxel size.
+"""Benchmark of the features: candidates per call on a tabletop cloud, by voxel size.
 
-The cloud: a 60 x 60 cm table and six boxes (surface points, 30k in all by default); candidates
+The cloud: a 60 x 60 cm table and six boxes (surface points, 30k in all by default), seen by a
+depth camera above it (bench/depth_view.py, for the occlusion feature); candidates
 at random orientations with the palm 2 cm behind a random object point, spreads and preshapes
 from the planner's defaults. Prints the median time of `compute_features` per setting and the
 (candidate, centroid) pairs it handled.
@@ -14,10 +15,11 @@ import argparse
 import time
 
 import numpy as np
+from depth_view import depth_view
 from scipy.spatial.transform import Rotation
 
 from stair_grasp.common.voxels import voxel_means
-from stair_grasp.grasp_planner import features
+from stair_grasp.grasp_planner import features, occlusion
 
 
 def _box_surface(rng: np.random.Generator, centre: np.ndarray, half: np.ndarray, n: int):
@@ -60,16 +62,18 @@ def main() -> None:
     preshapes = rng.choice([0.35, 0.7, 1.1], m)
     default = features.FEATURE_VOXEL
     table = (0.0, 0.0, 1.0, 0.0)  # the table top is z = 0
+    eye, target = np.array([0.2, 0.0, 0.7]), np.array([0.6, 0.0, 0.0])
+    views = occlusion.depth_views([depth_view(cloud, eye, target)])
     print(f"{len(cloud)} points ({'no table' if args.no_table else 'with table'}), {m} candidates")
     print(f"{'voxel (m)':>10} {'median (ms)':>12} {'min (ms)':>9} {'pairs':>9}")
     for voxel in (0.01, default, 0.02):
         features.FEATURE_VOXEL = voxel
         # warm the hand-geometry caches
-        features.compute_features(cloud, T, spreads, preshapes, table)
+        features.compute_features(cloud, T, spreads, preshapes, table, views)
         times = []
         for _ in range(args.repeats):
             t0 = time.perf_counter()
-            features.compute_features(cloud, T, spreads, preshapes, table)
+            features.compute_features(cloud, T, spreads, preshapes, table, views)
             times.append(time.perf_counter() - t0)
         centroids, _ = voxel_means(cloud, features.FEATURE_VOXEL)
         centres = T[:, :3, 3] + features.HAND_CENTRE_DEPTH * T[:, :3, 2]

@@ -1,8 +1,8 @@
 """Grasp planner benchmark: per-stage time for a 30k-point fused cloud and 1000 candidates.
 
 The cloud: a table top and five objects (boxes, a cylinder, a ball) as a fused cloud sees them
-(surfaces, not the parts resting on the table), 30,000 points in all, with the table plane as
-perception's Scene carries it. The planner runs the
+(surfaces, not the parts resting on the table), 30,000 points in all, with the table plane and
+a depth view (bench/depth_view.py) as perception's Scene carries them. The planner runs the
 paper's pipeline with each orientation sampler (uniform over SO(3), informed, mixed); per stage
 the median of `--repeats` runs (wall time), the candidates that survive each check, candidates
 per second (1000 / the time of stages 2-6), the process's CPU time for the whole plan (which
@@ -28,8 +28,10 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from depth_view import depth_view
 from numpy.typing import ArrayLike
 
+from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.pipeline import STAGES, Planner
 from stair_grasp.grasp_planner.scene_input import SceneInput
 from stair_grasp.grasp_planner.settings import PlannerSettings
@@ -94,7 +96,7 @@ def _scorer() -> tuple[Any, str]:
     except ModelError as exc:
         from sklearn.linear_model import LogisticRegression
 
-        X = np.random.default_rng(0).normal(size=(200, 19))
+        X = np.random.default_rng(0).normal(size=(200, len(FEATURE_NAMES)))
         model = LogisticRegression().fit(X, X[:, 1] > 0)
 
         class StandIn:
@@ -117,9 +119,9 @@ def main() -> None:
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     plane = None if args.no_table_plane else np.array([0.0, 0.0, 1.0, -TABLE_Z])
-    scene = SceneInput(
-        points=fused_cloud(), viewpoints=np.array([[-0.15, 0.0, 0.62]]), table_plane=plane
-    )
+    cloud, eye = fused_cloud(), np.array([-0.15, 0.0, 0.62])
+    view = depth_view(cloud, eye, np.array([0.6, 0.0, TABLE_Z]))
+    scene = SceneInput(points=cloud, viewpoints=eye[None], views=(view,), table_plane=plane)
     scorer, scorer_name = _scorer()
     print(
         f"cloud {len(scene.points)} points; scorer: {scorer_name}; "

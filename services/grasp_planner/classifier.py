@@ -19,7 +19,7 @@ import numpy as np
 import skops.io as sio
 from numpy.typing import ArrayLike
 
-from stair_grasp.grasp_planner import features, grasp_geometry
+from stair_grasp.grasp_planner import features, grasp_geometry, occlusion
 from stair_grasp.grasp_planner.errors import ModelError
 
 MODEL_FORMAT = "stair.grasp_model"
@@ -47,6 +47,7 @@ def _schema_hash() -> str:
         "voxel": features.FEATURE_VOXEL,
         "min_svd_points": features.MIN_SVD_POINTS,
         "palm_front_depth": grasp_geometry.PALM_FRONT_DEPTH,
+        "seen_margin": occlusion.SEEN_MARGIN,
     }
     blob = json.dumps(schema, sort_keys=True).encode()
     return hashlib.sha256(blob).hexdigest()[:16]

@@ -1,5 +1,6 @@
 """Stage 5 of Table 1: the features of a grasp candidate: the paper's 19, from its hand's local
-cloud, then those of `grasp_geometry` (the hand and the table, the shape between the fingers).
+cloud, then those of `grasp_geometry` (the hand and the table, the shape between the fingers),
+then `occlusion`'s hand_hidden (how much of the open hand lies where no camera saw empty space).
 
 All computed at once for M candidates (palm poses (M, 4, 4) in `base`, spreads and preshapes (M,)):
 
@@ -34,6 +35,7 @@ be counted on the wrong side of it (by less than a voxel). One cKDTree query fin
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
 
 import numpy as np
@@ -42,14 +44,14 @@ from scipy.spatial import cKDTree
 
 from stair_grasp.common.robot import params
 from stair_grasp.common.voxels import voxel_means
-from stair_grasp.grasp_planner import hand_model
+from stair_grasp.grasp_planner import hand_model, occlusion
 from stair_grasp.grasp_planner.grasp_geometry import (
     GEOMETRY_FEATURE_NAMES,
     geometry_features,
     table_frame,
 )
 
-FEATURES_VERSION = 2
+FEATURES_VERSION = 3
 LOCAL_RADIUS = 0.10
 #: The hand centre c: knuckle height plus half the proximal link, on +z of the palm (m).
 HAND_CENTRE_DEPTH = params.KNUCKLE_HEIGHT + params.PROXIMAL_LENGTH / 2
@@ -72,8 +74,10 @@ PAPER_FEATURE_NAMES: tuple[str, ...] = (
     *(f"stability_{r}_{c}" for r in _REGIONS for c in ("all", "outside")),
     *(f"force_{r}_{k}{i}" for r in _REGIONS for k in ("s", "d") for i in (1, 2, 3)),
 )
-#: Every feature the classifier sees: the paper's, then grasp_geometry's.
-FEATURE_NAMES: tuple[str, ...] = PAPER_FEATURE_NAMES + GEOMETRY_FEATURE_NAMES
+#: Every feature the classifier sees: the paper's, then grasp_geometry's, then occlusion's.
+FEATURE_NAMES: tuple[str, ...] = (
+    PAPER_FEATURE_NAMES + GEOMETRY_FEATURE_NAMES + occlusion.OCCLUSION_FEATURE_NAMES
+)
 
 
 def compute_features(
@@ -82,14 +86,16 @@ def compute_features(
     spreads: ArrayLike,
     preshapes: ArrayLike,
     table_plane: ArrayLike | None,
+    views: Sequence[occlusion.DepthView] = (),
 ) -> np.ndarray:
     """Features (M, len(FEATURE_NAMES)) float64, columns FEATURE_NAMES, of M candidates on one
     cloud.
 
     points_base: (N, 3) cloud in `base` (N may be 0); palm_poses: (M, 4, 4) in `base`;
     spreads, preshapes: (M,) radians; table_plane: (a, b, c, d) in `base`, with ax + by + cz + d
-    = 0 on the table, or None (grasp_geometry.table_frame). Raises ValueError on shapes or values
-    it cannot use.
+    = 0 on the table, or None (grasp_geometry.table_frame); views: the cameras' depth images
+    (occlusion.depth_views; none: hand_hidden is 0). Raises ValueError on shapes or values it
+    cannot use.
     """
     pts, T, spread, preshape = _check(points_base, palm_poses, spreads, preshapes)
     table = table_frame(table_plane, pts)
@@ -141,7 +147,8 @@ def compute_features(
     heights = centroids @ table[0] + table[1]
     pairs = (cand, idx, loc, w, grasp)
     hand = geometry_features(T, spread, preshape, reach, table, pairs, heights, area)
-    return np.concatenate([out, hand], axis=1)
+    hidden = occlusion.hand_hidden(T, spread, preshape, views)
+    return np.concatenate([out, hand, hidden[:, None]], axis=1)
 
 
 def _in_palm_frames(d: np.ndarray, R: np.ndarray, cand: np.ndarray) -> np.ndarray:

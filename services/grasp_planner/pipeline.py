@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation
 from threadpoolctl import ThreadpoolController
 
 from stair_grasp.common.voxels import voxel_means
-from stair_grasp.grasp_planner import candidates, image_points, orientations
+from stair_grasp.grasp_planner import candidates, image_points, occlusion, orientations
 from stair_grasp.grasp_planner.errors import ModelError
 from stair_grasp.grasp_planner.features import FEATURE_NAMES, compute_features
 from stair_grasp.grasp_planner.scene_input import SceneInput, checked
@@ -202,7 +202,8 @@ class Planner:
 
         # 5. features
         with clock.stage("features"):
-            features = compute_features(scene.points, poses, spread, preshape, plane)
+            views = occlusion.depth_views(scene.views)
+            features = compute_features(scene.points, poses, spread, preshape, plane, views)
 
         # 6. score
         with clock.stage("score"):

@@ -19,7 +19,7 @@ from stair_grasp.grasp_planner.features import FEATURE_NAMES
 N_FEATURES = len(FEATURE_NAMES)
 
 
-def _data(n: int = 200, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def _data(n: int = 600, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     X = rng.normal(size=(n, N_FEATURES))
     return X, (X[:, 1] - X[:, 7] > 0).astype(int)

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from stair_grasp.grasp_planner import features as ft
-from stair_grasp.grasp_planner import hand_model
+from stair_grasp.grasp_planner import hand_model, occlusion
 from stair_grasp.grasp_planner.grasp_geometry import (
     GEOMETRY_FEATURE_NAMES,
     PALM_FRONT_DEPTH,
@@ -34,8 +34,10 @@ def grid(xs, ys, zs) -> np.ndarray:
     return np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
 
 
-def test_the_classifier_sees_the_papers_19_then_the_geometry() -> None:
-    assert ft.FEATURE_NAMES == ft.PAPER_FEATURE_NAMES + GEOMETRY_FEATURE_NAMES
+def test_the_classifier_sees_the_papers_19_then_the_geometry_then_occlusion() -> None:
+    assert ft.FEATURE_NAMES == (
+        ft.PAPER_FEATURE_NAMES + GEOMETRY_FEATURE_NAMES + occlusion.OCCLUSION_FEATURE_NAMES
+    )
     assert len(ft.PAPER_FEATURE_NAMES) == 19
     assert len(set(ft.FEATURE_NAMES)) == len(ft.FEATURE_NAMES)
 
