@@ -13,4 +13,5 @@ def amplitude_image(amplitude: np.ndarray | None, depth: np.ndarray) -> np.ndarr
     top = float(np.percentile(source, 99)) if source.size else 0.0
     if top <= 0:
         return np.zeros(source.shape, np.uint8)
-    return np.clip(source / top * 255.0, 0, 255).astype(np.uint8)
+    image: np.ndarray = np.clip(source / top * 255.0, 0, 255).astype(np.uint8)
+    return image

@@ -362,7 +362,8 @@ class StereoCamera:
 
     def _noisy(self, image: np.ndarray) -> np.ndarray:
         noise = self._rng.normal(0.0, self.settings.image_noise, image.shape)
-        return np.clip(image + noise, 0, 255).astype(np.uint8)
+        noisy: np.ndarray = np.clip(image + noise, 0, 255).astype(np.uint8)
+        return noisy
 
     def close(self) -> None:
         self._render.close()

@@ -248,5 +248,8 @@ def arc_points(
     t = np.linspace(start, stop, n)
     c = np.asarray(centre, dtype=float)
     if plane == "xz":
-        return c + np.column_stack([radius * np.cos(t), np.zeros(n), radius * np.sin(t)])
-    return c + np.column_stack([radius * np.cos(t), radius * np.sin(t), np.zeros(n)])
+        offsets = np.column_stack([radius * np.cos(t), np.zeros(n), radius * np.sin(t)])
+    else:
+        offsets = np.column_stack([radius * np.cos(t), radius * np.sin(t), np.zeros(n)])
+    points: np.ndarray = c + offsets
+    return points

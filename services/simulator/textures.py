@@ -25,7 +25,7 @@ TEXTURE_REPEAT = 8.0
 def noise_texture(rng: np.random.Generator, size: int) -> np.ndarray:
     """Six cube faces (6*size, size, 3) of grey uint8 band-pass noise (the geom's rgba tints it)."""
     white = rng.standard_normal((6 * size, size))
-    noise = sum(gaussian_filter(white, s, mode="wrap") * s for s in (1.0, 2.0, 4.0))
+    noise = np.sum([gaussian_filter(white, s, mode="wrap") * s for s in (1.0, 2.0, 4.0)], axis=0)
     noise = (noise - noise.mean()) / (noise.std() + 1e-9)
     shade = np.clip(0.6 + 0.3 * noise, 0.05, 1.0) * 255.0
     return np.repeat(shade[..., None], 3, axis=2).astype(np.uint8)
