@@ -1,10 +1,10 @@
 """`stair-grasp demo`: grasp objects in fresh simulated scenes, one job each, and print a table.
 
 Against a running `stair-grasp up` (the sim profile): for each scene it asks the simulator for
-a new layout (`sim/reset`), waits for the arm to hold again (the reset puts it home at once,
-which the driver's safety checks see as a fault until they clear) and for perception to see the
-layout, submits POST /grasp and follows the
-job to its end. Nothing is judged here beyond what the executive reports.
+a new layout (`sim/reset`), waits for the arm to hold at home again (the reset puts it there at
+once, which the driver's safety checks see as a fault until they clear; should the arm sag
+meanwhile, the reset is asked again) and for perception to see the layout, submits POST /grasp
+and follows the job to its end. Nothing is judged here beyond what the executive reports.
 """
 
 from __future__ import annotations
@@ -15,14 +15,19 @@ from dataclasses import dataclass
 from typing import Any
 
 import httpx
+import numpy as np
 
 from stair_grasp.api.store import TERMINAL
 from stair_grasp.api.waiting import POLL, Latest
 from stair_grasp.common.bus import Bus, BusConfig, BusError
+from stair_grasp.common.robot import params
 from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
 
 SETTLE = 1.5  # s for perception to publish a scene of the new layout
 ARM_HOLD_TIMEOUT = 10.0  # s for the arm to hold after a reset
+ARM_STEADY = 1.0  # s the arm must hold without a fault before a job starts
+HOME_TOLERANCE = 0.05  # rad: a joint this far from home after a reset has the reset asked again
+RESET_TRIES = 3
 CANCEL_GRACE = 60.0  # s a timed-out job is given to end canceled when timeouts are recorded
 
 
@@ -63,11 +68,9 @@ def run_demo(
         arm: Latest[ArmState] = Latest()
         bus.subscribe(keys.ARM_STATE, ArmState, arm.put, latest=True)
         for s in range(seed, seed + scenes):
-            reset = SimReset(kind=kind, seed=s, classes=list(classes))
-            status = bus.request(keys.SIM_RESET, reset, SimStatus, 60.0)
-            if not status.ok:
-                raise BusError(f"the simulator refused scene {s}: {status.reason}")
-            wait_for_hold(arm, time.monotonic(), arm_timeout)
+            status = _reset(
+                bus, arm, SimReset(kind=kind, seed=s, classes=list(classes)), arm_timeout
+            )
             time.sleep(settle)
             body: dict[str, Any] = {"after": after}
             if attempts is not None:
@@ -92,15 +95,40 @@ def run_demo(
     return runs
 
 
-def wait_for_hold(arm: Latest[ArmState], since: float, timeout: float) -> ArmState:
-    """The first arm state arrived after monotonic `since` in mode hold; TimeoutError (with the
-    last mode seen) after `timeout` s."""
+def _reset(bus: Bus, arm: Latest[ArmState], reset: SimReset, arm_timeout: float) -> SimStatus:
+    """Lay out the scene and wait for the arm to hold at home, asking again (RESET_TRIES in all)
+    when it holds elsewhere."""
+    for _ in range(RESET_TRIES):
+        status = bus.request(keys.SIM_RESET, reset, SimStatus, 60.0)
+        if not status.ok:
+            raise BusError(f"the simulator refused scene {reset.seed}: {status.reason}")
+        state = wait_for_hold(arm, time.monotonic(), arm_timeout)
+        off = np.abs(np.asarray(state.positions) - params.WAM_HOME)
+        if off.max() <= HOME_TOLERANCE:
+            return status
+    raise BusError(
+        f"the arm holds {off.max():.2f} rad from home (joint {int(off.argmax()) + 1}) after "
+        f"{RESET_TRIES} resets of scene {reset.seed}"
+    )
+
+
+def wait_for_hold(
+    arm: Latest[ArmState], since: float, timeout: float, steady: float = ARM_STEADY
+) -> ArmState:
+    """The arm's state once it has held without a fault for `steady` s, counted from states
+    arrived after monotonic `since`; TimeoutError (with the last mode seen) after `timeout` s."""
     deadline = time.monotonic() + timeout
+    held_since: float | None = None
     while True:
         state = arm.newer_than(since)
-        if state is not None and state.mode == "hold":
-            return state
-        if time.monotonic() > deadline:
+        now = time.monotonic()
+        if state is not None and state.mode == "hold" and not state.faults:
+            held_since = now if held_since is None else held_since
+            if now - held_since >= steady:
+                return state
+        else:
+            held_since = None
+        if now > deadline:
             mode = "no state" if state is None else f"mode {state.mode} {state.faults}"
             raise TimeoutError(f"the arm does not hold {timeout:.0f} s after the reset ({mode})")
         time.sleep(POLL)

@@ -11,7 +11,8 @@ from api_fakes import FakeCell, Server
 
 from stair_grasp.api.demo import DemoRun, run_demo, table, wait_for_hold
 from stair_grasp.api.waiting import Latest
-from stair_grasp.common.bus import Bus, BusConfig
+from stair_grasp.common.bus import Bus, BusConfig, BusError
+from stair_grasp.common.robot import params
 from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
 
 pytestmark = pytest.mark.integration
@@ -46,24 +47,67 @@ def test_demo_lays_out_scenes_and_grasps_in_each(bus_config: BusConfig, tmp_path
     assert "box_4" in text and "box_5" in text and text.endswith("2 of 2 grasps succeeded")
 
 
-def state(mode: str) -> ArmState:
+def test_the_demo_lays_a_scene_out_again_when_the_arm_sags_away_from_home(
+    bus_config: BusConfig, tmp_path: Path
+) -> None:
+    """The first reset leaves the arm holding 0.3 rad off home (it sagged while the pucks were
+    idle after the jump); the second puts it home, and only then does the job start."""
+    resets: list[SimReset] = []
+    sagged = params.WAM_HOME + np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
+    home_from = [2]  # the reset from which on the arm comes home
+
+    def reset(req: SimReset) -> SimStatus:
+        resets.append(req)
+        cell.positions = params.WAM_HOME.copy() if len(resets) >= home_from[0] else sagged
+        cell.on_table = True
+        return SimStatus(ok=True, objects=["box_0"])
+
+    cell = FakeCell(bus_config)
+    simulator = Bus("simulator", bus_config)
+    simulator.serve(keys.SIM_RESET, SimReset, reset)
+    server = Server(bus_config, tmp_path)
+    try:
+        token = server.auth["Authorization"].removeprefix("Bearer ")
+        runs = run_demo(
+            bus_config, server.url, token, scenes=1, seed=0, kind="single", after="hold", settle=0.0
+        )
+        home_from[0] = 99  # and resets that never bring it home are an error
+        with pytest.raises(BusError, match=r"holds 0.30 rad from home \(joint 4\) after 3 resets"):
+            run_demo(bus_config, server.url, token, scenes=1, seed=1, kind="single", after="hold")
+    finally:
+        server.stop()
+        simulator.close()
+        cell.close()
+    assert len(resets) == 2 + 3
+    assert [run.job["status"] for run in runs] == ["succeeded"], table(runs)
+
+
+def state(mode: str, faults: tuple[str, ...] = ()) -> ArmState:
     z = np.zeros(7)
     return ArmState(
-        stamp=0.0, seq=0, positions=z, velocities=z, torques=z, hand=np.zeros(4), mode=mode
-    )
+        stamp=0.0, seq=0, positions=z, velocities=z, torques=z, hand=np.zeros(4), mode=mode,
+        faults=list(faults),
+    )  # fmt: skip
 
 
-def test_the_demo_waits_for_the_arm_to_hold_after_a_reset() -> None:
+def test_the_demo_waits_for_the_arm_to_hold_steadily_after_a_reset() -> None:
     arm: Latest[ArmState] = Latest()
     arm.put(state("hold"))  # from before the reset: not taken
     since = time.monotonic()
     with pytest.raises(TimeoutError, match="does not hold 0 s after the reset"):
-        wait_for_hold(arm, since, 0.1)
+        wait_for_hold(arm, since, 0.1, steady=0.0)
     arm.put(state("fault"))
     with pytest.raises(TimeoutError, match="mode fault"):
-        wait_for_hold(arm, since, 0.1)
+        wait_for_hold(arm, since, 0.1, steady=0.0)
+    arm.put(state("hold", ("joint velocity over the limit",)))  # holding, but not yet steady
+    with pytest.raises(TimeoutError, match=r"mode hold \['joint velocity"):
+        wait_for_hold(arm, since, 0.1, steady=0.0)
     arm.put(state("hold"))
-    assert wait_for_hold(arm, since, 0.1).mode == "hold"
+    with pytest.raises(TimeoutError):  # holds, but not for as long as asked
+        wait_for_hold(arm, since, 0.2, steady=0.5)
+    t0 = time.monotonic()
+    assert wait_for_hold(arm, since, 1.0, steady=0.3).mode == "hold"
+    assert time.monotonic() - t0 >= 0.3
 
 
 def test_a_job_over_its_timeout_is_canceled_and_recorded_or_raised(
