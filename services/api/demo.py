@@ -25,7 +25,7 @@ from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
 
 SETTLE = 1.5  # s for perception to publish a scene of the new layout
 ARM_HOLD_TIMEOUT = 10.0  # s for the arm to hold after a reset
-ARM_STEADY = 1.0  # s the arm must hold without a fault before a job starts
+ARM_STEADY = 1.0  # s the arm must hold, without a break, before a job starts
 HOME_TOLERANCE = 0.05  # rad: a joint this far from home after a reset has the reset asked again
 RESET_TRIES = 3
 CANCEL_GRACE = 60.0  # s a timed-out job is given to end canceled when timeouts are recorded
@@ -115,14 +115,15 @@ def _reset(bus: Bus, arm: Latest[ArmState], reset: SimReset, arm_timeout: float)
 def wait_for_hold(
     arm: Latest[ArmState], since: float, timeout: float, steady: float = ARM_STEADY
 ) -> ArmState:
-    """The arm's state once it has held without a fault for `steady` s, counted from states
-    arrived after monotonic `since`; TimeoutError (with the last mode seen) after `timeout` s."""
+    """The arm's state once it has held for `steady` s without a break, counted from states
+    arrived after monotonic `since` (a fault's jump or sag ends in a hold elsewhere, which the
+    caller judges); TimeoutError (with the last mode seen) after `timeout` s."""
     deadline = time.monotonic() + timeout
     held_since: float | None = None
     while True:
         state = arm.newer_than(since)
         now = time.monotonic()
-        if state is not None and state.mode == "hold" and not state.faults:
+        if state is not None and state.mode == "hold":
             held_since = now if held_since is None else held_since
             if now - held_since >= steady:
                 return state

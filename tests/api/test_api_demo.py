@@ -82,12 +82,11 @@ def test_the_demo_lays_a_scene_out_again_when_the_arm_sags_away_from_home(
     assert [run.job["status"] for run in runs] == ["succeeded"], table(runs)
 
 
-def state(mode: str, faults: tuple[str, ...] = ()) -> ArmState:
+def state(mode: str) -> ArmState:
     z = np.zeros(7)
     return ArmState(
-        stamp=0.0, seq=0, positions=z, velocities=z, torques=z, hand=np.zeros(4), mode=mode,
-        faults=list(faults),
-    )  # fmt: skip
+        stamp=0.0, seq=0, positions=z, velocities=z, torques=z, hand=np.zeros(4), mode=mode
+    )
 
 
 def test_the_demo_waits_for_the_arm_to_hold_steadily_after_a_reset() -> None:
@@ -98,9 +97,6 @@ def test_the_demo_waits_for_the_arm_to_hold_steadily_after_a_reset() -> None:
         wait_for_hold(arm, since, 0.1, steady=0.0)
     arm.put(state("fault"))
     with pytest.raises(TimeoutError, match="mode fault"):
-        wait_for_hold(arm, since, 0.1, steady=0.0)
-    arm.put(state("hold", ("joint velocity over the limit",)))  # holding, but not yet steady
-    with pytest.raises(TimeoutError, match=r"mode hold \['joint velocity"):
         wait_for_hold(arm, since, 0.1, steady=0.0)
     arm.put(state("hold"))
     with pytest.raises(TimeoutError):  # holds, but not for as long as asked
