@@ -440,13 +440,25 @@ class Executive:
     ) -> None:
         """Run the segments in turn, each from where the arm is (`start_where_the_arm_is`):
         contacts (closing fingers, an object set down) push the arm a little off the plan.
-        With `fade`, an offset up to `lift_rebase_tolerance` is faded out over the segment."""
+        With `fade`, an offset up to `lift_rebase_tolerance` is faded out over the segment, which
+        starts once the pushed arm has come to rest: one sent while a joint still moves starts
+        where the arm no longer is, and the driver refuses it."""
         s = self._settings
         for seg in segments:
-            q = self._arm.current(guard).positions
+            q = self._settled_arm(guard) if fade else self._arm.current(guard).positions
             limit = s.lift_rebase_tolerance if fade else 0.0
             positions = start_where_the_arm_is(seg, q, s.rebase_tolerance, limit)
             self._arm.move(guard, f"{tag}-{seg.name}", seg.times, positions, seg.name, blocked_ok)
+
+    def _settled_arm(self, guard: JobGuard) -> np.ndarray:
+        """The arm's positions once every joint is slower than `settle_speed`, or as they are
+        after `settle_timeout`."""
+        s = self._settings
+        deadline = time.monotonic() + s.settle_timeout
+        while True:
+            state = self._arm.current(guard, since=time.monotonic())
+            if np.abs(state.velocities).max() <= s.settle_speed or time.monotonic() > deadline:
+                return np.asarray(state.positions, dtype=float)
 
     def _hand(self, guard: JobGuard, tag: str, what: str, **kwargs: Any) -> None:
         action = "move" if what in ("preshape", "restore") else what

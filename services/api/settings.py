@@ -32,6 +32,8 @@ class ExecutiveSettings:
     arm_ready_timeout: float = 3.0  # for a faulted arm (e.g. just after a reset) to hold
     rebase_tolerance: float = 0.1  # rad: a segment starts where the arm is if this close
     lift_rebase_tolerance: float = 0.3  # rad: a lift fades out an offset this large (see _moves)
+    settle_speed: float = 0.05  # rad/s: after a contact, a segment waits for joints this slow
+    settle_timeout: float = 1.0  # for them to get there, before it starts anyway
     heartbeat_rate: float = 20.0  # Hz while the arm moves
     top_k: int = 10  # grasps asked of the planner
     retry_distance: float = 0.02  # m: a new try drops grasps this near (and within

@@ -149,7 +149,8 @@ class FakeCell:
         self.hand = np.array([0.1, 0.2, 0.15, 0.0])  # [F1, F2, F3, spread]
         self.mode = "hold"  # the arm's mode in its state
         self.mode_until = 0.0  # monotonic time until which the mode is `mode`, then hold
-        self.positions = params.WAM_HOME.copy()  # the arm's joints, as the driver reports them
+        self.positions = np.zeros(7)  # the arm's joints, as the driver reports them
+        self.velocities = np.zeros(7)
         self.start = np.zeros(7)  # the arm's start in the last MotionRequest
         self.start_hand: np.ndarray | None = None  # its start_hand
         self.hand_moves: list[tuple[str, float | None, np.ndarray | None]] = []
@@ -232,7 +233,7 @@ class FakeCell:
                 stamp=time.time(),
                 seq=0,
                 positions=self.positions.copy(),
-                velocities=np.zeros(7),
+                velocities=self.velocities.copy(),
                 torques=np.zeros(7),
                 hand=self.hand.copy(),
                 mode=self.mode if time.monotonic() < self.mode_until else "hold",

@@ -29,6 +29,7 @@ def test_demo_lays_out_scenes_and_grasps_in_each(bus_config: BusConfig, tmp_path
         return SimStatus(ok=True, objects=[f"box_{req.seed}"])
 
     cell = FakeCell(bus_config)
+    cell.positions = params.WAM_HOME.copy()  # where a reset puts the arm
     simulator = Bus("simulator", bus_config)
     simulator.serve(keys.SIM_RESET, SimReset, reset)
     server = Server(bus_config, tmp_path)
@@ -63,6 +64,7 @@ def test_the_demo_lays_a_scene_out_again_when_the_arm_sags_away_from_home(
         return SimStatus(ok=True, objects=["box_0"])
 
     cell = FakeCell(bus_config)
+    cell.positions = params.WAM_HOME.copy()  # where a reset puts the arm
     simulator = Bus("simulator", bus_config)
     simulator.serve(keys.SIM_RESET, SimReset, reset)
     server = Server(bus_config, tmp_path)
@@ -110,6 +112,7 @@ def test_a_job_over_its_timeout_is_canceled_and_recorded_or_raised(
     bus_config: BusConfig, tmp_path: Path
 ) -> None:
     cell = FakeCell(bus_config)
+    cell.positions = params.WAM_HOME.copy()  # where a reset puts the arm
     cell.segment_time["approach"] = 30.0  # a job that would run far past its timeout
     simulator = Bus("simulator", bus_config)
     simulator.serve(keys.SIM_RESET, SimReset, lambda req: SimStatus(ok=True, objects=["box_0"]))

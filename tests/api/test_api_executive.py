@@ -5,6 +5,7 @@ One rig serves the whole module; services taken off the bus: test_api_executive_
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Iterator
 
@@ -235,6 +236,24 @@ def test_segments_start_where_the_arm_is_when_it_is_near(rig: Rig) -> None:
     # 0.04 off at the lift, beyond the tolerance: the offset is faded out over the lift
     np.testing.assert_allclose(sent["lift"][0], 0.0)
     np.testing.assert_allclose(sent["lift"][-1], 3 * STEP)
+
+
+def test_a_lift_starts_once_the_pushed_arm_has_come_to_rest(rig: Rig) -> None:
+    """The closing fingers push the wrist: the arm still moves when they stall and comes to rest
+    0.3 s later, 0.01 rad on. The lift starts there, not where the arm was passing through."""
+    rest = rig.cell.positions + 0.01
+    rig.cell.velocities = np.full(7, 0.3)
+
+    def come_to_rest() -> None:
+        while not any(c.endswith("hand-close") for c in rig.cell.commands):
+            time.sleep(0.01)
+        time.sleep(0.3)
+        rig.cell.positions, rig.cell.velocities = rest, np.zeros(7)
+
+    threading.Thread(target=come_to_rest, daemon=True).start()
+    job = rig.finish(rig.submit(after="hold"))
+    assert job.status == "succeeded", job.reason
+    np.testing.assert_allclose(rig.cell.trajectories["lift"][0], rest)
 
 
 def test_an_object_set_down_early_ends_the_place_not_the_job(rig: Rig) -> None:
