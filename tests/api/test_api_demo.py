@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -17,31 +19,41 @@ from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
 
 pytestmark = pytest.mark.integration
 
+Reset = Callable[[FakeCell, SimReset], SimStatus]
 
-def test_demo_lays_out_scenes_and_grasps_in_each(bus_config: BusConfig, tmp_path: Path) -> None:
-    resets: list[SimReset] = []
-    fault = 0.3
 
-    def reset(req: SimReset) -> SimStatus:
-        resets.append(req)
-        cell.on_table = True  # a new layout: an object on the table again
-        cell.mode, cell.mode_until = "fault", time.monotonic() + fault  # the arm jumped home
-        return SimStatus(ok=True, objects=[f"box_{req.seed}"])
-
+@contextmanager
+def demo_cell(
+    bus_config: BusConfig, tmp_path: Path, on_reset: Reset
+) -> Iterator[tuple[FakeCell, Server, str]]:
+    """The executive's doubles with the arm at home, a simulator double answering each reset with
+    `on_reset(cell, request)`, and the API server; yields those and the bearer token."""
     cell = FakeCell(bus_config)
     cell.positions = params.WAM_HOME.copy()  # where a reset puts the arm
     simulator = Bus("simulator", bus_config)
-    simulator.serve(keys.SIM_RESET, SimReset, reset)
+    simulator.serve(keys.SIM_RESET, SimReset, lambda req: on_reset(cell, req))
     server = Server(bus_config, tmp_path)
     try:
-        token = server.auth["Authorization"].removeprefix("Bearer ")
-        runs = run_demo(
-            bus_config, server.url, token, scenes=2, seed=4, kind="single", after="hold", settle=0.2
-        )
+        yield cell, server, server.auth["Authorization"].removeprefix("Bearer ")
     finally:
         server.stop()
         simulator.close()
         cell.close()
+
+
+def test_demo_lays_out_scenes_and_grasps_in_each(bus_config: BusConfig, tmp_path: Path) -> None:
+    resets: list[SimReset] = []
+
+    def reset(cell: FakeCell, req: SimReset) -> SimStatus:
+        resets.append(req)
+        cell.on_table = True  # a new layout: an object on the table again
+        cell.mode, cell.mode_until = "fault", time.monotonic() + 0.3  # the arm jumped home
+        return SimStatus(ok=True, objects=[f"box_{req.seed}"])
+
+    with demo_cell(bus_config, tmp_path, reset) as (_, server, token):
+        runs = run_demo(
+            bus_config, server.url, token, scenes=2, seed=4, kind="single", after="hold", settle=0.2
+        )
     assert [(r.kind, r.seed) for r in resets] == [("single", 4), ("single", 5)]
     assert [run.job["status"] for run in runs] == ["succeeded", "succeeded"], table(runs)
     text = table(runs)
@@ -57,29 +69,19 @@ def test_the_demo_lays_a_scene_out_again_when_the_arm_sags_away_from_home(
     sagged = params.WAM_HOME + np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])
     home_from = [2]  # the reset from which on the arm comes home
 
-    def reset(req: SimReset) -> SimStatus:
+    def reset(cell: FakeCell, req: SimReset) -> SimStatus:
         resets.append(req)
         cell.positions = params.WAM_HOME.copy() if len(resets) >= home_from[0] else sagged
         cell.on_table = True
         return SimStatus(ok=True, objects=["box_0"])
 
-    cell = FakeCell(bus_config)
-    cell.positions = params.WAM_HOME.copy()  # where a reset puts the arm
-    simulator = Bus("simulator", bus_config)
-    simulator.serve(keys.SIM_RESET, SimReset, reset)
-    server = Server(bus_config, tmp_path)
-    try:
-        token = server.auth["Authorization"].removeprefix("Bearer ")
+    with demo_cell(bus_config, tmp_path, reset) as (_, server, token):
         runs = run_demo(
             bus_config, server.url, token, scenes=1, seed=0, kind="single", after="hold", settle=0.0
         )
         home_from[0] = 99  # and resets that never bring it home are an error
         with pytest.raises(BusError, match=r"holds 0.30 rad from home \(joint 4\) after 3 resets"):
             run_demo(bus_config, server.url, token, scenes=1, seed=1, kind="single", after="hold")
-    finally:
-        server.stop()
-        simulator.close()
-        cell.close()
     assert len(resets) == 2 + 3
     assert [run.job["status"] for run in runs] == ["succeeded"], table(runs)
 
@@ -111,14 +113,11 @@ def test_the_demo_waits_for_the_arm_to_hold_steadily_after_a_reset() -> None:
 def test_a_job_over_its_timeout_is_canceled_and_recorded_or_raised(
     bus_config: BusConfig, tmp_path: Path
 ) -> None:
-    cell = FakeCell(bus_config)
-    cell.positions = params.WAM_HOME.copy()  # where a reset puts the arm
-    cell.segment_time["approach"] = 30.0  # a job that would run far past its timeout
-    simulator = Bus("simulator", bus_config)
-    simulator.serve(keys.SIM_RESET, SimReset, lambda req: SimStatus(ok=True, objects=["box_0"]))
-    server = Server(bus_config, tmp_path)
-    try:
-        token = server.auth["Authorization"].removeprefix("Bearer ")
+    def reset(cell: FakeCell, req: SimReset) -> SimStatus:
+        return SimStatus(ok=True, objects=["box_0"])
+
+    with demo_cell(bus_config, tmp_path, reset) as (cell, server, token):
+        cell.segment_time["approach"] = 30.0  # a job that would run far past its timeout
 
         def demo(record_timeouts: bool) -> list[DemoRun]:
             return run_demo(
@@ -129,9 +128,5 @@ def test_a_job_over_its_timeout_is_canceled_and_recorded_or_raised(
         runs = demo(record_timeouts=True)
         with pytest.raises(TimeoutError, match="did not finish in 1 s"):
             demo(record_timeouts=False)
-    finally:
-        server.stop()
-        simulator.close()
-        cell.close()
     assert len(runs) == 1 and runs[0].timed_out
     assert runs[0].job["status"] == "canceled", table(runs)
