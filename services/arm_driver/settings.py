@@ -30,7 +30,10 @@ class ArmDriverSettings:
     can_bitrate: int = 1_000_000  # Barrett's 1 Mbit/s, for adapters python-can opens (PEAK)
     control_rate: float = 500.0
     #: For the 7 position replies of one control cycle (and the loop's safety-module poll): a
-    #: cycle whose replies are not in by then counts as lost, and the next starts on time.
+    #: cycle whose replies are not in by then counts as lost, and the next starts on time. With
+    #: the "cycles" trajectory clock it may exceed a period: a lockstep simulator is the clock
+    #: (its world waits for the cycle), so waiting for a starved simulator's replies beats
+    #: running a cycle blind on old positions.
     reply_timeout: float = 0.0015
     property_timeout: float = 0.02  # for one property reply outside the loop
     wake_time: float = 1.0  # libbarrett waits 1 s after waking pucks
@@ -81,8 +84,10 @@ class ArmDriverSettings:
             scheduling.parse(self.control_scheduling)
         except ValueError as exc:
             raise SettingsError(f"control_{exc}") from None
-        if self.reply_timeout >= 1.0 / self.control_rate:
-            raise SettingsError("reply_timeout must be shorter than one control period")
+        if self.trajectory_clock == "wall" and self.reply_timeout >= 1.0 / self.control_rate:
+            raise SettingsError(
+                "reply_timeout must be shorter than one control period (on the wall clock)"
+            )
 
     @property
     def period(self) -> float:

@@ -25,7 +25,13 @@ def fake_gravity(q: np.ndarray) -> np.ndarray:
 
 class FakeArm:
     """Seven independent joints (I q'' = tau - G sin q - b q') and a hand whose fingers can be
-    blocked; integrated on the wall clock whenever it is read. JointIO + HandIO, thread-safe."""
+    blocked. JointIO + HandIO, thread-safe. Clocked as the MuJoCo world's "period" lockstep:
+    under torque the joints advance one control period per complete driver cycle
+    (`control_cycle`), so a starved test process slows the world with the loop instead of
+    letting it swing on under old torques; idle (braked) joints and the fingers move on the
+    wall clock."""
+
+    period = 0.002  # s the joints advance per control cycle under torque
 
     inertia = np.array([1.5, 1.5, 0.5, 0.5, 0.05, 0.05, 0.01])
 
@@ -43,18 +49,31 @@ class FakeArm:
         self._t = time.monotonic()
 
     def _advance(self) -> None:
+        """Catch the wall-clock parts up: the fingers, and the joints while idle."""
         now = time.monotonic()
         while self._t < now:
             dt = min(5e-4, now - self._t)
-            applied = -40.0 * self.qd if self.idle else self.tau  # idle: windings brake
-            qdd = (applied - fake_gravity(self.q) - 0.05 * self.qd) / self.inertia
-            self.qd += qdd * dt
-            self.q += self.qd * dt
+            if self.idle:
+                self._step_joints(dt)
             step = np.clip(
                 self.finger_target - self.fingers, -self.finger_speed * dt, self.finger_speed * dt
             )
             self.fingers = np.minimum(self.fingers + step, self.finger_block)
             self._t += dt
+
+    def _step_joints(self, dt: float) -> None:
+        applied = -40.0 * self.qd if self.idle else self.tau  # idle: windings brake
+        qdd = (applied - fake_gravity(self.q) - 0.05 * self.qd) / self.inertia
+        self.qd += qdd * dt
+        self.q += self.qd * dt
+
+    def control_cycle(self) -> None:
+        """The pucks' `on_cycle`: one period of the joints under the cycle's torques."""
+        with self._lock:
+            self._advance()
+            if not self.idle:
+                for _ in range(4):
+                    self._step_joints(self.period / 4)
 
     def joint_positions(self) -> np.ndarray:
         with self._lock:
@@ -111,10 +130,11 @@ def running_sim(q0: np.ndarray, zeroed: bool = True) -> Iterator[SimBus]:
     arm = FakeArm(q0)
     # Pucks, server and loop share one process (one GIL) here, so late cycles are common: these
     # tests are about behaviour, not timing (test_arm_mujoco runs two processes, as deployed).
+    # The arm is clocked by the cycles, as the sim profile runs the MuJoCo world.
     puck_settings = PuckSettings(
         wake_time=0.02, auto_activate_after=0.1, heartbeat_timeout=0.25, zeroed=zeroed
     )
-    pucks = VirtualPucks(arm, arm, puck_settings)
+    pucks = VirtualPucks(arm, arm, puck_settings, on_cycle=arm.control_cycle)
     with SocketcandServer(pucks, port=0) as server:
         host, port = server.address
         settings = ArmDriverSettings(
@@ -124,5 +144,7 @@ def running_sim(q0: np.ndarray, zeroed: bool = True) -> Iterator[SimBus]:
             heartbeat_timeout=0.3,
             missed_cycles_to_hold=1_000_000,  # the deadline watchdog has its own unit tests
             max_stall=10.0,
+            trajectory_clock="cycles",
+            reply_timeout=0.01,
         )
         yield SimBus(arm, pucks, server, settings)

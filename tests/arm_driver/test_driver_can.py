@@ -252,16 +252,20 @@ def test_a_raw_packed_torque_turns_joint_1_the_way_the_transmission_says(sim_bus
                 )
             )
         time.sleep(0.1)
-        torques = bt.Frame(0x401, bt.encode_packed_torques([1000, 0, 0, 0]))
-        msg = can.Message(
-            arbitration_id=torques.arbitration_id, data=torques.data, is_extended_id=False
-        )
-        bus.send(msg)
+        # one control cycle's torques: both packed frames (the second completes the cycle and
+        # so steps the lockstep fake arm)
+        cycle = [
+            can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
+            for f in bt.wam_torque_frames([1000, 0, 0, 0, 0, 0, 0])
+        ]
+        for msg in cycle:
+            bus.send(msg)
         assert sim_bus.pucks.press_activate()
         q0 = sim_bus.arm.joint_positions()
         deadline = time.monotonic() + 3.0  # a loaded machine runs the fake arm's thread late
         while True:
-            bus.send(msg)
+            for msg in cycle:
+                bus.send(msg)
             time.sleep(0.004)
             moved = sim_bus.arm.joint_positions() - q0
             if abs(moved[0]) > 0.005 or time.monotonic() > deadline:
