@@ -1,4 +1,5 @@
-"""Images the services derive from sensor frames, computed one way wherever they are needed."""
+"""Images the services derive from sensor frames, and the pinhole projection into them,
+computed one way wherever they are needed."""
 
 from __future__ import annotations
 
@@ -15,3 +16,22 @@ def amplitude_image(amplitude: np.ndarray | None, depth: np.ndarray) -> np.ndarr
         return np.zeros(source.shape, np.uint8)
     image: np.ndarray = np.clip(source / top * 255.0, 0, 255).astype(np.uint8)
     return image
+
+
+def project(
+    points: np.ndarray, K: np.ndarray, T_cam_from: np.ndarray, shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where points (P, 3) fall in a pinhole camera's image of `shape` (H, W): the nearest
+    pixel's column u and row v (P,) int, the depth z (P,) along the optical axis, and whether
+    each point is in front of the camera and inside the image (P,) bool. T_cam_from (4, 4) maps
+    the points' frame into the camera's; u and v are 0 where not inside."""
+    cam = points @ T_cam_from[:3, :3].T + T_cam_from[:3, 3]
+    z = cam[:, 2]
+    front = z > 1e-6
+    safe_z = np.where(front, z, 1.0)
+    u = np.rint(K[0, 0] * cam[:, 0] / safe_z + K[0, 2])
+    v = np.rint(K[1, 1] * cam[:, 1] / safe_z + K[1, 2])
+    h, w = shape
+    inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    col, row = (np.where(inside, c, 0).astype(np.int64) for c in (u, v))
+    return col, row, z, inside

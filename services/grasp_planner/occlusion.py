@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stair_grasp.common.imaging import project
 from stair_grasp.grasp_planner import hand_model
 from stair_grasp.schemas import CameraView
 
@@ -55,16 +56,8 @@ def seen_empty(points: np.ndarray, views: Sequence[DepthView]) -> np.ndarray:
     """Whether each point (P, 3) in `base` lies in front of a surface some view measured (P,)."""
     seen = np.zeros(len(points), dtype=bool)
     for view in views:
-        cam = points @ view.T_cam_base[:3, :3].T + view.T_cam_base[:3, 3]
-        z = cam[:, 2]
-        front = z > 1e-6
-        safe_z = np.where(front, z, 1.0)
-        u = np.rint(view.K[0, 0] * cam[:, 0] / safe_z + view.K[0, 2])
-        v = np.rint(view.K[1, 1] * cam[:, 1] / safe_z + view.K[1, 2])
-        h, w = view.depth.shape
-        inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        measured = np.zeros(len(points))
-        measured[inside] = view.depth[v[inside].astype(int), u[inside].astype(int)]
+        u, v, z, inside = project(points, view.K, view.T_cam_base, view.depth.shape)
+        measured = np.where(inside, view.depth[v, u], 0.0)
         seen |= inside & (measured > 0.0) & (z < measured - SEEN_MARGIN)
     return seen
 

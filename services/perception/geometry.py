@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from stair_grasp.common.imaging import project
+
 
 def _window(size: int) -> np.ndarray:
     return np.ones((size, size), np.uint8)
@@ -48,13 +50,9 @@ def register_depth(
     where it has surface; the nearest point wins every pixel.
     """
     h, w = shape
-    cam = transform(points_base, np.linalg.inv(T_base_cam))
-    cam = cam[cam[:, 2] > 1e-6]
-    u = np.rint(K[0, 0] * cam[:, 0] / cam[:, 2] + K[0, 2]).astype(np.int64)
-    v = np.rint(K[1, 1] * cam[:, 1] / cam[:, 2] + K[1, 2]).astype(np.int64)
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    u, v, z, inside = project(points_base, K, np.linalg.inv(T_base_cam), shape)
     zbuf = np.full(h * w, np.inf)
-    np.minimum.at(zbuf, v[inside] * w + u[inside], cam[inside, 2])
+    np.minimum.at(zbuf, v[inside] * w + u[inside], z[inside])
     image: np.ndarray = cv2.erode(zbuf.reshape(h, w).astype(np.float32), _window(2 * splat + 1))
     image[~np.isfinite(image)] = 0.0
     return image.astype(np.float32)
