@@ -98,6 +98,15 @@ class PlannerService:
             return empty(f"internal planner error: {type(exc).__name__}: {exc}")
         if not result.grasps:
             health.count("plans_empty")
+        stages = ", ".join(f"{k} {v * 1e3:.0f}" for k, v in result.timings.items() if k != "total")
+        log.info(
+            "plan %s: %d grasps of %d candidates in %.0f ms (%s)",
+            request.request_id,
+            len(result.grasps),
+            result.counts.get("candidates", 0),
+            result.timings.get("total", 0.0) * 1e3,
+            stages,
+        )
         return result
 
     def run(self, stop: threading.Event) -> None:
