@@ -77,3 +77,11 @@ def test_the_clock_is_a_setting() -> None:
     assert ArmDriverSettings.from_env(env).trajectory_clock == "cycles"
     with pytest.raises(SettingsError, match="trajectory_clock"):
         ArmDriverSettings(trajectory_clock="sundial")
+
+
+def test_only_a_cycle_clocked_loop_may_wait_longer_than_a_period_for_replies() -> None:
+    """On the wall clock a robot's next cycle is due: its replies must come within one period.
+    A lockstep simulator's world waits for the loop, so waiting for its replies is allowed."""
+    with pytest.raises(SettingsError, match="shorter than one control period"):
+        ArmDriverSettings(reply_timeout=0.01)
+    assert ArmDriverSettings(reply_timeout=0.01, trajectory_clock="cycles").reply_timeout == 0.01
