@@ -410,10 +410,12 @@ class Executive:
         self, guard: JobGuard, tag: str, retreat: Segments, start_hand: np.ndarray
     ) -> None:
         """Open the hand at the grasp, back off along the approach, give the hand back its start
-        shape and return to the start (the transit was checked with the hand as it was then)."""
+        shape and return to the start (the transit was checked with the hand as it was then).
+        A back-off that a contact holds a little short of its goal goes on: the return starts
+        where the arm stopped, within `rebase_tolerance`, or the driver refuses it."""
         self._hand(guard, tag, "open")
         cut = index_after(retreat, "retreat")
-        self._moves(guard, tag, retreat[:cut], fade=True)
+        self._moves(guard, tag, retreat[:cut], blocked_ok=True, fade=True)
         spread, preshape = start_hand
         self._hand(guard, tag, "restore", spread=spread, fingers=np.full(3, preshape))
         self._moves(guard, tag, retreat[cut:])

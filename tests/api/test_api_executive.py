@@ -264,6 +264,14 @@ def test_an_object_set_down_early_ends_the_place_not_the_job(rig: Rig) -> None:
     assert _steps(rig, job.id)[-4:] == ["hand-open", "retreat", "hand-restore", "return"]
 
 
+def test_a_back_off_held_short_of_its_goal_goes_on_to_the_return(rig: Rig) -> None:
+    rig.cell.abort_segment = "retreat"  # the open hand brushes the object on the way out
+    rig.cell.abort_reason = f"{NOT_REACHED}: 0.025 rad off after settling"
+    job = rig.finish(rig.submit())
+    assert job.status == "succeeded", job.reason
+    assert _steps(rig, job.id)[-3:] == ["retreat", "hand-restore", "return"]
+
+
 def test_an_approach_blocked_short_of_the_grasp_closes_where_it_stopped(rig: Rig) -> None:
     rig.cell.abort_segment = "approach"  # the hand met the object a little early
     rig.cell.abort_reason = f"{NOT_REACHED}: 0.027 rad off after settling"
