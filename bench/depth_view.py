@@ -1,7 +1,8 @@
 """A depth view of a benchmark cloud, so that the planner's occlusion feature has its real input.
 
-A pinhole camera above the table (the simulator's ToF resolution, 176 x 144) sees the cloud;
-its depth image is perception's z-buffer of the points (`register_depth`, one pixel per point).
+A pinhole camera above the table (the simulator's ToF resolution, 176 x 144, aimed by the
+simulator's `look_at`) sees the cloud; its depth image is perception's z-buffer of the points
+(`register_depth`, one pixel per point).
 """
 
 from __future__ import annotations
@@ -10,19 +11,14 @@ import numpy as np
 
 from stair_grasp.perception.geometry import register_depth
 from stair_grasp.schemas import CameraView
+from stair_grasp.simulator.sensors import look_at
 
 WIDTH, HEIGHT, FOCAL = 176, 144, 220.0
 
 
 def depth_view(cloud: np.ndarray, eye: np.ndarray, target: np.ndarray) -> CameraView:
     """The view of `cloud` (N, 3) from a camera at `eye` looking at `target` (both in `base`)."""
-    forward = (target - eye) / np.linalg.norm(target - eye)
-    right = np.cross(forward, [0.0, 0.0, 1.0])
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([right, down, forward])
-    T[:3, 3] = eye
+    T = look_at(tuple(eye), tuple(target))
     K = np.array([[FOCAL, 0.0, WIDTH / 2], [0.0, FOCAL, HEIGHT / 2], [0.0, 0.0, 1.0]])
     depth = register_depth(np.asarray(cloud, float), K, T, (HEIGHT, WIDTH), splat=0)
     return CameraView(name="tof", K=K, T_base_cam=T, depth=depth)
