@@ -270,25 +270,35 @@ class ArmCollisionChecker:
 
     def on_robot(self, points: np.ndarray, q: np.ndarray, margin: float) -> np.ndarray:
         """Mask (N,) of the points (N, 3) within `margin` of the robot's own shapes at q (7,):
-        what a camera saw of the robot itself (the URDF's shapes are boxes and cylinders)."""
-        pts = np.asarray(points, dtype=float)
+        what a camera saw of the robot itself (the URDF's shapes are boxes and cylinders).
+        Only the points in the box around the shapes' bounding spheres, and then in a shape's
+        sphere, are tested against it: most of a scene's cloud lies far from the arm."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
         mask = np.zeros(len(pts), dtype=bool)
         with self._lock:
             pin.updateGeometryPlacements(
                 self._model, self._data, self._geom, self._geom_data, np.asarray(q, float)
             )
-            for k in range(self._n_robot):
-                shape = self._geom.geometryObjects[k].geometry
-                placement = self._geom_data.oMg[k]
-                local = (pts - placement.translation) @ placement.rotation
-                if isinstance(shape, coal.Box):
-                    inside = np.all(np.abs(local) <= shape.halfSide + margin, axis=1)
-                elif isinstance(shape, coal.Cylinder):
-                    radial = np.hypot(local[:, 0], local[:, 1]) <= shape.radius + margin
-                    inside = radial & (np.abs(local[:, 2]) <= shape.halfLength + margin)
-                else:
-                    raise TypeError(f"no point test for a {type(shape).__name__}")
-                mask |= inside
+            shapes = [
+                (self._geom.geometryObjects[k].geometry, self._geom_data.oMg[k])
+                for k in range(self._n_robot)
+            ]
+        centres = np.array([placement.translation for _, placement in shapes])
+        radii = np.array([_bounding_radius(shape, margin) for shape, _ in shapes])
+        lo, hi = (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
+        candidates = np.flatnonzero(np.all((pts >= lo) & (pts <= hi), axis=1))
+        sub = pts[candidates]
+        near = ((sub[:, None, :] - centres[None]) ** 2).sum(axis=2) <= radii**2  # (M, shapes)
+        for k in np.flatnonzero(near.any(axis=0)):
+            shape, placement = shapes[k]
+            idx = np.flatnonzero(near[:, k])
+            local = (sub[idx] - placement.translation) @ placement.rotation
+            if isinstance(shape, coal.Box):
+                inside = np.all(np.abs(local) <= shape.halfSide + margin, axis=1)
+            else:  # a coal.Cylinder (_bounding_radius refused any other shape)
+                radial = np.hypot(local[:, 0], local[:, 1]) <= shape.radius + margin
+                inside = radial & (np.abs(local[:, 2]) <= shape.halfLength + margin)
+            mask[candidates[idx[inside]]] = True
         return mask
 
     def motion_valid(self, q0: np.ndarray, q1: np.ndarray) -> bool:
@@ -303,6 +313,16 @@ class ArmCollisionChecker:
         twice the padding at most between two of them, so every point between lies within the
         padding of a checked one."""
         return max(2.0 * self.padding, 1e-3) / REACH
+
+
+def _bounding_radius(shape: coal.CollisionGeometry, margin: float) -> float:
+    """The radius of the sphere about a box's or cylinder's centre that holds it grown by
+    `margin` along each of its axes (as `on_robot` tests it)."""
+    if isinstance(shape, coal.Box):
+        return float(np.linalg.norm(shape.halfSide + margin))
+    if isinstance(shape, coal.Cylinder):
+        return float(np.hypot(shape.radius + margin, shape.halfLength + margin))
+    raise TypeError(f"no point test for a {type(shape).__name__}")
 
 
 def _is_hand(name: str) -> bool:

@@ -394,10 +394,11 @@ class _Voxels:
         while np.prod(-(-self._span // self._coarse) + 1) > _MAX_CELLS:
             self._coarse *= 2
         shape = -(-self._span // self._coarse)
-        grid = np.zeros(shape, np.int32)
-        grid[tuple(((occupied - self._origin) // self._coarse).T)] = 1
+        # the grid of occupied cells behind a layer of zeros on each axis, summed in place
         self._table = np.zeros(shape + 1, np.int32)
-        self._table[1:, 1:, 1:] = grid.cumsum(0).cumsum(1).cumsum(2)
+        self._table[tuple(((occupied - self._origin) // self._coarse + 1).T)] = 1
+        for axis in range(3):
+            np.cumsum(self._table, axis=axis, out=self._table)
 
     def _layout(self, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A box's pieces: their centres (P, 3) in the box frame and their half extents (3,)."""

@@ -148,6 +148,29 @@ def test_points_on_the_robot_are_found() -> None:
     assert mask[: 2 * len(on_palm)].all() and not mask[2 * len(on_palm) :].any()
 
 
+def test_the_self_filter_finds_what_testing_every_point_against_every_shape_finds() -> None:
+    rng = np.random.default_rng(7)
+    checker = ArmCollisionChecker(None, None, np.pi, np.pi / 2)
+    geom = model.arm_collision_model(np.pi, np.pi / 2)
+    arm = model.arm_model(np.pi, np.pi / 2)
+    data, geom_data = arm.createData(), pin.GeometryData(geom)
+    for _ in range(5):
+        q = rng.uniform(params.WAM_LOWER, params.WAM_UPPER)
+        pts = rng.uniform([-0.6, -1.0, -0.6], [1.2, 1.0, 1.4], (20000, 3))
+        pin.updateGeometryPlacements(arm, data, geom, geom_data, q)
+        expected = np.zeros(len(pts), dtype=bool)
+        for obj, placement in zip(geom.geometryObjects, geom_data.oMg, strict=True):
+            local = (pts - placement.translation) @ placement.rotation
+            shape = obj.geometry
+            if hasattr(shape, "halfSide"):
+                expected |= np.all(np.abs(local) <= shape.halfSide + 0.02, axis=1)
+            else:
+                radial = np.hypot(local[:, 0], local[:, 1]) <= shape.radius + 0.02
+                expected |= radial & (np.abs(local[:, 2]) <= shape.halfLength + 0.02)
+        found = checker.on_robot(pts, q, margin=0.02)
+        assert expected.any() and np.array_equal(found, expected)
+
+
 def test_the_hand_may_come_closer_to_the_table_than_the_arm() -> None:
     T = np.eye(4)
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # palm +z down
