@@ -45,11 +45,14 @@ class ArmLink:
         self._bus = bus
         self._settings = settings
         self.state: Latest[ArmState] = Latest()
+        #: The stamp (wall clock) of the last state in which the arm moved faster than
+        #: `settle_speed` or did not hold (of the first state, before any such).
+        self.moved_at = float("inf")
         self._waiting: dict[str, queue.Queue[CommandStatus]] = {}
         self._lock = threading.Lock()
         self._cancel = bus.publisher(keys.ARM_CANCEL, Cancel)
         self._beat = bus.publisher(keys.EXECUTIVE_HEARTBEAT, Heartbeat)
-        bus.subscribe(keys.ARM_STATE, ArmState, self.state.put, latest=True)
+        bus.subscribe(keys.ARM_STATE, ArmState, self._on_state, latest=True)
         bus.subscribe(keys.ARM_STATUS, CommandStatus, self._on_status, queue_size=64)
         self._beating = threading.Event()
         self._stop = threading.Event()
@@ -57,6 +60,12 @@ class ArmLink:
         self._beats.start()
 
     # --- state -----------------------------------------------------------------------------
+
+    def _on_state(self, state: ArmState) -> None:
+        moving = np.abs(state.velocities).max() > self._settings.settle_speed
+        if moving or state.mode != "hold" or self.moved_at == float("inf"):
+            self.moved_at = state.stamp
+        self.state.put(state)
 
     def current(self, guard: JobGuard, since: float | None = None) -> ArmState:
         """A fresh ArmState (arrived after monotonic `since`, if given), else the job aborts."""

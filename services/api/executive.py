@@ -294,10 +294,13 @@ class Executive:
         tag = job.id if n == 1 else f"{job.id}-try{n}"
         before = dict(self._store.get(job.id).timings)
 
-        # 1. perceive: a scene perception publishes after the try started, made by every sensor
-        # unless none is within complete_scene_wait (one sensor's cloud alone is sparser)
+        # 1. perceive: a scene perception publishes after the try started (the first try: or
+        # one captured up to scene_max_age before the request, the arm still since), made by
+        # every sensor unless none is within complete_scene_wait (one sensor's is sparser)
+        earliest = job.created - s.scene_max_age if n == 1 and s.scene_max_age > 0 else None
+
         def fresh() -> Scene | None:
-            scene = self._scenes.newer_than(started)
+            scene = self._scenes.newer_than(started) or self._recent_scene(earliest)
             if scene is None or not scene.sensors_missing:
                 return scene
             return scene if time.monotonic() > started + s.complete_scene_wait else None
@@ -419,6 +422,14 @@ class Executive:
         spread, preshape = start_hand
         self._hand(guard, tag, "restore", spread=spread, fingers=np.full(3, preshape))
         self._moves(guard, tag, retreat[cut:])
+
+    def _recent_scene(self, earliest: float | None) -> Scene | None:
+        """The last scene if it was captured at or after wall time `earliest` (None: never)
+        and after the arm last moved: the world as it still is, the arm where it still is."""
+        scene = self._scenes.last()
+        if earliest is None or scene is None:
+            return None
+        return scene if earliest <= scene.stamp and self._arm.moved_at < scene.stamp else None
 
     def _holding_arm(self, guard: JobGuard) -> ArmState:
         """A fresh arm state in mode hold; a fault (a reset's jump, a brief overload) is given

@@ -32,7 +32,11 @@ class GraspRequest(BaseModel):
     )
     scene: Literal["latest"] = Field(
         default="latest",
-        description="plan on the first scene perception publishes after the request",
+        description=(
+            "plan on the newest scene: on the first try one captured at most scene_max_age"
+            " (0.5 s) before the request with the arm still since, else the first perception"
+            " publishes after the try starts"
+        ),
     )
     attempts: int = Field(
         default=DEFAULT_ATTEMPTS,

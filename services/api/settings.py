@@ -22,6 +22,9 @@ class ExecutiveSettings:
 
     scene_timeout: float = 10.0  # for a scene newer than the job's start
     complete_scene_wait: float = 2.0  # for one every sensor made, before a partial one will do
+    #: A job's first try may plan on a scene captured up to this long before the request, if
+    #: the arm has held still since before it was captured (stamps on one clock); 0: never.
+    scene_max_age: float = 0.5
     plan_timeout: float = 30.0  # PlanRequest -> GraspList
     motion_timeout: float = 30.0  # MotionRequest -> MotionPlan
     motion_planning_time: float = 1.0  # given to the planner per grasp

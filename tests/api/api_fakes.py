@@ -318,23 +318,26 @@ SETTINGS = ExecutiveSettings(
     motion_timeout=2.0,
     arm_ready_timeout=1.0,
     rebase_tolerance=0.03,
+    scene_max_age=0.0,  # each try waits for a new scene (test_api_recent_scene.py: a recent one)
 )
 
 
 @contextmanager
-def running_rig(data_dir: Path) -> Iterator[Rig]:
+def running_rig(data_dir: Path, settings: ExecutiveSettings = SETTINGS) -> Iterator[Rig]:
     with router_in_thread() as config:
-        yield from _rig(config, data_dir)
+        yield from _rig(config, data_dir, settings)
 
 
-def _rig(config: BusConfig, data_dir: Path) -> Iterator[Rig]:
+def _rig(
+    config: BusConfig, data_dir: Path, settings: ExecutiveSettings = SETTINGS
+) -> Iterator[Rig]:
     cell = FakeCell(config)
     bus = Bus("api", config)
     published: list[GraspJob] = []
     bus.subscribe(keys.EXECUTIVE_JOB, GraspJob, published.append, queue_size=256)
     store = JobStore(data_dir / "jobs.sqlite3")
     presence = Presence(bus, period=0.05, watched=NEEDS)
-    executive = Executive(bus, store, JobEvents(), presence, SETTINGS)
+    executive = Executive(bus, store, JobEvents(), presence, settings)
     executive.start()
     try:
         assert wait_until(lambda: not presence.missing(NEEDS), 3)
