@@ -1,6 +1,7 @@
 """The grasp planner on the bus: keeps the latest perceived scene, answers plan requests.
 
-- subscribes `perception/scene` (only the newest is kept);
+- subscribes `perception/scene` (only the newest is kept), and plans once on the first, for
+  no one, so that the first request does not pay for the libraries' first calls;
 - serves `planner/plan`: PlanRequest -> GraspList, on `request.scene` when it carries one, else
   on the latest scene; bad input or a missing scene is an empty GraspList with the reason;
 - liveliness "grasp_planner" and health at 1 Hz (scenes received, plans, empty plans, errors);
@@ -42,6 +43,10 @@ class PlannerService:
         self._latest: Scene | None = None
         self.planner: Planner | None = planner
         self._planner_error = ""
+        self._plan_lock = threading.Lock()  # one plan at a time: the warm-up's, then requests'
+        #: Set once the warm-up plan on the first scene has ended (see `_warm_up`).
+        self.warmed_up = threading.Event()
+        self._warm_up_started = False
         if planner is None:  # models load before the service announces itself
             try:
                 self.planner = Planner(settings)
@@ -66,8 +71,26 @@ class PlannerService:
     def _on_scene(self, scene: Scene) -> None:
         with self._lock:
             self._latest = scene
+            first, self._warm_up_started = not self._warm_up_started, True
         self.bus.health.count("scenes")
         self.bus.health.clear_missing("scene")
+        if first and self.planner is not None:
+            threading.Thread(target=self._warm_up, args=(scene,), name="warm-up").start()
+
+    def _warm_up(self, scene: Scene) -> None:
+        """Plan once on the first scene, for no one: a process's first plan pays for the
+        libraries' first calls (a few hundred ms on a laptop), which a user's first grasp
+        should not."""
+        assert self.planner is not None
+        t0 = time.perf_counter()
+        try:
+            with self._plan_lock:
+                self.planner.plan(from_scene(scene, "warm-up"), "warm-up")
+            log.info("warmed up on the first scene in %.0f ms", (time.perf_counter() - t0) * 1e3)
+        except Exception as exc:  # the scene's own fault: requests report theirs
+            log.info("the warm-up plan on the first scene failed: %s", exc)
+        finally:
+            self.warmed_up.set()
 
     def handle_plan(self, request: PlanRequest) -> GraspList:
         """Plan on the request's scene or the latest; never raises (the reason says what failed)."""
@@ -86,9 +109,10 @@ class PlannerService:
             return empty("no scene: perception has published none and the request carries none")
         source = "request" if request.scene is not None else f"perception/scene #{scene.seq}"
         try:
-            result = self.planner.plan(
-                from_scene(scene, source), request.request_id, request.hand_only, request.top_k
-            )
+            with self._plan_lock:
+                result = self.planner.plan(
+                    from_scene(scene, source), request.request_id, request.hand_only, request.top_k
+                )
         except PlannerError as exc:
             health.count("plans_bad_input")
             return empty(str(exc))

@@ -37,16 +37,20 @@ def bus_config() -> Iterator[BusConfig]:
         yield config
 
 
-@pytest.fixture(scope="module")
-def service(bus_config: BusConfig) -> Iterator[PlannerService]:
+def small_planner() -> tuple[PlannerSettings, Planner]:
     s = PlannerSettings()
     s = replace(
         s,
         points=replace(s.points, count=10),
         orientations=replace(s.orientations, per_point=10),
     )
-    planner = Planner(s, scorer=FittedScorer(), point_classifier=None)
-    svc = PlannerService(s, bus_config, planner=planner)
+    return s, Planner(s, scorer=FittedScorer(), point_classifier=None)
+
+
+@pytest.fixture(scope="module")
+def service(bus_config: BusConfig) -> Iterator[PlannerService]:
+    settings, planner = small_planner()
+    svc = PlannerService(settings, bus_config, planner=planner)
     yield svc
     svc.close()
 
@@ -85,6 +89,32 @@ def test_plans_on_the_latest_scene_and_on_the_request_scene(
     assert hand.grasps and hand.grasps[0].joints is None
     far = plan(client, request_id="c", scene=box_scene(seq=9, x=1.6))
     assert not far.grasps and "reach" in far.reason
+
+
+def test_the_first_scene_warms_the_planner_up_once_for_no_one(
+    bus_config: BusConfig, client: Bus
+) -> None:
+    settings, planner = small_planner()
+    planned: list[str] = []
+    plan_for = planner.plan
+
+    def counted(scene, request_id="", *rest):  # type: ignore[no-untyped-def]
+        planned.append(request_id)
+        return plan_for(scene, request_id, *rest)
+
+    planner.plan = counted  # type: ignore[method-assign]
+    other = PlannerService(settings, bus_config, planner=planner)
+    try:
+        pub = client.publisher(keys.PERCEPTION_SCENE, Scene, large=True)
+        for seq in range(3):
+            pub.put(box_scene(seq=10 + seq))
+            time.sleep(0.1)
+        assert other.warmed_up.wait(10.0)
+        time.sleep(0.3)
+        assert planned == ["warm-up"]
+        assert other.bus.health.counts().get("plans", 0) == 0
+    finally:
+        other.close()
 
 
 def test_bad_request_scenes_get_a_reason_not_a_crash(client: Bus) -> None:
