@@ -1,6 +1,7 @@
 """The job executive: runs one grasp job at a time through the bus, stage by stage.
 
-perceive (a scene newer than the job, every sensor's if one comes soon) → plan (ranked grasps,
+perceive (a scene newer than the try, or captured just before the request with the arm still
+since; every sensor's if one comes soon) → plan (ranked grasps,
 then arm motions for them, tried in order by the planner, the transit checked with the hand as it
 is) → move (to the pre-grasp, preshape the hand there, in free space; the approach is guarded: a
 hand blocked a little early stays there) → grasp (close until the fingers stall) → lift → verify
