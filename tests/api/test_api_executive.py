@@ -28,6 +28,7 @@ def shared(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
 @pytest.fixture
 def rig(shared: Rig) -> Rig:
     shared.cell.reset()
+    time.sleep(0.1)  # a scene of the cell before the reset, still in flight, arrives first
     return shared
 
 
