@@ -95,9 +95,9 @@ def test_service_publishes_state_and_runs_commands(sim_bus: SimBus, bus_config: 
                 EStop(stamp=time.time(), source="test", reason="button")
             )
             assert wait_until(lambda: states[-1].mode == "estop", 2.0)
-            time.sleep(0.05)
-            health = service.bus.health.snapshot()
-            assert health.state == "degraded" and health.detail == "arm estop"
+            # the health follows the state it was published with, a moment later
+            assert wait_until(lambda: service.bus.health.snapshot().state == "degraded", 2.0)
+            assert service.bus.health.snapshot().detail == "arm estop"
         finally:
             stop.set()
             runner.join(timeout=3.0)
