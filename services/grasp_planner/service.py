@@ -46,7 +46,6 @@ class PlannerService:
         self._plan_lock = threading.Lock()  # one plan at a time: the warm-up's, then requests'
         #: Set once the warm-up plan on the first scene has ended (see `_warm_up`).
         self.warmed_up = threading.Event()
-        self._warm_up_started = False
         if planner is None:  # models load before the service announces itself
             try:
                 self.planner = Planner(settings)
@@ -70,8 +69,7 @@ class PlannerService:
 
     def _on_scene(self, scene: Scene) -> None:
         with self._lock:
-            self._latest = scene
-            first, self._warm_up_started = not self._warm_up_started, True
+            first, self._latest = self._latest is None, scene
         self.bus.health.count("scenes")
         self.bus.health.clear_missing("scene")
         if first and self.planner is not None:
