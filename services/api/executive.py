@@ -427,7 +427,7 @@ class Executive:
     def _recent_scene(self, earliest: float | None) -> Scene | None:
         """The last scene if it was captured at or after wall time `earliest` (None: never)
         and after the arm last moved: the world as it still is, the arm where it still is."""
-        scene = self._scenes.last()
+        scene = self._scenes.after(0)  # the last one, if any came
         if earliest is None or scene is None:
             return None
         return scene if earliest <= scene.stamp and self._arm.moved_at < scene.stamp else None

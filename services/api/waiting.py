@@ -62,11 +62,6 @@ class Latest(Generic[T]):
             self._value, self._at = value, time.monotonic()
             self.count += 1
 
-    def last(self) -> T | None:
-        """The last message (None before the first)."""
-        with self._lock:
-            return self._value
-
     def after(self, n: int) -> T | None:
         """The last message once more than `n` have arrived in all, else None."""
         with self._lock:
