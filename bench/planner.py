@@ -111,6 +111,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--hand-only", action="store_true")
     parser.add_argument("--profile", type=int, default=0, metavar="N")
+    parser.add_argument("--sort", default="tottime", help="the profile's order (cProfile's keys)")
     parser.add_argument(
         "--no-table-plane",
         action="store_true",
@@ -163,7 +164,7 @@ def main() -> None:
         print(row)
     if profile is not None:
         print(f"\nmixed sampler, {args.repeats} plans under cProfile (times inflated by it):")
-        pstats.Stats(profile).sort_stats("tottime").print_stats(args.profile)
+        pstats.Stats(profile).sort_stats(args.sort).print_stats(args.profile)
 
 
 if __name__ == "__main__":

@@ -172,7 +172,8 @@ class ArmCollisionChecker:
 
     points: the cloud (N, 3) in `base` (or its `cloud_octree`), or None. hand_points: the cloud
     the hand's boxes are tested against (None: the same; no points: none). table: its
-    `TableSlab`, or a plane (a, b, c, d) for the solid below it, or None.
+    `TableSlab`, or a plane (a, b, c, d) for the solid below it, or None; hand_on_table=False
+    leaves the hand and the table to another judge (e.g. the hand model's tolerance).
     Thread-safe (one check at a time); `checks` counts the configurations tested.
     """
 
@@ -187,6 +188,7 @@ class ArmCollisionChecker:
         padding: float = DEFAULT_PADDING,
         self_padding: float = DEFAULT_SELF_PADDING,
         hand_table_padding: float | None = None,
+        hand_on_table: bool = True,
     ) -> None:
         hand_table = padding if hand_table_padding is None else hand_table_padding
         if not (padding >= 0.0 and self_padding >= 0.0 and hand_table >= 0.0):
@@ -211,15 +213,23 @@ class ArmCollisionChecker:
                 shape, where = coal.Box(*(2.0 * table.half_extents)), pin.SE3(table.pose)
             else:
                 shape, where = table_halfspace(table), identity
-            scene.append((_TABLE, shape, where, lambda name, joint: joint >= _FIRST_TABLE_JOINT))
+            scene.append(
+                (
+                    _TABLE,
+                    shape,
+                    where,
+                    lambda name, joint: joint >= _FIRST_TABLE_JOINT
+                    and (hand_on_table or not _is_hand(name)),
+                )
+            )
         margins = [self_padding] * len(geom.collisionPairs)
         for name, shape, where, tested in scene:
             index = geom.addGeometryObject(pin.GeometryObject(name, 0, where, shape))
             for i, (link, joint) in enumerate(robot):
                 if joint > 0 and tested(link, joint):
                     geom.addCollisionPair(pin.CollisionPair(i, index))
-                    hand_on_table = name == _TABLE and _is_hand(link)
-                    margins.append(hand_table if hand_on_table else self.padding)
+                    hand_and_table = name == _TABLE and _is_hand(link)
+                    margins.append(hand_table if hand_and_table else self.padding)
         self._geom = geom
         self._data = self._model.createData()
         self._geom_data = pin.GeometryData(geom)

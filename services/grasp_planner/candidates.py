@@ -15,9 +15,9 @@ above it.
 A candidate's finger configuration (`FingerSelector`): its sampled preshape, then the configured
 options in order, are tried at its spread, and the first is kept with which (a) the open hand
 presses no more than the tolerance into the cloud's octree or the table, (b) its approach from
-APPROACH_DISTANCE back is clear, and (c) unless hand-only, the arm is free of self-collision and
-no arm link (the hand's base included) comes within `arm_clearance` of the cloud. Every returned
-candidate passed all three: none is kept unchecked.
+APPROACH_DISTANCE back is clear, and (c) unless hand-only, the arm is free of self-collision, no
+arm link (the hand's base included) comes within `arm_clearance` of the cloud above the table or
+of the table. Every returned candidate passed all three: none is kept unchecked.
 """
 
 from __future__ import annotations
@@ -34,7 +34,14 @@ from sklearn.linear_model import RANSACRegressor
 
 from stair_grasp.common.robot import params
 from stair_grasp.grasp_planner import kinematics
-from stair_grasp.grasp_planner.arm_collision import ArmCollisionChecker, cloud_octree
+from stair_grasp.grasp_planner.arm_collision import (
+    TABLE_BAND,
+    ArmCollisionChecker,
+    TableSlab,
+    cloud_octree,
+    points_above_table,
+    table_slab,
+)
 from stair_grasp.grasp_planner.hand_model import (
     HandCollisionChecker,
     box_half_extents,
@@ -284,7 +291,8 @@ class FingerSelector:
     the conventions' tolerance, tests the hand against the cloud above the table and against the
     table's half-space (points within the tolerance of the plane are the table's). The arm
     checker (one per finger configuration, built when first needed) tests the arm's links
-    against the whole cloud (the seen table included) and against each other.
+    against each other, the cloud above the table and the table's slab (`table_slab`, as the
+    motion planner does; without a plane, the whole cloud); the hand is the hand checker's.
     """
 
     def __init__(
@@ -302,22 +310,24 @@ class FingerSelector:
         self.hand = HandCollisionChecker(
             make_octree(objects) if len(objects) else None, halfspaces, params.tolerance
         )
-        self._points = points
-        self._arm_octree: coal.OcTree | None = None  # the motion planner's, built when needed
+        self._points, self._plane = points, table_plane
+        self._arm_scene: tuple[coal.OcTree | None, TableSlab | np.ndarray | None] | None = None
         self._with_arm = with_arm
         self._arm: dict[tuple[float, float], ArmCollisionChecker] = {}
 
     def _arm_checker(self, spread: float, preshape: float) -> ArmCollisionChecker:
         key = (float(spread), float(preshape))
         if key not in self._arm:
-            if self._arm_octree is None and len(self._points):
-                self._arm_octree = cloud_octree(self._points)
+            if self._arm_scene is None:  # built when first needed: hand-only plans never do
+                self._arm_scene = _arm_scene(self._points, self._plane)
+            octree, table = self._arm_scene
             self._arm[key] = ArmCollisionChecker(
-                self._arm_octree,
-                None,  # its table pair pads the hand too; the hand is the hand checker's
+                octree,
+                table,
                 *key,
                 hand_points=_NO_POINTS,  # the hand is the hand checker's, with its tolerance
                 padding=self.params.arm_clearance,
+                hand_on_table=False,
             )
         return self._arm[key]
 
@@ -359,6 +369,18 @@ class FingerSelector:
         ok = ~np.isnan(preshape)
         rejected = {k: int(np.sum(why[~ok] == k)) for k in _REJECTIONS}
         return FingerChoice(spread=spread, preshape=preshape, ok=ok, rejected=rejected)
+
+
+def _arm_scene(
+    points: np.ndarray, plane: np.ndarray | None
+) -> tuple[coal.OcTree | None, TableSlab | np.ndarray | None]:
+    """The arm checker's octree and table: the cloud above the table and the table's slab (its
+    plane where no point lies on it), or, without a plane, the whole cloud and no table."""
+    if plane is None:
+        return cloud_octree(points) if len(points) else None, None
+    above = points_above_table(points, plane, TABLE_BAND)
+    slab = table_slab(plane, points)
+    return cloud_octree(above) if len(above) else None, plane if slab is None else slab
 
 
 def _solid_below(plane: np.ndarray) -> np.ndarray:

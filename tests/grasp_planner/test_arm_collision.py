@@ -183,6 +183,7 @@ def test_the_hand_may_come_closer_to_the_table_than_the_arm() -> None:
     assert ArmCollisionChecker(None, table, 0.0, 0.6, hand_table_padding=0.0).is_valid(q[0])
     touching = np.array([0.0, 0.0, 1.0, -(lowest + 0.002)])
     assert not ArmCollisionChecker(None, touching, 0.0, 0.6, hand_table_padding=0.0).is_valid(q[0])
+    assert ArmCollisionChecker(None, touching, 0.0, 0.6, hand_on_table=False).is_valid(q[0])
 
 
 def table_points(x: tuple[float, float], y: tuple[float, float], z: float, n: int) -> np.ndarray:
