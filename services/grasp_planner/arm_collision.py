@@ -213,15 +213,11 @@ class ArmCollisionChecker:
                 shape, where = coal.Box(*(2.0 * table.half_extents)), pin.SE3(table.pose)
             else:
                 shape, where = table_halfspace(table), identity
-            scene.append(
-                (
-                    _TABLE,
-                    shape,
-                    where,
-                    lambda name, joint: joint >= _FIRST_TABLE_JOINT
-                    and (hand_on_table or not _is_hand(name)),
-                )
-            )
+
+            def on_table(name: str, joint: int) -> bool:
+                return joint >= _FIRST_TABLE_JOINT and (hand_on_table or not _is_hand(name))
+
+            scene.append((_TABLE, shape, where, on_table))
         margins = [self_padding] * len(geom.collisionPairs)
         for name, shape, where, tested in scene:
             index = geom.addGeometryObject(pin.GeometryObject(name, 0, where, shape))
