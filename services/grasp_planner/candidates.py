@@ -48,7 +48,6 @@ from stair_grasp.grasp_planner.hand_model import (
     box_poses,
     closing_corners,
     fingertip_reach,
-    make_octree,
 )
 from stair_grasp.grasp_planner.settings import FingerParams, IKParams, PointParams
 
@@ -337,9 +336,7 @@ class FingerSelector:
         if band is None:
             band = table_band(points, table_plane, params.tolerance)
         objects = points[above_plane(points, table_plane, band)]
-        self.hand = HandCollisionChecker(
-            make_octree(objects) if len(objects) else None, halfspaces, params.tolerance
-        )
+        self.hand = HandCollisionChecker(objects, halfspaces, params.tolerance)
         self._points, self._plane = points, table_plane
         self._arm_scene: tuple[coal.OcTree | None, TableSlab | np.ndarray | None] | None = None
         self._with_arm = with_arm

@@ -231,6 +231,12 @@ def make_octree(points: np.ndarray, resolution: float = OCTREE_RESOLUTION) -> co
     return coal.makeOctree(np.ascontiguousarray(pts), float(resolution))
 
 
+def _octree_cells(points: np.ndarray, res: float) -> np.ndarray:
+    """The cells (N, 3) that `make_octree(points, res)` fills, one per point: octomap keys a
+    point by floor(x * (1 / res)) in double precision, the arithmetic done here."""
+    return np.floor(np.asarray(points, np.float64) * (1.0 / res)).astype(np.int64)
+
+
 def _shrunk(half: np.ndarray, by: float) -> coal.Box:
     return coal.Box(*np.maximum(2 * (half - by), 1e-6))
 
@@ -250,6 +256,7 @@ class HandCollisionChecker:
     ) -> None:
         if not tolerance >= 0.0:
             raise ValueError(f"tolerance must be >= 0, got {tolerance}")
+        pts = None
         if isinstance(obstacles, np.ndarray | list):
             pts = _check_points(obstacles)
             obstacles = make_octree(pts) if len(pts) else None
@@ -283,7 +290,14 @@ class HandCollisionChecker:
         self._functors = [
             [coal.ComputeCollision(shape, obstacle) for shape in self._shapes] for obstacle in scene
         ]
-        self._voxels = None if self._octree is None else _Voxels(self._octree, self._halves)
+        self._voxels: _Voxels | None = None
+        if self._octree is not None:
+            res = float(self._octree.getResolution())
+            self._voxels = (
+                _Voxels.of_octree(self._octree, self._halves)
+                if pts is None
+                else _Voxels(_octree_cells(pts, res), res, True, self._halves)
+            )
         self._tf, self._identity = coal.Transform3s(), coal.Transform3s()
 
     def _hits(self, index: int, T: np.ndarray) -> bool:
@@ -375,21 +389,18 @@ class _Voxels:
     box, lies in an occupied voxel.
     """
 
-    def __init__(self, octree: coal.OcTree, halves: np.ndarray) -> None:
-        """halves: (S, 3) half extents of the boxes that will be asked about."""
-        res = float(octree.getResolution())
-        boxes = np.array(list(octree.toBoxes()), float).reshape(-1, 6)
-        boxes = boxes[boxes[:, 4] >= octree.getOccupancyThres()]
-        # A pruned node (coal's makeOctree builds none) leaves every box to coal.
-        self._leaves = bool(np.all(np.isclose(boxes[:, 3], res)))
-        occupied = np.floor(boxes[:, :3] / res).astype(np.int64)
+    def __init__(self, occupied: np.ndarray, res: float, leaves: bool, halves: np.ndarray) -> None:
+        """occupied: (K, 3) integer cells (repeats allowed) of a grid `res` wide; leaves: whether
+        those are all of the octree's occupied nodes (False: a pruned node, and every box is left
+        to coal); halves: (S, 3) half extents of the boxes that will be asked about."""
+        self._leaves = leaves
         self._res, self._empty = res, len(occupied) == 0 or not self._leaves
         self._halves, self._pieces = halves, [self._layout(h) for h in halves]
         if self._empty:
             return
         self._origin = occupied.min(axis=0)
         self._span = occupied.max(axis=0) - self._origin + 1
-        self._keys = np.sort(self._key(occupied - self._origin))
+        self._keys = np.unique(self._key(occupied - self._origin))
         self._coarse = 1
         while np.prod(-(-self._span // self._coarse) + 1) > _MAX_CELLS:
             self._coarse *= 2
@@ -399,6 +410,16 @@ class _Voxels:
         self._table[tuple(((occupied - self._origin) // self._coarse + 1).T)] = 1
         for axis in range(3):
             np.cumsum(self._table, axis=axis, out=self._table)
+
+    @classmethod
+    def of_octree(cls, octree: coal.OcTree, halves: np.ndarray) -> _Voxels:
+        """The occupied leaves of any octree (its boxes, a few milliseconds per 5k voxels)."""
+        res = float(octree.getResolution())
+        boxes = np.array(list(octree.toBoxes()), float).reshape(-1, 6)
+        boxes = boxes[boxes[:, 4] >= octree.getOccupancyThres()]
+        # A pruned node (coal's makeOctree builds none) leaves every box to coal.
+        leaves = bool(np.all(np.isclose(boxes[:, 3], res)))
+        return cls(np.floor(boxes[:, :3] / res).astype(np.int64), res, leaves, halves)
 
     def _layout(self, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A box's pieces: their centres (P, 3) in the box frame and their half extents (3,)."""

@@ -148,9 +148,11 @@ class Planner:
             above = candidates.above_plane(scene.points, plane, band)
             voxels, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
             voxel_tree = _tree(voxels.reshape(-1, 3))  # the cloud above the table, thinned
+            # The normals come from the objects' own surfaces, not from the table beside them.
+            objects = _tree(scene.points[above]) if above.any() else None
             rot = orientations.sample(
-                points, _tree(scene.points), s.orientations, rng, scene.viewpoints,
-                voxel_tree if voxel_tree.n else None,
+                points, _tree(scene.points) if objects is None else objects, s.orientations, rng,
+                scene.viewpoints, voxel_tree if voxel_tree.n else None,
             )  # fmt: skip
             poses, index = candidates.palm_poses(points, rot, s.orientations.standoff, rng)
             if len(poses) > s.max_candidates:
@@ -166,7 +168,6 @@ class Planner:
             spread = rng.choice(np.asarray(s.fingers.spreads, float), size=len(poses))
             preshape = rng.choice(np.asarray(s.fingers.preshapes, float), size=len(poses))
             poses, clear = candidates.clear_of_table(poses, spread, preshape, points[index], plane)
-            objects = _tree(scene.points[above]) if above.any() else None
             blocked = ~clear
             blocked[clear] = candidates.palm_sweep_blocked(
                 poses[clear], objects, plane, s.fingers.tolerance

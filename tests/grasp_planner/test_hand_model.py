@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from stair_grasp.common.robot import params
 from stair_grasp.grasp_planner import hand_model
@@ -280,9 +281,29 @@ def test_an_octree_with_pruned_nodes_leaves_every_box_to_coal() -> None:
         def toBoxes(self) -> list:  # noqa: N802
             return [np.array([0.0, 0.0, 0.0, 0.01, 1.0, 0.5])]
 
-    voxels = hand_model._Voxels(PrunedOctree(), np.full((1, 3), 0.01))  # type: ignore[arg-type]
+    voxels = hand_model._Voxels.of_octree(PrunedOctree(), np.full((1, 3), 0.01))  # type: ignore[arg-type]
     hit, unsure = voxels.classify(np.eye(4)[None], np.zeros(1, int))
     assert not hit[0] and unsure[0]
+
+
+def test_the_cells_of_points_are_the_occupied_voxels_of_their_octree() -> None:
+    rng = np.random.default_rng(11)
+    res = hand_model.OCTREE_RESOLUTION
+    # points on cell boundaries (in float32) and in general position, both sides of zero
+    edges = np.round(rng.uniform(-60, 60, (2000, 3))) * res
+    pts = np.r_[edges, rng.uniform(-0.3, 0.3, (5000, 3)), rng.normal(0.0, 1e-4, (500, 3))]
+    halves = np.full((1, 3), 0.01)
+    boxes = np.tile(np.eye(4), (3000, 1, 1))
+    boxes[:, :3, :3] = Rotation.random(3000, random_state=1).as_matrix()
+    boxes[:, :3, 3] = rng.uniform(-0.35, 0.35, (3000, 3))
+    for cloud in (pts, pts.astype(np.float32)):
+        octree = hand_model.make_octree(cloud, res)
+        a = hand_model._Voxels.of_octree(octree, halves)
+        b = hand_model._Voxels(hand_model._octree_cells(cloud, res), res, True, halves)
+        assert np.array_equal(a._origin, b._origin) and np.array_equal(a._span, b._span)
+        assert np.array_equal(a._keys, b._keys) and np.array_equal(a._table, b._table)
+        kinds = np.zeros(len(boxes), int)
+        assert all(map(np.array_equal, a.classify(boxes, kinds), b.classify(boxes, kinds)))
 
 
 def test_closing_corners_bound_the_closing_fingers() -> None:
