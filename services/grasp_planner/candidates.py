@@ -315,10 +315,10 @@ class FingerSelector:
     points: the cloud (N, 3) in `base`; table_plane: (a, b, c, d) or None. The hand checker, with
     the conventions' tolerance, tests the hand against the cloud above the table and against the
     table's half-space (points within `band` of the plane are the table's; default: its
-    `table_band`). The arm
-    checker (one per finger configuration, built when first needed) tests the arm's links
-    against each other, the cloud above the table and the table's slab (`table_slab`, as the
-    motion planner does; without a plane, the whole cloud); the hand is the hand checker's.
+    `table_band`). The arm checker (one per finger configuration, built when first needed)
+    tests the arm's links against each other, the cloud above the table and the table's slab
+    (`table_slab`, as the motion planner does; without a plane, the whole cloud); the hand is
+    the hand checker's.
     """
 
     def __init__(
