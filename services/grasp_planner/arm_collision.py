@@ -91,6 +91,17 @@ def points_above_table(points: np.ndarray, table_plane: np.ndarray, band: float)
     return np.asarray(pts[(pts @ plane[:3] + plane[3]) / norm > band])
 
 
+def split_table(
+    points: np.ndarray, table_plane: np.ndarray
+) -> tuple[np.ndarray, TableSlab | np.ndarray]:
+    """The scene as the checker takes it, from points (N, 3) in `base` and the table plane
+    (a, b, c, d): the points more than TABLE_BAND above the table, and the table as its
+    `table_slab`, or as the plane (the solid below it) when no point lies on it."""
+    slab = table_slab(table_plane, points)
+    table = np.asarray(table_plane, dtype=float) if slab is None else slab
+    return points_above_table(points, table_plane, TABLE_BAND), table
+
+
 def _octree(points: np.ndarray | coal.OcTree | None) -> coal.OcTree | None:
     if points is None or isinstance(points, coal.OcTree):
         return points

@@ -35,12 +35,10 @@ from sklearn.linear_model import RANSACRegressor
 from stair_grasp.common.robot import params
 from stair_grasp.grasp_planner import kinematics
 from stair_grasp.grasp_planner.arm_collision import (
-    TABLE_BAND,
     ArmCollisionChecker,
     TableSlab,
     cloud_octree,
-    points_above_table,
-    table_slab,
+    split_table,
 )
 from stair_grasp.grasp_planner.hand_model import (
     HandCollisionChecker,
@@ -401,13 +399,12 @@ class FingerSelector:
 def _arm_scene(
     points: np.ndarray, plane: np.ndarray | None
 ) -> tuple[coal.OcTree | None, TableSlab | np.ndarray | None]:
-    """The arm checker's octree and table: the cloud above the table and the table's slab (its
-    plane where no point lies on it), or, without a plane, the whole cloud and no table."""
+    """The arm checker's octree and table (`split_table`), or, without a plane, the whole
+    cloud's octree and no table."""
     if plane is None:
-        return cloud_octree(points) if len(points) else None, None
-    above = points_above_table(points, plane, TABLE_BAND)
-    slab = table_slab(plane, points)
-    return cloud_octree(above) if len(above) else None, plane if slab is None else slab
+        return cloud_octree(points), None
+    above, table = split_table(points, plane)
+    return cloud_octree(above), table
 
 
 def _solid_below(plane: np.ndarray) -> np.ndarray:

@@ -45,13 +45,11 @@ from stair_grasp.grasp_planner import hand_model, kinematics, timing
 from stair_grasp.grasp_planner.arm_collision import (
     DEFAULT_PADDING,
     OCTREE_RESOLUTION,
-    TABLE_BAND,
     ArmCollisionChecker,
     TableSlab,
     cloud_octree,
-    points_above_table,
     points_outside,
-    table_slab,
+    split_table,
 )
 from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.grasp_planner.transit import PLANNERS, FreeSpace, QueryTime
@@ -211,11 +209,9 @@ class MotionPlanner:
                 pts, on_robot = pts[~mask], int(mask.sum())
             table: TableSlab | np.ndarray | None = None
             if plane is not None:
-                table = table_slab(plane, pts)
-                if table is None:
+                pts, table = split_table(pts, plane)
+                if not isinstance(table, TableSlab):
                     log.warning("no point on the table plane: the arm stays above it everywhere")
-                    table = plane
-                pts = points_above_table(pts, plane, TABLE_BAND)
             halfspaces = None if plane is None else np.array([[*plane[:3], -plane[3]]])
             self._scene = _Scene(
                 key=key,

@@ -10,8 +10,10 @@ from stair_grasp.common.robot import model, params
 from stair_grasp.grasp_planner import hand_model, kinematics
 from stair_grasp.grasp_planner.arm_collision import (
     ArmCollisionChecker,
+    TableSlab,
     points_above_table,
     points_outside,
+    split_table,
     table_halfspace,
     table_slab,
 )
@@ -238,3 +240,13 @@ def test_links_in_or_under_the_table_slab_collide() -> None:
         checker = ArmCollisionChecker(None, slab, 0.0, 0.6, hand_table_padding=0.0)
         assert not checker.is_valid(q[0])
         assert any(c.second == "scene_table" for c in checker.contacts(q[0]))
+
+
+def test_split_table_keeps_what_stands_on_the_table_and_makes_the_table_a_slab() -> None:
+    top = table_points((0.3, 0.9), (-0.4, 0.4), -0.10, 3000)
+    cube = np.random.default_rng(2).uniform([0.5, -0.05, -0.08], [0.6, 0.05, 0.0], (500, 3))
+    above, table = split_table(np.r_[top, cube], TABLE)
+    assert isinstance(table, TableSlab) and np.array_equal(above, cube)
+    assert np.allclose(table.top_corners[:, 2], -0.10)
+    above, table = split_table(cube, TABLE)  # no point on the plane: the plane itself
+    assert not isinstance(table, TableSlab) and np.array_equal(table, TABLE)
