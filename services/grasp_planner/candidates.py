@@ -62,12 +62,6 @@ _NO_POINTS = np.zeros((0, 3))
 _REJECTIONS = ("hand_collision", "approach_blocked", "arm_collision")
 #: Fewest points an object has; fewer are a speck of noise.
 _OBJECT_MIN_POINTS = 4
-#: The table's points lie within this many of their standard deviations above its plane.
-_TABLE_NOISE_SIGMAS = 3.0
-#: Points this near the table plane (either side) measure how thick the sensors see it (m).
-_TABLE_NOISE_WINDOW = 0.015
-#: Fewest such points that measure it (fewer: the tolerance is the table's thickness).
-_TABLE_NOISE_MIN_POINTS = 50
 #: Radius of the balls that test the palm's swept volume for cloud points (metres).
 _PRUNE_RADIUS = 0.02
 
@@ -94,26 +88,6 @@ def estimate_table_plane(points: np.ndarray, rng: np.random.Generator) -> np.nda
     if ransac.inlier_mask_.mean() < _TABLE_MIN_SHARE or 1.0 / norm < _TABLE_MIN_NZ:
         return None
     return np.array([*(normal / norm), -c0 / norm])
-
-
-def table_band(points: np.ndarray, plane: np.ndarray | None, tolerance: float) -> float:
-    """How far above the table plane the table's own points reach as the sensors saw them: the
-    median plus _TABLE_NOISE_SIGMAS robust standard deviations (1.4826 x the median absolute
-    deviation) of the points within _TABLE_NOISE_WINDOW of the plane, and at least `tolerance`.
-
-    A stereo camera's table top is a few millimetres thick (sigma about 3 mm in the simulator's
-    scenes); its points above the tolerance would stand as obstacles in the way of fingertips
-    that skim the table, and stretch the objects' octree over the whole table.
-    """
-    if plane is None or len(points) == 0:
-        return tolerance
-    d = points @ plane[:3] + plane[3]
-    near = d[np.abs(d) < _TABLE_NOISE_WINDOW]
-    if len(near) < _TABLE_NOISE_MIN_POINTS:
-        return tolerance
-    centre = float(np.median(near))
-    sigma = 1.4826 * float(np.median(np.abs(near - centre)))
-    return max(tolerance, centre + _TABLE_NOISE_SIGMAS * sigma)
 
 
 def above_plane(points: np.ndarray, plane: np.ndarray | None, clearance: float) -> np.ndarray:
@@ -312,11 +286,10 @@ class FingerSelector:
 
     points: the cloud (N, 3) in `base`; table_plane: (a, b, c, d) or None. The hand checker, with
     the conventions' tolerance, tests the hand against the cloud above the table and against the
-    table's half-space (points within `band` of the plane are the table's; default: its
-    `table_band`). The arm checker (one per finger configuration, built when first needed)
-    tests the arm's links against each other, the cloud above the table and the table's slab
-    (`table_slab`, as the motion planner does; without a plane, the whole cloud); the hand is
-    the hand checker's.
+    table's half-space (points within the tolerance of the plane are the table's). The arm
+    checker (one per finger configuration, built when first needed) tests the arm's links
+    against each other, the cloud above the table and the table's slab (`table_slab`, as the
+    motion planner does; without a plane, the whole cloud); the hand is the hand checker's.
     """
 
     def __init__(
@@ -325,15 +298,12 @@ class FingerSelector:
         table_plane: np.ndarray | None,
         params: FingerParams,
         with_arm: bool,
-        band: float | None = None,
     ) -> None:
         self.params = params
         halfspaces = np.zeros((0, 4)) if table_plane is None else _solid_below(table_plane)
         # The table's own points are left to its exact half-space: an octree of the objects
         # alone answers a box query many times faster than one holding the whole table top.
-        if band is None:
-            band = table_band(points, table_plane, params.tolerance)
-        objects = points[above_plane(points, table_plane, band)]
+        objects = points[above_plane(points, table_plane, params.tolerance)]
         self.hand = HandCollisionChecker(objects, halfspaces, params.tolerance)
         self._points, self._plane = points, table_plane
         self._arm_scene: tuple[coal.OcTree | None, TableSlab | np.ndarray | None] | None = None

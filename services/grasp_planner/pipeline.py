@@ -144,8 +144,7 @@ class Planner:
 
         # 2. orientations -> palm poses
         with clock.stage("orientations"):
-            band = candidates.table_band(scene.points, plane, s.fingers.tolerance)
-            above = candidates.above_plane(scene.points, plane, band)
+            above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
             voxels, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
             voxel_tree = _tree(voxels.reshape(-1, 3))  # the cloud above the table, thinned
             # The normals come from the objects' own surfaces, not from the table beside them.
@@ -191,7 +190,7 @@ class Planner:
         # 4. finger configuration, collision and approach
         with clock.stage("fingers"):
             selector = candidates.FingerSelector(
-                scene.points, plane, s.fingers, with_arm=not hand_only, band=band
+                scene.points, plane, s.fingers, with_arm=not hand_only
             )
             choice = selector.choose(poses, spread, preshape, q)
             keep = choice.ok

@@ -213,30 +213,6 @@ def test_clear_of_table_backs_a_low_hand_off_until_its_closing_fingers_skim_the_
     assert np.array_equal(same, poses) and keep.all()
 
 
-def test_a_noisy_table_is_as_thick_as_its_noise_and_no_obstacle_to_a_hand_skimming_it() -> None:
-    from stair_grasp.grasp_planner.hand_model import hand_corners
-
-    rng = np.random.default_rng(3)
-    flat = table()
-    noisy = flat + np.c_[np.zeros((len(flat), 2)), rng.normal(0.0, 0.003, len(flat))]
-    cube = box(np.array([0.6, 0.0, TABLE_Z + 0.03]), np.full(3, 0.03))
-    tolerance = params.COLLISION_TOLERANCE
-    band = candidates.table_band(np.r_[noisy, cube], PLANE, tolerance)
-    assert band == pytest.approx(0.009, abs=0.001)  # 3 sigma; the cube's points do not count
-    assert candidates.table_band(np.r_[flat, cube], PLANE, tolerance) == tolerance
-    assert candidates.table_band(noisy, None, tolerance) == tolerance
-    # An open hand beside the cube, its fingertips 1 mm above the table.
-    T = pose(DOWN, [0.45, 0.0, 0.0])
-    T[2, 3] += TABLE_Z + 0.001 - (hand_corners(0.0, 0.7) @ DOWN.T)[:, 2].min()
-    fingers = FingerParams(spreads=(0.0,), preshapes=(0.7,))
-    args = (np.zeros(1), np.full(1, 0.7), None)
-    assert candidates.FingerSelector(flat, PLANE, fingers, with_arm=False).choose(T[None], *args).ok
-    at_noise = candidates.FingerSelector(noisy, PLANE, fingers, with_arm=False)
-    assert at_noise.choose(T[None], *args).ok
-    at_tolerance = candidates.FingerSelector(noisy, PLANE, fingers, False, band=tolerance)
-    assert not at_tolerance.choose(T[None], *args).ok
-
-
 def test_object_centres_keep_to_one_object() -> None:
     left = box(np.array([0.6, -0.05, TABLE_Z + 0.05]), BOX_HALF)
     right = box(np.array([0.6, 0.05, TABLE_Z + 0.05]), BOX_HALF)  # 4 cm apart: another object
