@@ -83,7 +83,7 @@ class Planner:
         point_classifier: image_points.PointClassifier | None = None,
     ) -> None:
         self.settings = settings or PlannerSettings()
-        self._blas = ThreadpoolController()
+        self._threads = ThreadpoolController()
         if scorer is None:
             from stair_grasp.grasp_planner.classifier import GraspClassifier
 
@@ -103,10 +103,12 @@ class Planner:
     ) -> GraspList:
         """Ranked grasps on the scene (raises SceneInputError on input no plan can come from).
 
-        BLAS runs on one thread meanwhile: a plan's matrices are small, and BLAS's idle threads
-        spin, doubling the plan's CPU time (bench/planner.py) for no gain in wall time.
+        BLAS and OpenMP run on one thread meanwhile: a plan's matrices are small, and BLAS's idle
+        threads spin, doubling the plan's CPU time (bench/planner.py) for no gain in wall time.
+        The classifier's OpenMP threads, beside a busy simulator and arm driver, took the
+        scoring stage to 165–550 ms in 7 of 19 plans of a whole-system run (median 26 ms).
         """
-        with self._blas.limit(limits=1, user_api="blas"):
+        with self._threads.limit(limits=1):
             return self._plan(scene, request_id, hand_only, top_k)
 
     def _plan(self, scene: SceneInput, request_id: str, hand_only: bool, top_k: int) -> GraspList:
