@@ -1,10 +1,10 @@
 """The job executive: runs one grasp job at a time through the bus, stage by stage.
 
 perceive (a scene newer than the try, or captured just before the request with the arm still
-since; every sensor's if one comes soon) → plan (ranked grasps,
-then arm motions for them, tried in order by the planner, the transit checked with the hand as it
-is) → move (to the pre-grasp, preshape the hand there, in free space; the approach is guarded: a
-hand blocked a little early stays there) → grasp (close until the fingers stall) → lift → verify
+since; every sensor's if one comes soon) → plan (ranked grasps, then arm motions for them, tried
+in order by the planner, the transit checked with the hand as it is) → move (to the pre-grasp,
+preshape the hand there, in free space; the approach is guarded: a hand blocked a little early
+stays there) → grasp (close until the fingers stall) → lift → verify
 (fingers still blocked, the object gone from the table) → place (the default: set it down, open,
 retreat along the approach, the hand back to its start shape, return) → done. Each stage is timed
 into the job; any failure ends it aborted with a reason, a cancel ends it canceled, the arm
