@@ -5,7 +5,8 @@
 - `arm_collision_model(spread, preshape)`: its collision geometry (coal shapes) with the arm's
   self-collision pairs; a fresh copy per call, so a caller may add its scene to it.
 - `hand_model()` / `hand_collision_model()`: the hand alone, rooted at the palm frame (nq = 8, in
-  the order of `HAND_JOINTS`; every hand joint independent, see `hand_configuration`).
+  the order of `HAND_JOINTS`; every hand joint independent, see `hand_configuration`);
+  `hand_boxes(spread, preshape)`: its collision boxes placed in the palm frame.
 
 Cached models are shared: treat them as read-only.
 """
@@ -97,6 +98,22 @@ def hand_model() -> pin.Model:
 def hand_collision_model() -> pin.GeometryModel:
     """The hand's collision boxes (palm, three proximal, three distal links), a copy."""
     return _hand()[1].copy()
+
+
+def hand_boxes(
+    spread: float, preshape: float, distal: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The hand's collision boxes in the palm frame: poses (7, 4, 4) and half extents (7, 3), in
+    `hand_collision_model`'s order (palm, then F1, F2, F3 proximal/distal links); the distal
+    links coupled to the proximal ones unless `distal` gives their angle."""
+    hand, geom = _hand()
+    q = hand_configuration(spread, preshape)
+    if distal is not None:
+        q[[2, 5, 7]] = distal
+    data, geom_data = hand.createData(), pin.GeometryData(geom)
+    pin.updateGeometryPlacements(hand, data, geom, geom_data, q)
+    poses = np.array([m.homogeneous for m in geom_data.oMg])
+    return poses, np.array([o.geometry.halfSide for o in geom.geometryObjects])
 
 
 def _as_q7(q7: np.ndarray) -> np.ndarray:

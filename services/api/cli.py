@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 #: Seconds `demo` waits for a system it started itself to be ready (/readyz 200).
@@ -164,6 +165,16 @@ def _demo(args: argparse.Namespace) -> int:
     from stair_grasp.common import runtime
     from stair_grasp.common.bus import BusError
 
+    pictures = args.pictures or runtime.data_dir(args) / "demo"
+    started = time.monotonic()
+
+    def progress(seed: int, job: dict[str, Any]) -> None:
+        tries = len(job.get("attempts") or ())
+        again = f" (try {tries + 1})" if tries else ""
+        why = f": {job['reason']}" if job["reason"] else ""
+        print(f"[{time.monotonic() - started:6.1f} s] seed {seed}: {job['status']}, "
+              f"{job['stage'] or 'queued'}{again}{why}", flush=True)  # fmt: skip
+
     try:
         url, headers = _connect(args)
         runs = run_demo(
@@ -175,11 +186,16 @@ def _demo(args: argparse.Namespace) -> int:
             kind=args.kind,
             after=args.after,
             job_timeout=args.job_timeout,
+            on_progress=progress,
+            pictures=pictures,
         )
     except (SettingsError, BusError, httpx.HTTPError, TimeoutError) as exc:
         print(f"stair-grasp demo: {exc}", file=sys.stderr)
         return 1
     print(table(runs))
+    drawn = [str(run.picture) for run in runs if run.picture is not None]
+    if drawn:
+        print("the chosen grasps, drawn into the camera's image: " + ", ".join(drawn))
     return 0 if all(run.job["status"] == "succeeded" for run in runs) else 1
 
 
@@ -203,6 +219,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     d.add_argument("--seed", type=int, default=0, help="first scene's seed")
     d.add_argument("--kind", choices=("single", "clutter"), default="single")
     d.add_argument("--after", choices=("place", "hold"), default="place")
+    d.add_argument(
+        "--pictures",
+        type=Path,
+        help="directory for the pictures of the chosen grasps (default: <data dir>/demo)",
+    )
     d.add_argument(
         "--job-timeout",
         type=float,

@@ -4,24 +4,33 @@ Against a running `stair-grasp up` (the sim profile): for each scene it asks the
 a new layout (`sim/reset`), waits for the arm to hold at home again (the reset puts it there at
 once, which the driver's safety checks see as a fault until they clear; should the arm sag
 meanwhile, the reset is asked again) and for perception to see the layout, submits POST /grasp
-and follows the job to its end. Nothing is judged here beyond what the executive reports.
+and follows the job to its end, telling `on_progress` each change of its status, stage or try.
+With `pictures`, each grasp a job chooses is drawn into the newest scene's camera image
+(`picture`) as `seed-<seed>.png` there, a later try's grasp over an earlier one's. Nothing is
+judged here beyond what the executive reports.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import httpx
 import numpy as np
 
+from stair_grasp.api.executive import grasp_from_json
+from stair_grasp.api.picture import save_grasp_picture
 from stair_grasp.api.store import TERMINAL
 from stair_grasp.api.waiting import POLL, Latest
 from stair_grasp.common.bus import Bus, BusConfig, BusError
 from stair_grasp.common.robot import params
-from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
+from stair_grasp.schemas import ArmState, Scene, SimReset, SimStatus, keys
+
+log = logging.getLogger(__name__)
 
 SETTLE = 1.5  # s for perception to publish a scene of the new layout
 ARM_HOLD_TIMEOUT = 10.0  # s for the arm to hold after a reset
@@ -33,12 +42,14 @@ CANCEL_GRACE = 60.0  # s a timed-out job is given to end canceled when timeouts 
 
 @dataclass(frozen=True)
 class DemoRun:
-    """One scene's job as it ended; `timed_out`: canceled here after the job timeout."""
+    """One scene's job as it ended; `timed_out`: canceled here after the job timeout;
+    `picture`: the PNG of its last chosen grasp, if one was written."""
 
     seed: int
     objects: list[str]
     job: dict[str, Any]
     timed_out: bool = False
+    picture: Path | None = None
 
 
 def run_demo(
@@ -57,16 +68,23 @@ def run_demo(
     classes: Sequence[str] = (),
     on_run: Callable[[DemoRun], None] | None = None,
     record_timeouts: bool = False,
+    on_progress: Callable[[int, dict[str, Any]], None] | None = None,
+    pictures: Path | None = None,
 ) -> list[DemoRun]:
     """Lay out `scenes` scenes from `seed` on (of `classes`, () the simulator's all), grasp in
     each (`attempts` tries per job; None: the API's default); the finished jobs, each also given
-    to `on_run` as it ends. A job over `job_timeout` is
-    canceled, then raises TimeoutError, or with `record_timeouts` is waited for and recorded."""
+    to `on_run` as it ends. `on_progress(seed, job)` hears each change of a job's status, stage or
+    try; with `pictures` (a directory), each chosen grasp is drawn there. A job over
+    `job_timeout` is canceled, then raises TimeoutError, or with `record_timeouts` is waited for
+    and recorded."""
     runs = []
     headers = {"Authorization": f"Bearer {token}"}
     with Bus("demo", bus_config) as bus, httpx.Client(base_url=url, headers=headers) as http:
         arm: Latest[ArmState] = Latest()
         bus.subscribe(keys.ARM_STATE, ArmState, arm.put, latest=True)
+        scenes_seen: Latest[Scene] = Latest()
+        if pictures is not None:
+            bus.subscribe(keys.PERCEPTION_SCENE, Scene, scenes_seen.put, latest=True)
         for s in range(seed, seed + scenes):
             status = _reset(
                 bus, arm, SimReset(kind=kind, seed=s, classes=list(classes)), arm_timeout
@@ -77,22 +95,78 @@ def run_demo(
                 body["attempts"] = attempts
             r = http.post("/grasp", json=body)
             r.raise_for_status()
-            location, deadline = r.headers["location"], time.monotonic() + job_timeout
-            job, timed_out = r.json(), False
-            while job["status"] not in TERMINAL:
-                if time.monotonic() > deadline and not timed_out:
-                    http.post(f"{location}/cancel")
-                    if not record_timeouts:
-                        raise TimeoutError(f"job {job['id']} did not finish in {job_timeout:.0f} s")
-                    timed_out, deadline = True, time.monotonic() + CANCEL_GRACE
-                elif time.monotonic() > deadline:
-                    raise TimeoutError(f"job {job['id']} still runs after its cancel")
-                time.sleep(0.2)
-                job = http.get(location).json()
-            runs.append(DemoRun(seed=s, objects=status.objects, job=job, timed_out=timed_out))
+            watch = _Watch(s, scenes_seen, pictures, on_progress)
+            job, timed_out = _follow(http, r, job_timeout, record_timeouts, watch.see)
+            runs.append(DemoRun(s, status.objects, job, timed_out, watch.picture))
             if on_run is not None:
                 on_run(runs[-1])
     return runs
+
+
+def _follow(
+    http: httpx.Client,
+    posted: httpx.Response,
+    timeout: float,
+    record_timeouts: bool,
+    see: Callable[[dict[str, Any]], None],
+) -> tuple[dict[str, Any], bool]:
+    """Poll the job POST /grasp answered with, each state shown to `see`, until it ends; the last
+    state and whether it was canceled here after `timeout` (see run_demo)."""
+    location, deadline = posted.headers["location"], time.monotonic() + timeout
+    job, timed_out = posted.json(), False
+    while True:
+        see(job)
+        if job["status"] in TERMINAL:
+            return job, timed_out
+        if time.monotonic() > deadline and not timed_out:
+            http.post(f"{location}/cancel")
+            if not record_timeouts:
+                raise TimeoutError(f"job {job['id']} did not finish in {timeout:.0f} s")
+            timed_out, deadline = True, time.monotonic() + CANCEL_GRACE
+        elif time.monotonic() > deadline:
+            raise TimeoutError(f"job {job['id']} still runs after its cancel")
+        time.sleep(0.2)
+        job = http.get(location).json()
+
+
+@dataclass
+class _Watch:
+    """What the demo has told of one scene's job: its last status, stage and try, and the last
+    grasp drawn (with `pictures`, into the newest scene, as `seed-<seed>.png`)."""
+
+    seed: int
+    scenes: Latest[Scene]
+    pictures: Path | None
+    on_progress: Callable[[int, dict[str, Any]], None] | None
+    shown: tuple[Any, ...] = ()
+    drawn: dict[str, Any] | None = None
+    picture: Path | None = None
+
+    def see(self, job: dict[str, Any]) -> None:
+        now = (job["status"], job["stage"], len(job.get("attempts") or ()))
+        if self.on_progress is not None and now != self.shown:
+            self.on_progress(self.seed, job)
+        self.shown = now
+        grasp = job.get("grasp")
+        if self.pictures is not None and grasp is not None and grasp != self.drawn:
+            self.drawn = grasp
+            drawn = self._draw(self.pictures / f"seed-{self.seed}.png", grasp)
+            self.picture = drawn or self.picture
+
+    def _draw(self, path: Path, grasp: dict[str, Any]) -> Path | None:
+        """None (and a warning) when there is no image or the file cannot be written: a picture
+        never stops the demo."""
+        scene = self.scenes.after(0)
+        label = f"seed {self.seed}: grasp {grasp['rank']}, score {grasp['score']:.2f}"
+        try:
+            if scene is not None and save_grasp_picture(
+                path, scene.cameras, grasp_from_json(grasp), label
+            ):
+                return path
+            log.warning("no camera image to draw seed %d's grasp on", self.seed)
+        except (OSError, ValueError) as exc:
+            log.warning("no picture of seed %d's grasp: %s", self.seed, exc)
+        return None
 
 
 def _reset(bus: Bus, arm: Latest[ArmState], reset: SimReset, arm_timeout: float) -> SimStatus:

@@ -25,7 +25,6 @@ from functools import lru_cache
 
 import coal
 import numpy as np
-import pinocchio as pin
 from numpy.typing import ArrayLike
 from scipy.spatial import ConvexHull
 
@@ -58,25 +57,19 @@ def _check_hand(spread: float, preshape: float) -> tuple[float, float]:
 
 
 @lru_cache(maxsize=1)
-def _hand_geometry() -> tuple[pin.Model, pin.GeometryModel, np.ndarray]:
-    """The hand model, its collision boxes (palm first) and their half extents (7, 3)."""
-    hand, geom = model.hand_model(), model.hand_collision_model()
-    names = [o.name for o in geom.geometryObjects]
+def _half_extents() -> np.ndarray:
+    """Half extents (7, 3) of the hand's boxes, the palm's first."""
+    names = [o.name for o in model.hand_collision_model().geometryObjects]
     if not names[_PALM_INDEX].startswith(model.PALM_FRAME):
         raise RuntimeError(f"expected the palm box first, got {names}")
-    half = np.array([o.geometry.halfSide for o in geom.geometryObjects])
-    return hand, geom, half
+    half = model.hand_boxes(0.0, 0.0)[1]
+    half.flags.writeable = False
+    return half
 
 
 def _placements(spread: float, preshape: float, distal: float | None = None) -> np.ndarray:
     """Poses (7, 4, 4) of the hand's boxes in the palm frame; distal angle coupled by default."""
-    hand, geom, _ = _hand_geometry()
-    q = model.hand_configuration(spread, preshape)
-    if distal is not None:
-        q[[2, 5, 7]] = distal
-    data, geom_data = hand.createData(), pin.GeometryData(geom)
-    pin.updateGeometryPlacements(hand, data, geom, geom_data, q)
-    return np.array([m.homogeneous for m in geom_data.oMg])
+    return model.hand_boxes(spread, preshape, distal)[0]
 
 
 @lru_cache(maxsize=4096)
@@ -88,7 +81,7 @@ def _box_poses(spread: float, preshape: float) -> np.ndarray:
 
 def box_half_extents() -> np.ndarray:
     """Half extents (7, 3) of the hand's boxes: palm, then F1, F2, F3 proximal/distal links."""
-    return _hand_geometry()[2].copy()
+    return _half_extents().copy()
 
 
 def box_poses(spread: float, preshape: float) -> np.ndarray:

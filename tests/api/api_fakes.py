@@ -33,6 +33,7 @@ from stair_grasp.common.robot import params
 from stair_grasp.deploy.router import router_in_thread
 from stair_grasp.schemas import (
     ArmState,
+    CameraView,
     Cancel,
     CommandStatus,
     Grasp,
@@ -142,6 +143,7 @@ class FakeCell:
         self.object_lifts = True  # the object leaves the table when the lift ends
         self.publish_scenes = True
         self.sensors_missing: list[str] = []  # in each scene perception publishes
+        self.cameras: list[CameraView] = []  # the camera views of each scene
         self.commands: list[str] = []  # command ids, in the order received
         self.cancels: list[Cancel] = []
         self.beats: list[float] = []  # heartbeat arrival times
@@ -196,6 +198,7 @@ class FakeCell:
                 points=cloud,
                 table_plane=np.array([0.0, 0.0, 1.0, 0.0]),
                 sensors_missing=list(self.sensors_missing),
+                cameras=list(self.cameras),
             )
         )
 

@@ -7,6 +7,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from api_fakes import FakeCell, Server
@@ -15,7 +16,7 @@ from stair_grasp.api.demo import DemoRun, run_demo, table, wait_for_hold
 from stair_grasp.api.waiting import Latest
 from stair_grasp.common.bus import Bus, BusConfig, BusError
 from stair_grasp.common.robot import params
-from stair_grasp.schemas import ArmState, SimReset, SimStatus, keys
+from stair_grasp.schemas import ArmState, CameraView, SimReset, SimStatus, keys
 
 pytestmark = pytest.mark.integration
 
@@ -130,3 +131,36 @@ def test_a_job_over_its_timeout_is_canceled_and_recorded_or_raised(
             demo(record_timeouts=False)
     assert len(runs) == 1 and runs[0].timed_out
     assert runs[0].job["status"] == "canceled", table(runs)
+
+
+def test_the_demo_tells_each_stage_and_draws_the_chosen_grasp(
+    bus_config: BusConfig, tmp_path: Path
+) -> None:
+    """The planner double's grasp (0.6, 0, 0.12), palm down, under a camera looking down at it;
+    the second scene's camera sends no image, so its job is followed without a picture."""
+    down = np.array([[1.0, 0, 0, 0.6], [0, -1.0, 0, 0], [0, 0, -1.0, 1.0], [0, 0, 0, 1.0]])
+    K = np.array([[150.0, 0.0, 80.0], [0.0, 150.0, 60.0], [0.0, 0.0, 1.0]])
+    seen: list[tuple[int, str, str | None]] = []
+
+    def reset(cell: FakeCell, req: SimReset) -> SimStatus:
+        image = np.zeros((120, 160, 3), np.uint8) if req.seed == 0 else None
+        cell.cameras = [CameraView(name="stereo", K=K, T_base_cam=down, image=image)]
+        cell.on_table = True  # a new layout: an object on the table again
+        return SimStatus(ok=True, objects=[f"box_{req.seed}"])
+
+    with demo_cell(bus_config, tmp_path, reset) as (cell, server, token):
+        cell.segment_time.update(approach=0.6, lift=0.6)  # long enough for the 0.2 s polls
+        runs = run_demo(
+            bus_config, server.url, token, scenes=2, seed=0, kind="single", after="hold",
+            settle=0.3, pictures=tmp_path / "pictures",
+            on_progress=lambda seed, job: seen.append((seed, job["status"], job["stage"])),
+        )  # fmt: skip
+    assert [run.job["status"] for run in runs] == ["succeeded", "succeeded"], table(runs)
+    order = [None, "perceive", "plan", "move", "grasp", "lift", "verify", "done"]
+    first = [order.index(stage) for seed, _, stage in seen if seed == 0]
+    assert first == sorted(set(first))  # each change once, in the executive's order
+    assert {order.index("move"), order.index("lift"), order.index("done")} <= set(first)
+    assert seen[-1][:2] == (1, "succeeded")
+    assert runs[0].picture == tmp_path / "pictures" / "seed-0.png"
+    assert cv2.imread(str(runs[0].picture)).any()  # the hand drawn into the black image
+    assert runs[1].picture is None and not (tmp_path / "pictures" / "seed-1.png").exists()
