@@ -96,6 +96,11 @@ def cmd_cancel(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The demo's first scene by default: seeds 6-8 hold a bottle, a stapler and a duck. Seeds 0 and
+#: 2 hold markers lying flat, which the simulated hand rarely lifts (README, "Where it stands").
+DEMO_SEED = 6
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
 
     try:
@@ -216,7 +221,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "demo", help="grasp in fresh simulated scenes (starts `up` when none runs)"
     )
     d.add_argument("--scenes", type=int, default=3)
-    d.add_argument("--seed", type=int, default=0, help="first scene's seed")
+    d.add_argument(
+        "--seed",
+        type=int,
+        default=DEMO_SEED,
+        help=f"first scene's seed ({DEMO_SEED}); seeds 0 and 2 hold markers lying flat",
+    )
     d.add_argument("--kind", choices=("single", "clutter"), default="single")
     d.add_argument("--after", choices=("place", "hold"), default="place")
     d.add_argument(
