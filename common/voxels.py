@@ -1,8 +1,20 @@
-"""A voxel grid over a cloud: the mean point and the point count of each occupied voxel."""
+"""A voxel grid over a cloud: each point's voxel, and the mean point and the point count of each
+occupied voxel."""
 
 from __future__ import annotations
 
 import numpy as np
+
+
+def voxel_keys(points: np.ndarray, size: float) -> np.ndarray:
+    """One int64 per point (N,), equal for the points of one voxel of edge `size` (metres), in
+    the lexicographic order of the voxels' (x, y, z) indices: np.unique of the keys is that of
+    the index rows, many times faster. `points` must not be empty."""
+    cells = np.floor(points / size).astype(np.int64)
+    cells -= cells.min(axis=0)
+    span = cells.max(axis=0) + 1
+    keys: np.ndarray = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    return keys
 
 
 def voxel_means(points: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
@@ -11,10 +23,7 @@ def voxel_means(points: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray
     features weigh voxels by their counts."""
     if len(points) == 0:
         return np.zeros((0, 3)), np.zeros(0, np.int64)
-    cells = np.floor(points / size).astype(np.int64)
-    cells -= cells.min(axis=0)
-    span = cells.max(axis=0) + 1
-    keys = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
+    keys = voxel_keys(points, size)
     _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
     sums = np.column_stack([np.bincount(inverse, weights=points[:, i]) for i in range(3)])
     return sums / counts[:, None], counts

@@ -150,8 +150,8 @@ class _Watch:
         grasp = job.get("grasp")
         if self.pictures is not None and grasp is not None and grasp != self.drawn:
             self.drawn = grasp
-            drawn = self._draw(self.pictures / f"seed-{self.seed}.png", grasp)
-            self.picture = drawn or self.picture
+            written = self._draw(self.pictures / f"seed-{self.seed}.png", grasp)
+            self.picture = written or self.picture
 
     def _draw(self, path: Path, grasp: dict[str, Any]) -> Path | None:
         """None (and a warning) when there is no image or the file cannot be written: a picture

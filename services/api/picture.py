@@ -31,7 +31,7 @@ def hand_outline(palm_pose: np.ndarray, spread: float, preshape: float) -> list[
     """The hand's boxes as corner sets (8, 3) in `base`, palm first, for a palm pose (4, 4)."""
     poses, half = model.hand_boxes(spread, preshape)
     world = np.asarray(palm_pose, float) @ poses
-    return [T[:3, :3] @ (_SIGNS * h).T + T[:3, 3:] for T, h in zip(world, half, strict=True)]
+    return [(_SIGNS * h) @ T[:3, :3].T + T[:3, 3] for T, h in zip(world, half, strict=True)]
 
 
 def _project(view: CameraView, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,17 +55,17 @@ def draw_grasp(
     scale = max(1, round(canvas.shape[1] / 640))
     for k, corners in enumerate(hand_outline(palm_pose, spread, preshape)):
         colour = PALM_COLOUR if k == 0 else FINGER_COLOUR
-        _polyline(canvas, view, corners.T, _EDGES, colour, scale)
+        _draw_edges(canvas, view, corners, _EDGES, colour, scale)
     T = np.asarray(palm_pose, float)
     approach = np.array([T[:3, 3] - params.APPROACH_DISTANCE * T[:3, 2], T[:3, 3]])
-    _polyline(canvas, view, approach, [(0, 1)], APPROACH_COLOUR, scale)
+    _draw_edges(canvas, view, approach, [(0, 1)], APPROACH_COLOUR, scale)
     if label:
         cv2.putText(canvas, label, (8, 20 * scale), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * scale,
                     (255, 255, 255), scale, cv2.LINE_AA)  # fmt: skip
     return canvas
 
 
-def _polyline(
+def _draw_edges(
     canvas: np.ndarray,
     view: CameraView,
     points: np.ndarray,
@@ -73,6 +73,8 @@ def _polyline(
     colour: tuple[int, int, int],
     thickness: int,
 ) -> None:
+    """Lines between the projections of points (N, 3) given by index pairs; an edge with an end
+    behind the camera, or projected absurdly far out (next to its plane), is left out."""
     pixels, ahead = _project(view, points)
     for a, b in edges:
         if ahead[a] and ahead[b] and np.all(np.abs(pixels[[a, b]]) < 1e5):

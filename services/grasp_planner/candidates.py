@@ -33,6 +33,7 @@ from scipy.spatial import cKDTree
 from sklearn.linear_model import RANSACRegressor
 
 from stair_grasp.common.robot import params
+from stair_grasp.common.voxels import voxel_keys
 from stair_grasp.grasp_planner import kinematics
 from stair_grasp.grasp_planner.arm_collision import (
     ArmCollisionChecker,
@@ -111,8 +112,7 @@ def cloud_points(
     candidates = points[graspable(points, plane, params)]
     if len(candidates) == 0:
         return np.zeros((0, 3))
-    voxels = np.floor(candidates / params.voxel).astype(np.int64)
-    _, first = np.unique(voxels, axis=0, return_index=True)
+    _, first = np.unique(voxel_keys(candidates, params.voxel), return_index=True)
     pick = rng.choice(first, size=min(params.count, len(first)), replace=False)
     return np.asarray(candidates[np.sort(pick)])
 

@@ -38,9 +38,9 @@ def test_the_outline_is_the_hand_models_boxes_moved_to_the_palm() -> None:
     outline = hand_outline(PALM_DOWN, 0.3, 0.6)
     assert len(outline) == len(poses) == 7
     for corners, T in zip(outline, PALM_DOWN @ poses, strict=True):
-        assert corners.shape == (3, 8)
-        np.testing.assert_allclose(corners.mean(axis=1), T[:3, 3], atol=1e-12)
-    np.testing.assert_allclose(np.ptp(outline[0], axis=1), 2 * np.abs(half[0]), atol=1e-12)
+        assert corners.shape == (8, 3)
+        np.testing.assert_allclose(corners.mean(axis=0), T[:3, 3], atol=1e-12)
+    np.testing.assert_allclose(np.ptp(outline[0], axis=0), 2 * np.abs(half[0]), atol=1e-12)
 
 
 def test_the_hand_is_drawn_where_the_camera_sees_the_palm() -> None:
