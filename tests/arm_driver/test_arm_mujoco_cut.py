@@ -80,9 +80,13 @@ def test_a_cut_bus_is_noticed_within_50_ms_and_the_arm_stops(cabled_world: World
         beats.start()
         try:
             loop.run_trajectory("cut", traj)
-            time.sleep(0.8)  # under way at speed
+            # Under way at speed: the cycles clock runs the trajectory slower on a slow machine,
+            # so wait for the speed, not for a time.
+            deadline, moving = time.monotonic() + 5.0, world.ask("state")
+            while np.abs(moving["qd"]).max() <= 0.3 and time.monotonic() < deadline:
+                time.sleep(0.02)
+                moving = world.ask("state")
             assert loop.state().active_command == "cut"
-            moving = world.ask("state")
             t_cut = world.ask("cut")
             deadline = time.monotonic() + settings.lost_replies_idle_after + 2.0
             while time.monotonic() < deadline and not (ends := motion_ends(updates, "cut")):

@@ -205,12 +205,16 @@ def test_a_world_reset_under_the_pucks_is_followed_without_a_jerk(sim_bus: SimBu
     with ArmDriver(sim_bus.settings, gravity=fake_gravity) as driver:
         assert driver.wait_active(2.0) and driver.loop is not None
         sim_bus.pucks.idle_arm("world reset")
+        # The driver notices the idle at its next safety poll; the world moves the arm after that
+        # (moved first, a loaded machine's driver may see the jump as a velocity fault first).
+        deadline = time.monotonic() + 2.0
+        while driver.loop.state().mode != "fault" and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert driver.loop.state().mode == "fault"
         with sim_bus.arm._lock:
             sim_bus.arm.q = sim_bus.arm.q + np.array([0.3, 0.2, 0.0, -0.2, 0.0, 0.0, 0.0])
             sim_bus.arm.qd[:] = 0.0
         moved = sim_bus.arm.q.copy()
-        time.sleep(0.1)
-        assert driver.loop.state().mode == "fault"
         assert driver.wait_active(2.0)
         time.sleep(0.3)
         assert np.abs(sim_bus.arm.joint_positions() - moved).max() < 0.02
