@@ -6,6 +6,7 @@ import contextlib
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 
 import can
 import numpy as np
@@ -204,6 +205,9 @@ def test_a_world_reset_under_the_pucks_is_followed_without_a_jerk(sim_bus: SimBu
     the driver must hold the new position, not pull the arm back to the old one."""
     with ArmDriver(sim_bus.settings, gravity=fake_gravity) as driver:
         assert driver.wait_active(2.0) and driver.loop is not None
+        # The operator re-activates 0.5 s after the drop, not the fixture's 0.1 s: a loaded
+        # machine's driver, polling the safety module every 25 cycles, may miss a shorter idle.
+        sim_bus.pucks.settings = replace(sim_bus.pucks.settings, auto_activate_after=0.5)
         sim_bus.pucks.idle_arm("world reset")
         # The driver notices the idle at its next safety poll; the world moves the arm after that
         # (moved first, a loaded machine's driver may see the jump as a velocity fault first).
@@ -212,12 +216,16 @@ def test_a_world_reset_under_the_pucks_is_followed_without_a_jerk(sim_bus: SimBu
             time.sleep(0.005)
         assert driver.loop.state().mode == "fault"
         with sim_bus.arm._lock:
+            before = sim_bus.arm.q.copy()
             sim_bus.arm.q = sim_bus.arm.q + np.array([0.3, 0.2, 0.0, -0.2, 0.0, 0.0, 0.0])
             sim_bus.arm.qd[:] = 0.0
-        moved = sim_bus.arm.q.copy()
         assert driver.wait_active(2.0)
+        # Where the re-activation found the arm (idle, it sagged a little under gravity) is held;
+        # 0.3 rad away on J1 is where it was before the reset.
+        held = sim_bus.arm.joint_positions()
         time.sleep(0.3)
-        assert np.abs(sim_bus.arm.joint_positions() - moved).max() < 0.02
+        assert np.abs(sim_bus.arm.joint_positions() - held).max() < 0.02
+        assert abs(held[0] - before[0]) > 0.25
 
 
 def test_when_the_can_server_goes_away_the_arm_reads_disconnected(sim_bus: SimBus) -> None:
