@@ -39,6 +39,9 @@ HAND_JOINTS = (
 #: Self-collision is checked between bodies at least this many joints apart along the chain:
 #: neighbours touch at their shared joint by construction.
 SELF_COLLISION_MIN_JOINT_GAP = 2
+#: The 8 corners of a box as signs (8, 3) of its half extents, x slowest: corners = signs * half.
+BOX_CORNER_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+BOX_CORNER_SIGNS.flags.writeable = False
 
 
 def hand_configuration(spread: float, preshape: float) -> np.ndarray:

@@ -19,8 +19,8 @@ from scipy.spatial.transform import Rotation
 from stair_grasp.common.robot import model, params
 from stair_grasp.schemas import CameraView, Grasp
 
-#: Corner sign patterns of a box, and the 12 edges joining corners that differ in one sign.
-_SIGNS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+#: A box's corner signs, and the 12 edges joining corners that differ in one sign.
+_SIGNS = model.BOX_CORNER_SIGNS
 _EDGES = [(a, b) for a in range(8) for b in range(a + 1, 8) if np.sum(_SIGNS[a] != _SIGNS[b]) == 1]
 PALM_COLOUR = (40, 220, 255)  # BGR
 FINGER_COLOUR = (60, 255, 60)

@@ -32,7 +32,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from sklearn.linear_model import RANSACRegressor
 
-from stair_grasp.common.robot import params
+from stair_grasp.common.robot import model, params
 from stair_grasp.common.voxels import voxel_keys
 from stair_grasp.grasp_planner import kinematics
 from stair_grasp.grasp_planner.arm_collision import (
@@ -244,7 +244,7 @@ def palm_sweep_blocked(
     centres = origin + centre_z * R[:, :, 2]
     blocked = np.zeros(len(poses), bool)
     if plane is not None:
-        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        signs = model.BOX_CORNER_SIGNS
         corners = centres[:, None] + np.einsum("mij,cj->mci", R, signs * half)
         blocked |= (corners @ plane[:3] + plane[3] < 0).any(axis=1)
     if cloud is None:

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
-from stair_grasp.common.robot import params
+from stair_grasp.common.robot import model, params
 from stair_grasp.common.voxels import voxel_means
 from stair_grasp.grasp_planner import hand_model, occlusion
 from stair_grasp.grasp_planner.grasp_geometry import (
@@ -223,7 +223,7 @@ def _reaches(preshape: np.ndarray) -> np.ndarray:
 @lru_cache(maxsize=1024)
 def _vertical_extent(spread: float, preshape: float) -> tuple[float, float]:
     poses, half = hand_model.box_poses(spread, preshape), hand_model.box_half_extents()
-    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    signs = model.BOX_CORNER_SIGNS
     corners = np.einsum("kij,kcj->kci", poses[:, :3, :3], signs[None] * half[:, None])
     xs = corners[..., 0] + poses[:, None, 0, 3]
     return float(xs.min()), float(xs.max())

@@ -100,7 +100,7 @@ def hand_boxes(spread: float, preshape: float) -> list[tuple[coal.Box, np.ndarra
 
 def _corners(half: np.ndarray, poses: np.ndarray) -> np.ndarray:
     """All box corners (K * 8, 3) in the palm frame."""
-    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    signs = model.BOX_CORNER_SIGNS
     local = signs[None] * half[:, None, :]  # (K, 8, 3)
     pts = np.einsum("kij,kcj->kci", poses[:, :3, :3], local) + poses[:, None, :3, 3]
     return np.asarray(pts.reshape(-1, 3))

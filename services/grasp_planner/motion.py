@@ -529,7 +529,7 @@ def _describe(table: TableSlab | np.ndarray | None) -> str:
 
 def _box_corners(spread: float, preshape: float) -> np.ndarray:
     """The corners (56, 3) of the open hand's boxes in the palm frame."""
-    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    signs = model.BOX_CORNER_SIGNS
     half, poses = hand_model.box_half_extents(), hand_model.box_poses(spread, preshape)
     local = signs[None] * half[:, None, :]
     return np.asarray(
