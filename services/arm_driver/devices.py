@@ -25,6 +25,10 @@ log = logging.getLogger(__name__)
 
 TURN_OFF_TIME = 0.01  # s between waking two pucks (libbarrett)
 ENUMERATE_TIMEOUT = 0.002
+#: How long bring-up waits for a puck's STAT, first for all of them, then once more for the ones
+#: that did not answer (a loaded host or a bus behind a socketcand link answers late).
+STAT_TIMEOUT = 0.02
+STAT_RETRY_TIMEOUT = 0.2
 
 
 @dataclass(frozen=True)
@@ -61,8 +65,11 @@ def wake_pucks(
     """Wake the sleeping pucks among `nodes` (SET STAT=2), then read each one's VERS and ROLE;
     StoppedError if `stop` is set while they wake."""
     wanted = list(nodes)
-    stats = find_pucks(link, wanted, 0.02)
+    stats = find_pucks(link, wanted, STAT_TIMEOUT)
     missing = [n for n in wanted if n not in stats]
+    if missing:
+        stats |= find_pucks(link, missing, STAT_RETRY_TIMEOUT)
+        missing = [n for n in wanted if n not in stats]
     if missing:
         raise DeviceError(f"no answer from pucks {missing}")
     asleep = [n for n in wanted if stats[n] != bt.Status.READY]

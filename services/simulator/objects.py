@@ -20,9 +20,10 @@ from stair_grasp.simulator.errors import ObjectError
 from stair_grasp.simulator.shapes import GeomSpec, Quat
 
 TRAIN_CLASSES = ("plate", "bowl", "block")
-#: Random unions of convex primitives (Tobin et al., 2018): a training class beside the paper's
-#: that widens the shapes a classifier learns from, none of them a novel class.
-PROCEDURAL_CLASSES = ("procedural",)
+#: Random unions of convex primitives (Tobin et al., 2018), and random columns of them standing
+#: up: training classes beside the paper's that widen the shapes a classifier learns from (the
+#: paper's plates, bowls and blocks all lie low), none of them a novel class.
+PROCEDURAL_CLASSES = ("procedural", "column")
 NOVEL_CLASSES = (
     "mug",
     "cup",
@@ -226,6 +227,47 @@ def _procedural(rng: np.random.Generator) -> _Draw:
     )
 
 
+#: A column's piece kinds above its flat-bottomed base, its height and each piece's half-width (m).
+_COLUMN_PIECES = ("box", "cylinder", "ellipsoid")
+_COLUMN_HEIGHT = (0.09, 0.22)
+_COLUMN_HALF_WIDTH = (0.015, 0.045)
+
+
+def _column_piece(kind: str, half_width: np.ndarray, height: float, z: float) -> GeomSpec:
+    """A convex piece of a column: `height` tall, its bottom at z, about the z axis."""
+    centre = (0.0, 0.0, z + height / 2)
+    if kind == "box":
+        return shapes.box((*half_width, height / 2), centre)
+    if kind == "cylinder":
+        return shapes.cylinder(float(half_width[0]), height / 2, centre)
+    return shapes.ellipsoid((*half_width, height / 2), centre)
+
+
+def _column(rng: np.random.Generator) -> _Draw:
+    """A random column: a box or cylinder base with up to two more convex pieces stacked on it,
+    taller than wide, stood upright (settling topples the ones that cannot stand). Pieces of an
+    ellipsoid's kind meet the piece below at a point, so each piece overlaps the one below it by
+    a fifth of its height."""
+    n = int(rng.integers(1, 4))
+    heights = np.maximum(rng.dirichlet(np.ones(n)) * rng.uniform(*_COLUMN_HEIGHT), 0.02)
+    geoms, z = [], 0.0
+    for k, h in enumerate(heights):
+        kinds = _COLUMN_PIECES[:2] if k == 0 else _COLUMN_PIECES
+        kind = kinds[int(rng.integers(len(kinds)))]
+        geoms.append(_column_piece(kind, rng.uniform(*_COLUMN_HALF_WIDTH, 2), float(h), z))
+        z += 0.8 * float(h)
+    centre = shapes.bounds(geoms).mean(axis=0)
+    geoms = [_moved(g, -centre) for g in geoms]
+    yaw = Rotation.from_euler("z", rng.uniform(-np.pi, np.pi))
+    return _Draw(
+        geoms,
+        rng.uniform(200, 1200),
+        rng.uniform(0.3, 1.0),
+        _colour(rng, rng.uniform(0.15, 0.85, 3).tolist()),
+        yaw,
+    )
+
+
 # --- novel classes ------------------------------------------------------------------------------
 
 
@@ -399,6 +441,7 @@ _BUILDERS: dict[str, Callable[[np.random.Generator], _Draw]] = {
     "bowl": _bowl,
     "block": _block,
     "procedural": _procedural,
+    "column": _column,
     "mug": _mug,
     "cup": _cup,
     "can": _can,

@@ -43,9 +43,31 @@ def test_random_draws_differ_between_seeds() -> None:
     assert a != b
 
 
+def _assert_one_body(obj: objects.ObjectSpec) -> None:
+    """Every part of obj touches another: MuJoCo finds contacts between the parts placed as free
+    bodies, and they link up into one."""
+    if len(obj.geoms) == 1:
+        return
+    parts = tuple(
+        PlacedObject(replace(obj, name=f"p{i}", geoms=(g,)), (0, 0, 1), (0, 0, 0, 1))
+        for i, g in enumerate(obj.geoms)
+    )
+    model = physics.compile_spec(scenes.build_spec(Scene(parts)))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    touching = {
+        frozenset((model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]))
+        for c in data.contact[: data.ncon]
+    }
+    linked = {model.body(parts[0].body_name).id}
+    for _ in parts:
+        linked |= {b for pair in touching if pair & linked for b in pair}
+    assert len(linked) == len(parts), obj
+
+
 def test_procedural_objects_are_one_body_of_varied_primitives() -> None:
-    """Every part of a procedural object touches another (MuJoCo finds contacts between the
-    parts placed as free bodies), the union is centred, and the draws mix kinds and part counts."""
+    """The parts of a procedural object make one body, the union is centred, and the draws mix
+    kinds and part counts."""
     rng = np.random.default_rng(11)
     drawn = [objects.make_object("procedural", rng) for _ in range(40)]
     assert {len(o.geoms) for o in drawn} == {1, 2, 3, 4}
@@ -54,22 +76,25 @@ def test_procedural_objects_are_one_body_of_varied_primitives() -> None:
         b = obj.bounds()
         assert np.allclose(b.mean(axis=0), 0.0, atol=1e-9)
         assert np.all(b[1] - b[0] < 0.3)
-        if len(obj.geoms) > 1:
-            parts = tuple(
-                PlacedObject(replace(obj, name=f"p{i}", geoms=(g,)), (0, 0, 1), (0, 0, 0, 1))
-                for i, g in enumerate(obj.geoms)
-            )
-            model = physics.compile_spec(scenes.build_spec(Scene(parts)))
-            data = mujoco.MjData(model)
-            mujoco.mj_forward(model, data)
-            touching = {
-                frozenset((model.geom_bodyid[c.geom1], model.geom_bodyid[c.geom2]))
-                for c in data.contact[: data.ncon]
-            }
-            linked = {model.body(parts[0].body_name).id}
-            for _ in parts:
-                linked |= {b for pair in touching if pair & linked for b in pair}
-            assert len(linked) == len(parts), obj
+        _assert_one_body(obj)
+
+
+def test_columns_are_one_body_and_most_stand_taller_than_wide() -> None:
+    """A column's pieces make one body on a flat base; settled on the table, most of them stand
+    (taller than wide), which the low training classes never do."""
+    rng = np.random.default_rng(5)
+    drawn = [objects.make_object("column", rng) for _ in range(20)]
+    assert {len(o.geoms) for o in drawn} == {1, 2, 3}
+    for obj in drawn:
+        assert obj.geoms[0].kind in ("box", "cylinder")
+        _assert_one_body(obj)
+    standing = 0
+    for seed in range(8):
+        (p,) = scenes.single_object_scene(seed=seed, classes=("column",)).objects
+        b = p.obj.bounds(Rotation.from_quat(p.quaternion).as_matrix())
+        height, width = b[1, 2] - b[0, 2], max(b[1, :2] - b[0, :2])
+        standing += height > width
+    assert standing >= 6
 
 
 def test_unknown_class_is_a_typed_error() -> None:
