@@ -15,6 +15,10 @@ class SceneError(SimulatorError):
     """A scene cannot be generated, parsed or loaded."""
 
 
+class ObjectsLeftError(SceneError):
+    """Every object of a scene left the workspace while settling."""
+
+
 class ModelError(SimulatorError):
     """The MuJoCo model cannot be built from the robot description and the scene."""
 

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stair_grasp.simulator import physics
-from stair_grasp.simulator.errors import SceneError, SimulatorError
+from stair_grasp.simulator.errors import ObjectsLeftError, SceneError, SimulatorError
 from stair_grasp.simulator.objects import ALL_CLASSES, ObjectSpec, make_object
 from stair_grasp.simulator.physics import Table
 from stair_grasp.simulator.shapes import GeomSpec, Quat, Vec3
@@ -33,7 +33,8 @@ SCENE_VERSION = 1
 WORKSPACE_X = (0.40, 0.75)
 WORKSPACE_Y = (-0.30, 0.30)
 CLUTTER_MIN_OBJECTS = 6
-CLUTTER_ATTEMPTS = 5
+#: How many times a scene is drawn again when too few objects stay on the table.
+SCENE_ATTEMPTS = 5
 #: How far outside the workspace a settled object may end up and still be kept (m).
 WORKSPACE_MARGIN = 0.05
 SETTLE_MIN_TIME = 0.3
@@ -88,22 +89,35 @@ def _placed(obj: ObjectSpec, rot: Rotation, xy: np.ndarray, z: float) -> PlacedO
 def single_object_scene(
     seed: int, classes: Sequence[str] = ALL_CLASSES, table: Table | None = None, settle: bool = True
 ) -> Scene:
-    """One random object of one of `classes`, laid at a random place in the workspace."""
+    """One random object of one of `classes`, laid at a random place in the workspace.
+
+    An object that leaves the workspace while settling (a toppled column that rolls away) is
+    drawn again, from the same Generator, up to SCENE_ATTEMPTS times.
+    """
+    if not classes:
+        raise SceneError("no object classes to draw from")
     rng = np.random.default_rng(seed)
     table = table or Table()
-    cls = classes[int(rng.integers(len(classes)))] if classes else None
-    if cls is None:
-        raise SceneError("no object classes to draw from")
+    for _ in range(SCENE_ATTEMPTS):
+        scene = Scene((_lay_single(rng, classes, table),), table, seed, "single")
+        if not settle:
+            return scene
+        try:
+            return settle_scene(scene)
+        except ObjectsLeftError:
+            continue
+    raise SceneError(f"seed {seed}: no object stayed on the table in {SCENE_ATTEMPTS} draws")
+
+
+def _lay_single(rng: np.random.Generator, classes: Sequence[str], table: Table) -> PlacedObject:
+    cls = classes[int(rng.integers(len(classes)))]
     obj = make_object(cls, rng, name=f"{cls}_0")
     rot = _random_rotation(obj, rng)
     b = obj.bounds(rot.as_matrix())
     lo = np.array([WORKSPACE_X[0], WORKSPACE_Y[0]]) - b[0, :2]
     hi = np.array([WORKSPACE_X[1], WORKSPACE_Y[1]]) - b[1, :2]
     xy = rng.uniform(lo, np.maximum(lo, hi))
-    scene = Scene(
-        (_placed(obj, rot, xy, _drop_height(obj, rot.as_matrix(), table)),), table, seed, "single"
-    )
-    return settle_scene(scene) if settle else scene
+    return _placed(obj, rot, xy, _drop_height(obj, rot.as_matrix(), table))
 
 
 def clutter_scene(
@@ -126,11 +140,14 @@ def clutter_scene(
         raise SceneError("no object classes to draw from")
     rng = np.random.default_rng(seed)
     table = table or Table()
-    for _ in range(CLUTTER_ATTEMPTS):
+    for _ in range(SCENE_ATTEMPTS):
         scene = Scene(_lay_clutter(rng, n_objects, classes, table), table, seed, "clutter")
         if not settle:
             return scene
-        scene = settle_scene(scene)
+        try:
+            scene = settle_scene(scene)
+        except ObjectsLeftError:
+            continue
         if len(scene.objects) >= CLUTTER_MIN_OBJECTS:
             return scene
     raise SceneError(f"seed {seed}: no clutter of {CLUTTER_MIN_OBJECTS}+ objects stayed in place")
@@ -196,7 +213,7 @@ def settle_scene(scene: Scene, max_time: float = SETTLE_MAX_TIME) -> Scene:
             continue
         kept.append(replace(p, position=pos, quaternion=quat))
     if not kept:
-        raise SceneError(f"scene {scene.seed}: every object fell off the table while settling")
+        raise ObjectsLeftError(f"scene {scene.seed}: every object left the workspace as it settled")
     return replace(scene, objects=tuple(kept))
 
 

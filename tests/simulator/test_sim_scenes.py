@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from stair_grasp.simulator import scenes
-from stair_grasp.simulator.errors import SceneError
+from stair_grasp.simulator.errors import ObjectsLeftError, SceneError
 
 
 def test_single_object_scene_is_reproducible_from_its_seed() -> None:
@@ -18,6 +18,16 @@ def test_single_object_scene_is_reproducible_from_its_seed() -> None:
     (p,) = a.objects
     assert scenes.WORKSPACE_X[0] - 0.05 < p.position[0] < scenes.WORKSPACE_X[1] + 0.05
     assert scenes.WORKSPACE_Y[0] - 0.05 < p.position[1] < scenes.WORKSPACE_Y[1] + 0.05
+
+
+def test_an_object_that_leaves_the_table_while_settling_is_drawn_again() -> None:
+    classes = ("plate", "bowl", "block", "procedural", "column")
+    first = scenes.single_object_scene(11169, classes, settle=False)  # a seed whose first leaves
+    with pytest.raises(ObjectsLeftError, match="left the workspace as it settled"):
+        scenes.settle_scene(first)
+    (p,) = scenes.single_object_scene(11169, classes).objects
+    assert p.obj != first.objects[0].obj
+    assert scenes.WORKSPACE_X[0] - 0.05 < p.position[0] < scenes.WORKSPACE_X[1] + 0.05
 
 
 def test_clutter_has_more_than_five_objects_close_together() -> None:
