@@ -38,6 +38,7 @@ from stair_grasp.grasp_planner.settings import PlannerSettings
 from stair_grasp.grasp_planner.training import CLASSIFIERS, LabelledSet, learn
 from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
 from stair_grasp.schemas import Grasp, GraspList
+from stair_grasp.simulator.errors import SceneError
 from stair_grasp.simulator.lift import LiftTester
 from stair_grasp.simulator.objects import PROCEDURAL_CLASSES, TRAIN_CLASSES
 
@@ -149,7 +150,12 @@ def label_scene(
     """Make, perceive and plan on one scene; lift-test up to `grasps` random candidates, each at
     its pose and `perturbations` times near it; the label is the majority of the outcomes."""
     clock = {"start": time.perf_counter()}
-    scene = make_scene(seed, clutter, classes)
+    kind = "clutter" if clutter else "single"
+    try:
+        scene = make_scene(seed, clutter, classes)
+    except SceneError as exc:  # a scene that cannot be laid costs this scene, not the run
+        log.warning("scene %d: no scene, no labels from it: %s", seed, exc)
+        return SceneLabels(seed, kind, features_of([]), np.zeros(0, dtype=int), (), 0, {})
     (cloud,) = perceive(scene, seed)
     clock["perceived"] = time.perf_counter()
     try:
@@ -173,7 +179,7 @@ def label_scene(
     names = ("perceive", "plan", "lift")
     return SceneLabels(
         seed=seed,
-        kind="clutter" if clutter else "single",
+        kind=kind,
         features=features_of(chosen),
         labels=np.array(labels, dtype=int),
         reasons=tuple(r.reason for r in results),

@@ -10,6 +10,7 @@ from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.training import LabelledSet
 from stair_grasp.lab import training
 from stair_grasp.lab.training import DEFAULT_CLASSES, TrainingSettings
+from stair_grasp.simulator.errors import SceneError
 from stair_grasp.simulator.lift import LiftResult
 
 N_FEATURES = len(FEATURE_NAMES)
@@ -111,3 +112,14 @@ def test_perturbed_labels_are_the_majority_of_the_trials(monkeypatch) -> None:
     )
     assert list(labels.labels) == [0, 1]
     assert labels.reasons == ("lifted", "dropped")
+
+
+def test_a_scene_that_cannot_be_laid_costs_that_scene_not_the_run(monkeypatch, caplog) -> None:
+    def no_scene(seed, clutter, classes):
+        raise SceneError(f"scene {seed}: every object left the workspace as it settled")
+
+    monkeypatch.setattr(training, "make_scene", no_scene)
+    labels = training.label_scene(10_004, clutter=True, classes=("block",), grasps=4)
+    assert labels.features.shape == (0, N_FEATURES) and len(labels.labels) == 0
+    assert labels.kind == "clutter" and labels.candidates == 0
+    assert "no labels from it" in caplog.text
