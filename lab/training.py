@@ -40,12 +40,14 @@ from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
 from stair_grasp.schemas import Grasp, GraspList
 from stair_grasp.simulator.errors import SceneError
 from stair_grasp.simulator.lift import LiftTester
-from stair_grasp.simulator.objects import PROCEDURAL_CLASSES, TRAIN_CLASSES
+from stair_grasp.simulator.objects import TRAIN_CLASSES
 
 log = logging.getLogger(__name__)
 
-#: The classes `train` draws scenes from unless told otherwise.
-DEFAULT_CLASSES = TRAIN_CLASSES + PROCEDURAL_CLASSES
+#: The classes `train` draws scenes from unless told otherwise. The simulator's standing columns
+#: are left out: with them, 10-fold accuracy fell (78.5 % against 81.3 %) and the lift test on
+#: novel objects did not gain (docs/measurements.md, 2026-12-23); `--classes` takes them.
+DEFAULT_CLASSES = (*TRAIN_CLASSES, "procedural")
 #: Scene seeds of training start here (evaluation draws its own, from another range).
 TRAIN_SEED_BASE = 10_000
 #: A perturbed trial's pose error: a shift of this standard deviation along each axis (m) and a

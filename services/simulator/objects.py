@@ -21,8 +21,9 @@ from stair_grasp.simulator.shapes import GeomSpec, Quat
 
 TRAIN_CLASSES = ("plate", "bowl", "block")
 #: Random unions of convex primitives (Tobin et al., 2018), and random columns of them standing
-#: up: training classes beside the paper's that widen the shapes a classifier learns from (the
-#: paper's plates, bowls and blocks all lie low), none of them a novel class.
+#: up: classes to train on beside the paper's, to widen the shapes a classifier learns from (the
+#: paper's plates, bowls and blocks all lie low), none of them a novel class. `stair-grasp train`
+#: draws the first by default; the columns did not help (lab.training.DEFAULT_CLASSES).
 PROCEDURAL_CLASSES = ("procedural", "column")
 NOVEL_CLASSES = (
     "mug",
