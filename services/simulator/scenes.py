@@ -91,7 +91,7 @@ def single_object_scene(
 ) -> Scene:
     """One random object of one of `classes`, laid at a random place in the workspace.
 
-    An object that leaves the workspace while settling (a toppled column that rolls away) is
+    An object that leaves the workspace while settling (one that topples and rolls away) is
     drawn again, from the same Generator, up to SCENE_ATTEMPTS times.
     """
     if not classes:
