@@ -109,14 +109,19 @@ def single_object_scene(
     raise SceneError(f"seed {seed}: no object stayed on the table in {SCENE_ATTEMPTS} draws")
 
 
+def _origin_range(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The x, y range of origins that keep bounds b (relative to the origin) in the workspace;
+    where the object is wider than the workspace, its lower end."""
+    lo = np.array([WORKSPACE_X[0], WORKSPACE_Y[0]]) - b[0, :2]
+    return lo, np.maximum(lo, np.array([WORKSPACE_X[1], WORKSPACE_Y[1]]) - b[1, :2])
+
+
 def _lay_single(rng: np.random.Generator, classes: Sequence[str], table: Table) -> PlacedObject:
     cls = classes[int(rng.integers(len(classes)))]
     obj = make_object(cls, rng, name=f"{cls}_0")
     rot = _random_rotation(obj, rng)
     b = obj.bounds(rot.as_matrix())
-    lo = np.array([WORKSPACE_X[0], WORKSPACE_Y[0]]) - b[0, :2]
-    hi = np.array([WORKSPACE_X[1], WORKSPACE_Y[1]]) - b[1, :2]
-    xy = rng.uniform(lo, np.maximum(lo, hi))
+    xy = rng.uniform(*_origin_range(b))
     return _placed(obj, rot, xy, _drop_height(obj, rot.as_matrix(), table))
 
 
@@ -169,8 +174,7 @@ def _lay_clutter(
         obj = make_object(cls, rng, name=f"{cls}_{i}")
         rot = _random_rotation(obj, rng)
         b = obj.bounds(rot.as_matrix())
-        lo = np.array([WORKSPACE_X[0], WORKSPACE_Y[0]]) - b[0, :2]
-        hi = np.maximum(lo, np.array([WORKSPACE_X[1], WORKSPACE_Y[1]]) - b[1, :2])
+        lo, hi = _origin_range(b)
         for attempt in range(40):  # a free spot near the centre, looking wider as tries fail
             half = 0.06 + 0.0025 * attempt
             xy = np.clip(centre + rng.uniform(-half, half, 2), lo, hi)
