@@ -66,6 +66,12 @@ _SELF_FILTER_HANDS = ((0.0, 0.0), (0.0, np.pi / 2), (np.pi, np.pi / 2))
 #: the previous waypoint's is taken, so J3 stays put unless a joint limit or the reach forbids.
 LINE_J3_SPAN = 0.6
 _LINE_J3_OFFSETS = np.linspace(-LINE_J3_SPAN, LINE_J3_SPAN, 25)
+#: What a radian of J3 costs along a line against one of the other joints' motion: J3 moves only
+#: where holding it is not possible. Chosen for the least joint motion alone, J3 stepped across
+#: its grid (0.05 rad) between waypoints a centimetre apart, and those kinks slowed the line.
+LINE_J3_WEIGHT = 10.0
+#: The segments back from the lift, each the reverse of one there: lift, approach, pre_grasp.
+BACK_NAMES = ("place", "retreat", "return")
 #: How many query times `MotionPlanner.queries` keeps.
 QUERIES_KEPT = 1000
 
@@ -269,11 +275,13 @@ class MotionPlanner:
 
     def _follow(self, poses: np.ndarray, q_from: np.ndarray) -> tuple[np.ndarray, int]:
         """IK along palm poses (K, 4, 4) continuing from q_from: joints (k, 7) of the first k poses
-        reached continuously, and k. J3 may wander within LINE_J3_SPAN of q_from's."""
+        reached continuously, and k. J3 may move within LINE_J3_SPAN of q_from's."""
         q, valid = kinematics.ik_palm(poses, redundancy=q_from[2] + _LINE_J3_OFFSETS)
         path, prev = [], np.asarray(q_from, float)
         for k in range(len(poses)):
-            cost = np.where(valid[k], np.linalg.norm(q[k] - prev, axis=1), np.inf)
+            j3_moved = np.abs(q[k, :, 2] - prev[2])
+            moved = np.linalg.norm(q[k] - prev, axis=1) + LINE_J3_WEIGHT * j3_moved
+            cost = np.where(valid[k], moved, np.inf)
             best = int(np.argmin(cost))
             if not np.isfinite(cost[best]) or np.max(np.abs(q[k, best] - prev)) > (
                 self.settings.max_joint_step
@@ -405,16 +413,13 @@ class MotionPlanner:
             raise GraspRejectedError(f"{planner.upper()} found no path in {timeout:.1f} s")
         n_pre = goals[int(np.argmin(np.linalg.norm(back[goals] - path[-1], axis=1)))]
         approach = back[: n_pre + 1][::-1]
-        timed = [
-            ("pre_grasp", path),
-            ("approach", approach),
-            ("lift", lift),
-            ("place", lift[::-1]),
-            ("retreat", approach[::-1]),
-            ("return", path[::-1]),
-        ]
         vmax, amax = np.array(cfg.max_velocity), np.array(cfg.max_acceleration)
-        return [timing.timed_segment(name, w, vmax, amax, cfg.dt) for name, w in timed]
+        there = [
+            timing.timed_segment(name, w, vmax, amax, cfg.dt)
+            for name, w in (("pre_grasp", path), ("approach", approach), ("lift", lift))
+        ]
+        pairs = zip(there[::-1], BACK_NAMES, strict=True)
+        return there + [timing.reversed_segment(seg, name) for seg, name in pairs]
 
     @staticmethod
     def _hand_clear(

@@ -1,24 +1,28 @@
 """Time parameterisation of joint paths within the WAM's velocity and acceleration limits.
 
 A path is a polyline through joint-space waypoints (K, 7). It is cut at its corners (where the
-direction turns by more than `CORNER_ANGLE`): the arm stops there. Each stretch between stops
-runs a trapezoidal speed profile (a triangle when it is too short to reach full speed) along its
-arc length s, sampled every `dt` or a little less. The limits are met per joint:
+direction turns by more than `CORNER_ANGLE`): the arm stops there. Each stretch between stops is
+a cubic spline through its waypoints, taken no more than `SPLINE_STEP` apart along the polyline
+(points are added on its straight pieces), so the spline keeps to the polyline that was checked
+for collisions except for rounding its gentle bends. TOPP-RA (toppra) finds the fastest timing
+along the spline, from rest to rest, with every joint within its velocity limit and within
+`ACCELERATION_SHARE` of its acceleration limit (the rest is headroom for the driver's quintics
+through the samples and for tracking); it is sampled every `dt` or a little less.
 
-- speed: ds/dt * |dq_j/ds| <= v_j on every piece of the stretch;
-- tangential acceleration: d2s/dt2 * |dq_j/ds| <= a_j / 2;
-- the small turns left inside a stretch: passing one changes joint j's velocity by
-  ds/dt * |du_j| (u the unit direction) within one sample step, held to a_j / 2 as well,
-so the positions' second differences stay within the acceleration limits.
-The arm driver interpolates through the samples (quintics); they are dense enough that it follows
-this profile.
+The dense Cartesian lines (approach, lift: an IK solution every centimetre) bend a little at every
+waypoint. Timed as a polyline, passing each bend within one sample step, they had to creep along
+at 0.1-0.3 rad/s: a 20 cm lift took 4-19 s.
 """
 
 from __future__ import annotations
 
 import itertools
+import logging
 
 import numpy as np
+import toppra
+import toppra.algorithm
+import toppra.constraint
 
 from stair_grasp.common.robot import params
 from stair_grasp.schemas import TrajectorySegment
@@ -27,7 +31,12 @@ from stair_grasp.schemas import TrajectorySegment
 DEFAULT_DT = 0.02
 #: Direction changes larger than this (rad) stop the arm at the waypoint.
 CORNER_ANGLE = 0.1
-_EPS = 1e-12
+#: The spline's knots lie at most this far apart (rad) along the polyline.
+SPLINE_STEP = 0.05
+#: The share of each joint's acceleration limit a timed path uses.
+ACCELERATION_SHARE = 0.5
+
+logging.getLogger("toppra").setLevel(logging.WARNING)  # it narrates every solve at INFO
 
 
 def _check(waypoints: np.ndarray, vmax: np.ndarray, amax: np.ndarray, dt: float) -> np.ndarray:
@@ -54,40 +63,36 @@ def _stretches(w: np.ndarray) -> list[np.ndarray]:
     return [w[a : b + 1] for a, b in itertools.pairwise(cuts)]
 
 
+def _densified(w: np.ndarray) -> np.ndarray:
+    """The polyline w with points added on its pieces, none longer than SPLINE_STEP."""
+    pieces = [w[:1]]
+    for a, b in itertools.pairwise(w):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / SPLINE_STEP)))
+        pieces.append(a + np.outer(np.arange(1, n + 1) / n, b - a))
+    return np.concatenate(pieces)
+
+
 def _time_stretch(
     w: np.ndarray, vmax: np.ndarray, amax: np.ndarray, dt: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sample times (from 0) and positions of one stretch, rest to rest."""
-    d = np.diff(w, axis=0)
-    lengths = np.linalg.norm(d, axis=1)
-    u = np.abs(d / lengths[:, None])
-    s_knots = np.concatenate([[0.0], np.cumsum(lengths)])
-    total = float(s_knots[-1])
-    speed = float(np.min(vmax / np.maximum(u.max(axis=0), _EPS)))
-    accel = float(np.min(amax / 2 / np.maximum(u.max(axis=0), _EPS)))
-    if len(d) > 1:
-        du = np.abs(np.diff(d / lengths[:, None], axis=0)).max(axis=0)
-        # A sample step is at least dt / 2 (see the count below).
-        speed = min(speed, float(np.min(amax / 2 * (dt / 2) / np.maximum(du, _EPS))))
-    t_ramp = speed / accel
-    if speed * t_ramp >= total:  # triangle: never reaches full speed
-        t_ramp = float(np.sqrt(total / accel))
-        speed = accel * t_ramp
-    duration = 2 * t_ramp + (total - speed * t_ramp) / speed
-    n = max(2, int(np.ceil(duration / dt)))
-    t = np.linspace(0.0, duration, n + 1)
-    left = duration - t
-    s = np.where(
-        t < t_ramp,
-        0.5 * accel * t**2,
-        np.where(
-            left < t_ramp,
-            total - 0.5 * accel * left**2,
-            0.5 * accel * t_ramp**2 + speed * (t - t_ramp),
-        ),
-    )
-    s = np.clip(s, 0.0, total)
-    q = np.stack([np.interp(s, s_knots, w[:, j]) for j in range(w.shape[1])], axis=1)
+    knots = _densified(w)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(knots, axis=0), axis=1))])
+    path = toppra.SplineInterpolator(s, knots)
+    a = ACCELERATION_SHARE * amax
+    limits = [
+        toppra.constraint.JointVelocityConstraint(np.c_[-vmax, vmax]),
+        toppra.constraint.JointAccelerationConstraint(np.c_[-a, a]),
+    ]
+    timed = toppra.algorithm.TOPPRA(
+        limits, path, parametrizer="ParametrizeConstAccel"
+    ).compute_trajectory()
+    if timed is None:  # the limits are constant and positive: rest to rest is always feasible
+        raise RuntimeError("TOPP-RA found no timing for a stretch of the path")
+    duration = float(timed.duration)
+    t = np.linspace(0.0, duration, max(2, int(np.ceil(duration / dt))) + 1)
+    q = np.asarray(timed(t))
+    q[0], q[-1] = w[0], w[-1]
     return t, q
 
 
@@ -126,3 +131,10 @@ def timed_segment(
     """The path (K, 7) as a named, timed `schemas.TrajectorySegment`."""
     times, positions = time_path(waypoints, max_velocity, max_acceleration, dt)
     return TrajectorySegment(name=name, times=times, positions=positions)
+
+
+def reversed_segment(segment: TrajectorySegment, name: str) -> TrajectorySegment:
+    """The same motion run backwards, called `name`: the times as they are, the positions in
+    reverse (the limits are symmetric, so the timing stays within them and as fast)."""
+    positions = np.ascontiguousarray(segment.positions[::-1])
+    return TrajectorySegment(name=name, times=segment.times, positions=positions)

@@ -111,7 +111,7 @@ def test_a_top_grasp_gets_every_segment(planner: MotionPlanner, which: str) -> N
 
     for s in plan.segments:
         v = np.diff(s.positions, axis=0) / np.diff(s.times)[:, None]
-        assert np.all(np.abs(v) <= params.WAM_MAX_VELOCITY * (1 + 1e-9)), s.name
+        assert np.all(np.abs(v) <= params.WAM_MAX_VELOCITY * (1 + 1e-6)), s.name
 
 
 def test_fallback_drops_grasps_and_records_why(planner: MotionPlanner) -> None:

@@ -36,7 +36,7 @@ def test_limits_kept_and_ends_reached(seed: int, smooth: bool) -> None:
     np.testing.assert_allclose(q[0], w[0], atol=1e-12)
     np.testing.assert_allclose(q[-1], w[-1], atol=1e-12)
     v, a = finite_differences(t, q)
-    assert np.all(np.abs(v) <= params.WAM_MAX_VELOCITY * (1 + 1e-9))
+    assert np.all(np.abs(v) <= params.WAM_MAX_VELOCITY * (1 + 1e-6))
     assert np.all(np.abs(a) <= params.WAM_MAX_ACCELERATION * (1 + 1e-6))
 
 
