@@ -140,6 +140,8 @@ class ArmLink:
                 raise JobAbortedError(f"arm_driver did not take the {what}: {exc}") from None
             if reply.state == "refused":
                 raise JobAbortedError(f"arm_driver refused the {what}: {reply.reason}")
+            if reply.reason:  # e.g. a trajectory slowed to stay within the limits
+                log.info("arm_driver took the %s: %s", what, reply.reason)
             self._follow(guard, statuses, command_id, limit, what, blocked_ok)
         finally:
             with self._lock:

@@ -6,9 +6,18 @@ import numpy as np
 
 from stair_grasp.api.errors import JobAbortedError
 from stair_grasp.common.ramps import minimum_jerk
+from stair_grasp.common.robot import params
 from stair_grasp.schemas import TrajectorySegment
 
 Segments = list[TrajectorySegment]
+
+#: The share of the acceleration limits a segment's catch-up ramp may add to the planned motion
+#: (the planner times its paths within half of them).
+CATCH_UP_ACCELERATION_SHARE = 0.25
+#: The shortest catch-up ramp (s): ten samples of the planner's 20 ms.
+MIN_CATCH_UP = 0.2
+#: A minimum-jerk ramp over distance d and time T peaks at this times d / T^2 (10 / sqrt(3)).
+MINIMUM_JERK_PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
 
 
 def split(segments: Segments) -> tuple[Segments, Segments, Segments, Segments]:
@@ -38,19 +47,34 @@ def start_where_the_arm_is(
 ) -> np.ndarray:
     """The segment's waypoints, started at the arm's positions q when they are near the first.
 
-    Within `tolerance` (rad, every joint) the first waypoint becomes q and the driver's
-    interpolation absorbs the step. Beyond it, within `fade_tolerance`, the offset q - first is
-    added to every waypoint and faded out along a minimum-jerk ramp over the segment's time: it
-    starts at q and ends on the plan. Farther off, the plan is sent as it is (the driver refuses a
+    Within `tolerance` (rad, every joint) the offset q - first is faded out along a minimum-jerk
+    ramp over the segment's first `catch_up_time` seconds, short for a small offset. Beyond it,
+    within `fade_tolerance`, it is faded out over the whole segment. Either way the waypoints start
+    at q and end on the plan. Farther off, the plan is sent as it is (the driver refuses a
     trajectory that does not start at the arm, with a reason).
+
+    The first waypoint alone set to q, the arm's few milliradians of hold error became a step
+    between two samples 20 ms apart, and the driver slowed the whole segment 2.6-6.5 times to keep
+    that step within the acceleration limits.
     """
     positions = np.array(segment.positions, dtype=float)
     offset = np.asarray(q, dtype=float) - positions[0]
     worst = float(np.max(np.abs(offset)))
+    times = np.asarray(segment.times, dtype=float) - float(segment.times[0])
+    duration = max(float(times[-1]), 1e-9)
     if worst <= tolerance:
-        positions[0] = q
+        ramp = min(catch_up_time(offset), duration)
     elif worst <= fade_tolerance:
-        times = np.asarray(segment.times, dtype=float)
-        u = (times - times[0]) / max(float(times[-1] - times[0]), 1e-9)
-        positions += (1.0 - minimum_jerk(u))[:, None] * offset
+        ramp = duration
+    else:
+        return positions
+    positions += (1.0 - minimum_jerk(np.clip(times / ramp, 0.0, 1.0)))[:, None] * offset
     return positions
+
+
+def catch_up_time(offset: np.ndarray) -> float:
+    """How long (s) a minimum-jerk ramp takes to make up `offset` (rad per joint) using no more
+    than CATCH_UP_ACCELERATION_SHARE of any joint's acceleration limit (at least MIN_CATCH_UP)."""
+    budget = CATCH_UP_ACCELERATION_SHARE * params.WAM_MAX_ACCELERATION
+    need = np.sqrt(MINIMUM_JERK_PEAK_ACCELERATION * np.abs(offset) / budget)
+    return max(MIN_CATCH_UP, float(np.max(need)))

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from stair_grasp.api.errors import JobAbortedError
-from stair_grasp.api.segments import index_after, split, start_where_the_arm_is
+from stair_grasp.api.segments import catch_up_time, index_after, split, start_where_the_arm_is
+from stair_grasp.common.ramps import minimum_jerk
+from stair_grasp.common.robot import params
 from stair_grasp.schemas import TrajectorySegment
 
 NAMES = ("pre_grasp", "approach", "lift", "place", "retreat", "return")
@@ -39,6 +41,22 @@ def test_a_segment_starts_at_the_arm_within_the_tolerance() -> None:
     np.testing.assert_allclose(start_where_the_arm_is(seg, q, 0.1), [q, np.ones(7)])
     # farther off and no fade: the plan as it is, for the driver to refuse
     np.testing.assert_allclose(start_where_the_arm_is(seg, 3 * q, 0.1), seg.positions)
+
+
+def test_a_small_offset_is_made_up_soon_within_the_acceleration_limits() -> None:
+    # A 3 s move of 0.5 rad per joint (minimum jerk), sampled every 20 ms as the planner does;
+    # the arm holds 3 mrad off its start.
+    times = np.arange(0.0, 3.0 + 1e-9, 0.02)
+    plan = np.outer(minimum_jerk(times / 3.0), np.full(7, 0.5))
+    q = plan[0] + 0.003
+    sent = start_where_the_arm_is(_segment(list(times), plan), q, 0.1)
+    np.testing.assert_allclose(sent[0], q)
+    ramp = catch_up_time(q - plan[0])
+    assert 0.2 <= ramp < 0.5
+    np.testing.assert_allclose(sent[times >= ramp], plan[times >= ramp], atol=1e-12)
+    # a step to the plan's second sample would take ~7 rad/s^2: the ramp stays within the limits
+    acceleration = np.diff(sent, 2, axis=0) / 0.02**2
+    assert np.all(np.abs(acceleration) <= params.WAM_MAX_ACCELERATION)
 
 
 def test_a_larger_offset_fades_out_smoothly_over_the_segment() -> None:
