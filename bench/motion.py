@@ -6,8 +6,8 @@ side grasps from the front. Every grasp is planned in full (`MotionPlanner.plan_
 ready pose, once per planner, the PRM keeping its roadmap across the queries of the scene.
 `--candidates pipeline` plans the grasp planner's own candidates instead (scored alike).
 Printed: the OMPL query times (median / p90), the whole per-grasp planning time (wall clock, and
-CPU time: the machine may be shared), how many grasps got a plan, the checks per transit, and
-the state validity checker's cost.
+CPU time: the machine may be shared), how many grasps got a plan, the checks per transit, the
+state validity checker's cost, and how long the arm takes over each planned segment.
 Run: python bench/motion.py [--rounds 3] [--objects 6] [--timeout 1.0]
 """
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 
 import numpy as np
 from ompl import util as ou
@@ -149,14 +149,17 @@ def main() -> None:
         motion = MotionPlanner(MotionSettings(prm_neighbors=args.prm_neighbors))
         motion.set_scene(cloud, TABLE, key="bench")
         totals, cpu, planned, reasons, checks = [], [], 0, Counter[str](), []
+        durations: defaultdict[str, list[float]] = defaultdict(list)
         first_pass = 0
         for _ in range(args.rounds):
             for g in candidates:
                 before, n0 = len(motion.queries), motion.transit_checks
                 t0, c0 = time.perf_counter(), time.process_time()
                 try:
-                    motion.plan_grasp(params.WAM_READY, g, planner, args.timeout)
+                    segments = motion.plan_grasp(params.WAM_READY, g, planner, args.timeout)
                     planned += 1
+                    for seg in segments:
+                        durations[seg.name].append(float(seg.times[-1]))
                 except GraspRejectedError as exc:
                     reasons[str(exc).split(":")[0].split(" (")[0]] += 1
                 if len(motion.queries) > before:
@@ -180,6 +183,14 @@ def main() -> None:
         if planner == "prm" and queries:
             size = max(q.milestones for q in queries)
             print(f"{'':>10} largest roadmap (one per hand shape): {size} milestones")
+        print(
+            f"{'':>10} arm motion per segment, median / p90 s: "
+            + ", ".join(
+                f"{name} {np.median(d):.2f} / {np.percentile(d, 90):.2f}"
+                for name, d in durations.items()
+                if name in ("pre_grasp", "approach", "lift")
+            )
+        )
         for reason, n in reasons.most_common():
             print(f"{'':>10} rejected {n}x: {reason}")
 
