@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from stair_grasp.common.robot import model, params
-from stair_grasp.grasp_planner import kinematics
+from stair_grasp.grasp_planner import kinematics, timing
 from stair_grasp.grasp_planner.arm_collision import (
     ArmCollisionChecker,
     points_above_table,
@@ -112,6 +112,28 @@ def test_a_top_grasp_gets_every_segment(planner: MotionPlanner, which: str) -> N
     for s in plan.segments:
         v = np.diff(s.positions, axis=0) / np.diff(s.times)[:, None]
         assert np.all(np.abs(v) <= params.WAM_MAX_VELOCITY * (1 + 1e-6)), s.name
+
+
+def _slowest_joint_time(positions: np.ndarray) -> float:
+    """A lower bound on a segment's duration: the slowest joint's rest-to-rest time over its own
+    path length, at the velocity limit and the share of the acceleration limit the timing uses."""
+    length = np.abs(np.diff(positions, axis=0)).sum(axis=0)
+    v, a = params.WAM_MAX_VELOCITY, timing.ACCELERATION_SHARE * params.WAM_MAX_ACCELERATION
+    t = np.where(length > v * v / a, length / v + v / a, 2 * np.sqrt(length / a))
+    return float(t.max())
+
+
+def test_the_segments_run_about_as_fast_as_their_slowest_joint_allows(
+    planner: MotionPlanner,
+) -> None:
+    # The approach and the lift are IK lines that bend a little at every centimetre; the timing
+    # must not creep along them (timed as polylines, they took 1.7 and 1.9 times this bound).
+    plan = planner.plan(request(top_grasp(height=0.03)))
+    for seg in plan.segments[:3]:
+        bound = _slowest_joint_time(seg.positions)
+        assert bound <= seg.times[-1] <= 1.1 * bound, seg.name
+    seg = {s.name: s.positions for s in plan.segments}
+    assert np.ptp(seg["approach"][:, 2]) == 0.0 and np.ptp(seg["lift"][:, 2]) == 0.0  # J3 held
 
 
 def test_fallback_drops_grasps_and_records_why(planner: MotionPlanner) -> None:
