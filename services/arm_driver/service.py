@@ -37,6 +37,9 @@ SERVICE = "arm_driver"
 RECONNECT_PERIOD = 1.0
 RECONNECT_MAX = 2.0
 RECONNECT_AFTER = 2.0
+#: A trajectory slowed by more than this factor is accepted with a note saying so (below it,
+#: the note would read "1.00x slower").
+NOTED_SLOWDOWN = 1.005
 
 
 class ArmService:
@@ -80,7 +83,7 @@ class ArmService:
             return self._status(msg.id, "refused", str(exc))
         self.bus.health.count("trajectories_accepted")
         note = ""
-        if trajectory.scale > 1.0 + 1e-6:
+        if trajectory.scale > NOTED_SLOWDOWN:
             note = (
                 f"runs {trajectory.duration:.2f} s, {trajectory.scale:.2f}x slower than asked, "
                 "to stay within the velocity and acceleration limits"

@@ -59,6 +59,7 @@ def test_service_publishes_state_and_runs_commands(sim_bus: SimBus, bus_config: 
             beats = client.publisher(keys.EXECUTIVE_HEARTBEAT, Heartbeat)
             reply = client.request(keys.ARM_TRAJECTORY, traj, CommandStatus)
             assert reply.state == "accepted", reply
+            assert "slower than asked" in reply.reason  # 0.2 rad from rest to rest in 0.6 s
             for i in range(200):  # the arm's clock is the loop's cycles: a loaded host slows it
                 beats.put(Heartbeat(stamp=time.time(), seq=i, source="api"))
                 if any(s.id == "t1" and s.state == "succeeded" for s in statuses):
