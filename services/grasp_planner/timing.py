@@ -35,6 +35,8 @@ CORNER_ANGLE = 0.1
 SPLINE_STEP = 0.05
 #: The share of each joint's acceleration limit a timed path uses.
 ACCELERATION_SHARE = 0.5
+#: A stretch shorter than this (rad) is covered in one sample step (TOPP-RA fails below ~5e-9).
+MIN_STRETCH = 1e-6
 
 logging.getLogger("toppra").setLevel(logging.WARNING)  # it narrates every solve at INFO
 
@@ -78,6 +80,8 @@ def _time_stretch(
     """Sample times (from 0) and positions of one stretch, rest to rest."""
     knots = _densified(w)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(knots, axis=0), axis=1))])
+    if s[-1] < MIN_STRETCH:  # too short for TOPP-RA's grid: one sample step covers it
+        return np.array([0.0, dt]), np.stack([w[0], w[-1]])
     path = toppra.SplineInterpolator(s, knots)
     a = ACCELERATION_SHARE * amax
     limits = [

@@ -70,6 +70,14 @@ def test_gentle_bends_do_not_stop_the_arm() -> None:
     assert np.linalg.norm(v[k]) > 0.1
 
 
+@pytest.mark.parametrize("length", [2e-9, 5e-7])
+def test_a_nearly_still_path_ends_where_it_should_in_one_sample(length: float) -> None:
+    w = np.array([params.WAM_READY, params.WAM_READY + length / np.sqrt(7)])
+    t, q = time_path(w)
+    assert len(t) == 2 and t[1] > 0
+    np.testing.assert_array_equal(q, w)
+
+
 def test_a_path_that_does_not_move_holds_for_one_sample() -> None:
     t, q = time_path(np.array([params.WAM_READY, params.WAM_READY]))
     assert len(t) == 2 and t[0] == 0.0 and t[1] > 0
