@@ -11,3 +11,14 @@ def minimum_jerk(u: float | np.ndarray) -> np.ndarray:
     v = np.asarray(u, dtype=float)
     ramp: np.ndarray = v * v * v * (10.0 - 15.0 * v + 6.0 * v * v)
     return ramp
+
+
+#: A minimum-jerk ramp over distance d and time T peaks at this times d / T^2 (10 / sqrt(3)).
+PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
+
+
+def minimum_jerk_time(distance: float | np.ndarray, max_acceleration: float | np.ndarray) -> float:
+    """The shortest time over which minimum-jerk ramps cover `distance` (elementwise, e.g. per
+    joint) with every acceleration within `max_acceleration`."""
+    need = np.sqrt(PEAK_ACCELERATION * np.abs(distance) / np.asarray(max_acceleration, float))
+    return float(np.max(need))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from stair_grasp.api.errors import JobAbortedError
-from stair_grasp.common.ramps import minimum_jerk
+from stair_grasp.common.ramps import minimum_jerk, minimum_jerk_time
 from stair_grasp.common.robot import params
 from stair_grasp.schemas import TrajectorySegment
 
@@ -16,8 +16,6 @@ Segments = list[TrajectorySegment]
 CATCH_UP_ACCELERATION_SHARE = 0.25
 #: The shortest catch-up ramp (s): ten samples of the planner's 20 ms.
 MIN_CATCH_UP = 0.2
-#: A minimum-jerk ramp over distance d and time T peaks at this times d / T^2 (10 / sqrt(3)).
-MINIMUM_JERK_PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
 
 
 def split(segments: Segments) -> tuple[Segments, Segments, Segments, Segments]:
@@ -76,5 +74,4 @@ def catch_up_time(offset: np.ndarray) -> float:
     """How long (s) a minimum-jerk ramp takes to make up `offset` (rad per joint) using no more
     than CATCH_UP_ACCELERATION_SHARE of any joint's acceleration limit (at least MIN_CATCH_UP)."""
     budget = CATCH_UP_ACCELERATION_SHARE * params.WAM_MAX_ACCELERATION
-    need = np.sqrt(MINIMUM_JERK_PEAK_ACCELERATION * np.abs(offset) / budget)
-    return max(MIN_CATCH_UP, float(np.max(need)))
+    return max(MIN_CATCH_UP, minimum_jerk_time(offset, budget))
