@@ -6,8 +6,11 @@ evaluation seed, then one POST /grasp runs sensors → perception → planner �
 CAN → physics, and the job's record says how it ended. The scene loop is `stair-grasp demo`'s
 (`api.demo.run_demo`); what is added here is the judging of the finished jobs.
 
-Success is the executive's own verdict (`succeeded`: the fingers hold something and the cloud
-after the lift no longer shows it on the table). A failed job is put in one bucket, from its
+Success is the executive's verdict (`succeeded`: a finger blocked on something and the cloud after
+the lift no longer showing it on the table) confirmed by the simulator's ground truth: at the
+job's last verify, some object stands at least CONFIRMED_RISE higher than when the job was
+posted. A success the simulator does not confirm is a failure of its own ("unconfirmed"). A failed
+job is put in one bucket, from its
 stage, reason and the motion planner's rejections (see `failure_bucket`). Times come from the job
 record: POST to end is `updated - created`; POST to first arm motion (when the job reached the
 move stage) is the time before the first stage (the queue) plus the perceive and plan stages.
@@ -24,8 +27,9 @@ from typing import Any
 
 from stair_grasp.api.demo import DemoRun, run_demo
 from stair_grasp.api.models import DEFAULT_ATTEMPTS, MAX_ATTEMPTS
-from stair_grasp.common.bus import BusConfig
+from stair_grasp.common.bus import Bus, BusConfig, BusError
 from stair_grasp.lab.evaluation import EVAL_SEED_BASE, PAPER, wilson
+from stair_grasp.schemas import GroundTruthRequest, ObjectPoses, keys
 from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
 
 log = logging.getLogger(__name__)
@@ -39,6 +43,7 @@ BUCKETS = (
     "no path",  # some candidate had IK, none a collision-free motion (collisions or OMPL failed)
     "missed",  # the fingers closed on nothing
     "slipped",  # lost during the lift, or lifted without taking the object off the table
+    "unconfirmed",  # the executive verified a lift the simulator did not see
     "arm",  # the arm driver refused or aborted a motion, or is not on the bus
     "other",
     "cancelled",
@@ -48,6 +53,10 @@ BUCKETS = (
 STAGES = ("perceive", "plan", "move", "grasp", "lift", "verify", "place")
 #: Targets of issue #7 (end-to-end success in simulation; planning = POST to first arm motion).
 TARGETS = {"single": 0.85, "clutter": 0.80, "post_to_motion_median": 1.0}
+#: m an object must have risen by the job's last verify for the simulator to confirm the lift
+#: (the executive lifts 20 cm).
+CONFIRMED_RISE = 0.05
+TRUTH_TIMEOUT = 5.0  # s for the simulator's ground truth
 
 
 @dataclass(frozen=True)
@@ -111,6 +120,40 @@ class Outcome:
     timings: dict[str, float] = field(default_factory=dict)
     rejections: tuple[str, ...] = ()
     tries: int = 1  # the job's tries: the one it reports and those that missed before it
+    rise: float | None = None  # m the highest-risen object stood up at the last verify
+
+
+class GroundTruth:
+    """Object heights from the simulator (sim/ground_truth) as each job goes: when it is posted
+    and at each verify. `see` is the demo loop's on_progress; `rise(seed)` is how far the object
+    that rose most had come up at that scene's last verify (None: no verify, or no answer)."""
+
+    def __init__(self, bus: Bus) -> None:
+        self._bus = bus
+        self._posted: dict[int, dict[str, float]] = {}
+        self._rise: dict[int, float] = {}
+
+    def see(self, seed: int, job: dict[str, Any]) -> None:
+        if seed not in self._posted:
+            self._posted[seed] = self._heights()
+        elif job["status"] == "executing" and job["stage"] == "verify":
+            now, then = self._heights(), self._posted[seed]
+            rises = [z - then[name] for name, z in now.items() if name in then]
+            if rises:
+                self._rise[seed] = max(rises)
+
+    def rise(self, seed: int) -> float | None:
+        return self._rise.get(seed)
+
+    def _heights(self) -> dict[str, float]:
+        try:
+            truth = self._bus.request(
+                keys.SIM_GROUND_TRUTH, GroundTruthRequest(), ObjectPoses, TRUTH_TIMEOUT
+            )
+        except BusError as exc:
+            log.warning("no ground truth from the simulator: %s", exc)
+            return {}
+        return {o.name: float(o.pose.position[2]) for o in truth.objects}
 
 
 def rejection_kind(rejection: str) -> str:
@@ -186,9 +229,12 @@ def post_to_motion(job: dict[str, Any]) -> float | None:
     return outside + first.get("perceive", 0.0) + first.get("plan", 0.0)
 
 
-def outcome(run: DemoRun, kind: str) -> Outcome:
-    """A finished demo run judged."""
+def outcome(run: DemoRun, kind: str, rise: float | None) -> Outcome:
+    """A finished demo run judged; `rise` is the simulator's (GroundTruth.rise)."""
     job = run.job
+    bucket = failure_bucket(job, run.timed_out)
+    if not bucket and (rise is None or rise < CONFIRMED_RISE):
+        bucket = "unconfirmed"
     return Outcome(
         kind=kind,
         seed=run.seed,
@@ -197,12 +243,13 @@ def outcome(run: DemoRun, kind: str) -> Outcome:
         status=job["status"],
         stage=job["stage"] or "",
         reason=job["reason"],
-        bucket=failure_bucket(job, run.timed_out),
+        bucket=bucket,
         post_to_end=job["updated"] - job["created"],
         post_to_motion=post_to_motion(job),
         timings=dict(job["timings"]),
         rejections=tuple(job.get("rejections") or ()),
         tries=1 + len(job.get("attempts") or ()),
+        rise=rise,
     )
 
 
@@ -258,16 +305,21 @@ def run_full_system(
     url: str,
     token: str,
     on_outcome: Callable[[Outcome], None] | None = None,
+    truth: GroundTruth | None = None,
 ) -> dict[str, Any]:
-    """Every grasp of `settings` against the running system; summary, settings, each grasp."""
+    """Every grasp of `settings` against the running system; summary, settings, each grasp.
+    `truth` defaults to the simulator's on the bus."""
+    if truth is None:
+        with Bus("eval-truth", bus_config) as bus:
+            return run_full_system(settings, bus_config, url, token, on_outcome, GroundTruth(bus))
     outcomes: list[Outcome] = []
     t0 = time.monotonic()
     for kind, n in zip(KINDS, (settings.single, settings.clutter), strict=True):
         if n == 0:
             continue
 
-        def judged(run: DemoRun, kind: str = kind) -> None:
-            outcomes.append(outcome(run, kind))
+        def judged(run: DemoRun, kind: str = kind, truth: GroundTruth = truth) -> None:
+            outcomes.append(outcome(run, kind, truth.rise(run.seed)))
             if on_outcome is not None:
                 on_outcome(outcomes[-1])
 
@@ -284,6 +336,7 @@ def run_full_system(
             classes=settings.chosen_classes,
             on_run=judged,
             record_timeouts=True,
+            on_progress=truth.see,
         )
     return {
         "summary": summarise(outcomes),
@@ -297,6 +350,9 @@ def format_outcome(o: Outcome) -> str:
     """One grasp as a line (also the progress line while the evaluation runs)."""
     motion = "-" if o.post_to_motion is None else f"{o.post_to_motion:.1f}"
     reason = o.reason if o.bucket else ""
+    if o.bucket == "unconfirmed":
+        up = "none" if o.rise is None else f"{o.rise * 100:.1f} cm"
+        reason = f"the executive verified a lift the simulator did not see (highest rise: {up})"
     objects = (
         ", ".join(o.objects) if len(o.objects) < 2 else f"{len(o.objects)}: {', '.join(o.objects)}"
     )

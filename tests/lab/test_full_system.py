@@ -10,6 +10,7 @@ import argparse
 from dataclasses import asdict
 from typing import Any
 
+import numpy as np
 import pytest
 
 from stair_grasp.api.demo import DemoRun
@@ -25,9 +26,11 @@ from stair_grasp.lab.full_system import (
     rejection_kind,
     summarise,
 )
+from stair_grasp.schemas import ObjectPoses, ObjectState, Pose, keys
 from stair_grasp.simulator.objects import NOVEL_CLASSES
 
 T0 = 1_800_000_000.0
+LIFTED = 0.19  # m: the simulator saw the object up
 SUCCESS_TIMINGS = {
     "perceive": 0.6,
     "plan": 0.9,
@@ -136,7 +139,7 @@ def test_rejections_are_told_apart() -> None:
 def test_post_to_motion_is_the_queue_perceive_and_plan_and_only_once_the_arm_moved() -> None:
     assert post_to_motion(job(queued=0.3)) == pytest.approx(0.3 + 0.6 + 0.9)
     assert post_to_motion(job("aborted", "plan", "x", PLAN)) is None
-    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=job(queued=0.3)), "single")
+    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=job(queued=0.3)), "single", LIFTED)
     assert judged.post_to_end == pytest.approx(0.3 + sum(SUCCESS_TIMINGS.values()))
     assert (judged.bucket, judged.objects, judged.kind) == ("", ("mug_0",), "single")
 
@@ -147,7 +150,7 @@ def test_a_retried_job_times_its_first_motion_by_its_first_try() -> None:
     missed = {"rank": 1, "stage": "grasp", "reason": "closed on nothing", "timings": first}
     retried = job(timings=both, queued=0.3, attempts=[missed])
     assert post_to_motion(retried) == pytest.approx(0.3 + 0.2 + 0.4)
-    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=retried), "single")
+    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=retried), "single", LIFTED)
     assert judged.tries == 2 and judged.bucket == ""
 
 
@@ -170,7 +173,7 @@ def runs() -> list[tuple[DemoRun, str]]:
 
 
 def test_the_summary_counts_successes_with_wilson_intervals_beside_the_paper() -> None:
-    summary = summarise([outcome(run, kind) for run, kind in runs()])
+    summary = summarise([outcome(run, kind, LIFTED) for run, kind in runs()])
     single, clutter = summary["single"], summary["clutter"]
     assert (single["grasps"], single["successes"], clutter["successes"]) == (3, 2, 0)
     assert single["ci95"] == list(wilson(2, 3)) and clutter["ci95"] == list(wilson(0, 2))
@@ -185,7 +188,7 @@ def test_the_summary_counts_successes_with_wilson_intervals_beside_the_paper() -
 
 
 def test_the_table_shows_rates_times_buckets_and_each_grasp() -> None:
-    outcomes = [outcome(run, kind) for run, kind in runs()]
+    outcomes = [outcome(run, kind, LIFTED) for run, kind in runs()]
     result = {
         "summary": summarise(outcomes),
         "settings": {"classes": ["mug", "can"], "after": "hold", "attempts": 3},
@@ -199,13 +202,49 @@ def test_the_table_shows_rates_times_buckets_and_each_grasp() -> None:
     assert len(text.splitlines()) >= 5 + len(outcomes)
 
 
-def test_scenes_come_from_the_evaluation_range_with_novel_classes(monkeypatch) -> None:
+@pytest.mark.parametrize("rise", [None, 0.01])
+def test_a_success_the_simulator_did_not_see_is_unconfirmed(rise: float | None) -> None:
+    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=job()), "single", rise)
+    assert judged.bucket == "unconfirmed"
+    assert summarise([judged])["single"]["successes"] == 0
+    row = format_report(
+        {"summary": summarise([judged]), "settings": {"classes": ["mug"], "after": "hold",
+         "attempts": 3}, "seconds": 60.0, "grasps": [asdict(judged)]}
+    )  # fmt: skip
+    assert "the simulator did not see" in row
+
+
+class _Simulator:
+    """The simulator's ground truth, replaced: every object rises `lift` m by a verify."""
+
+    def __init__(self, lift: float) -> None:
+        self.lift, self.z = lift, 0.0
+
+    def request(self, topic: str, msg: Any, reply_type: type, timeout: float) -> ObjectPoses:
+        assert topic == keys.SIM_GROUND_TRUTH
+        pose = Pose(position=np.array([0.6, 0.0, self.z]), quaternion=np.array([0, 0, 0, 1.0]))
+        state = ObjectState(name="mug_0", object_class="mug", pose=pose, size=np.full(3, 0.1))
+        return ObjectPoses(stamp=T0, table_height=-0.1, objects=[state])
+
+    def progress(self, truth: full_system.GroundTruth, seed: int) -> None:
+        """A job's life as the demo loop reports it: posted, then verifying with the object up."""
+        truth.see(seed, job("accepted", "-"))
+        self.z = self.lift
+        truth.see(seed, job("executing", "verify"))
+        self.z = 0.0
+
+
+@pytest.mark.parametrize(("lift", "rate"), [(0.18, 1.0), (0.0, 0.0)])
+def test_scenes_come_from_the_evaluation_range_with_novel_classes(monkeypatch, lift, rate):
     calls: list[dict[str, Any]] = []
+    simulator = _Simulator(lift)
+    truth = full_system.GroundTruth(simulator)  # type: ignore[arg-type]
 
     def demo_loop(bus_config, url, token, **kw):  # the scene loop, replaced: no system runs
         calls.append(kw)
         done = []
         for s in range(kw["seed"], kw["seed"] + kw["scenes"]):
+            simulator.progress(truth, s)
             done.append(DemoRun(seed=s, objects=["mug_0"], job=job()))
             kw["on_run"](done[-1])
         return done
@@ -213,15 +252,19 @@ def test_scenes_come_from_the_evaluation_range_with_novel_classes(monkeypatch) -
     monkeypatch.setattr(full_system, "run_demo", demo_loop)
     seen = []
     settings = FullSystemSettings(single=2, clutter=1, seed=3)
-    result = full_system.run_full_system(settings, BusConfig(), "http://x", "t", seen.append)
+    result = full_system.run_full_system(
+        settings, BusConfig(), "http://x", "t", seen.append, truth
+    )
     base = EVAL_SEED_BASE + 3000
     assert [(c["kind"], c["seed"], c["scenes"]) for c in calls] == [
         ("single", base, 2),
         ("clutter", base + 2, 1),
     ]
     assert all(c["classes"] == NOVEL_CLASSES and c["record_timeouts"] for c in calls)
+    assert all(c["on_progress"] == truth.see for c in calls)
     assert [g["seed"] for g in result["grasps"]] == [base, base + 1, base + 2]
-    assert len(seen) == 3 and result["summary"]["clutter"]["rate"] == 1.0
+    assert [g["rise"] for g in result["grasps"]] == [pytest.approx(lift)] * 3
+    assert len(seen) == 3 and result["summary"]["clutter"]["rate"] == rate
 
 
 @pytest.mark.parametrize(
