@@ -252,9 +252,7 @@ def test_scenes_come_from_the_evaluation_range_with_novel_classes(monkeypatch, l
     monkeypatch.setattr(full_system, "run_demo", demo_loop)
     seen = []
     settings = FullSystemSettings(single=2, clutter=1, seed=3)
-    result = full_system.run_full_system(
-        settings, BusConfig(), "http://x", "t", seen.append, truth
-    )
+    result = full_system.run_full_system(settings, BusConfig(), "http://x", "t", seen.append, truth)
     base = EVAL_SEED_BASE + 3000
     assert [(c["kind"], c["seed"], c["scenes"]) for c in calls] == [
         ("single", base, 2),
