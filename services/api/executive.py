@@ -4,8 +4,8 @@ perceive (a scene newer than the try, or captured just before the request with t
 since; every sensor's if one comes soon) → plan (ranked grasps, then arm motions for them, tried
 in order by the planner, the transit checked with the hand as it is) → move (to the pre-grasp,
 preshape the hand there, in free space; the approach is guarded: a hand blocked a little early
-stays there) → grasp (close until the fingers stall) → lift → verify (the hand closed again and a
-finger still blocked, the object gone from the table) → place (the default: set it down, open,
+stays there) → grasp (close until the fingers stall) → lift → verify
+(fingers still blocked, the object gone from the table) → place (the default: set it down, open,
 retreat along the approach, the hand back to its start shape, return) → done. Each stage is timed
 into the job; any failure ends it aborted with a reason, a cancel ends it canceled, the arm
 holding. A try that misses (the hand closed on nothing, the object slipped out) is the one
@@ -61,9 +61,6 @@ from stair_grasp.schemas import (
 )
 
 log = logging.getLogger(__name__)
-
-#: The executive's hand steps that are not the driver's action of the same name.
-HAND_ACTIONS = {"preshape": "move", "restore": "move", "squeeze": "close"}
 R = TypeVar("R", bound=Message)
 
 NEEDS = ("perception", "grasp_planner", "arm_driver")
@@ -395,7 +392,7 @@ class Executive:
 
             # 6. verify: still held, and gone from where it stood
             with self._stage(guard, job.id, "verify"):
-                self._verify(guard, tag, grasp, scene)
+                self._verify(guard, grasp, scene)
         except GraspMissedError as miss:
             if last:
                 raise
@@ -478,16 +475,12 @@ class Executive:
                 return np.asarray(state.positions, dtype=float)
 
     def _hand(self, guard: JobGuard, tag: str, what: str, **kwargs: Any) -> None:
-        action = HAND_ACTIONS.get(what, what)
+        action = "move" if what in ("preshape", "restore") else what
         command = HandCommand(id=f"{tag}-hand-{what}", action=action, **kwargs)
         self._arm.hand(guard, command, f"hand {what}")
 
-    def _verify(self, guard: JobGuard, tag: str, grasp: Grasp, before: Scene) -> None:
-        """Squeeze (close again) and read the fingers: a finger that was blocked by the table
-        or a neighbour, not the object, closes on now; then the cloud must show the object
-        gone from the table."""
+    def _verify(self, guard: JobGuard, grasp: Grasp, before: Scene) -> None:
         s = self._settings
-        self._hand(guard, tag, "squeeze")
         hand = self._arm.current(guard, since=time.monotonic()).hand
         if not verify.holds_object(hand, s.empty_hand_margin):
             reason = "the object slipped out during the lift: " + _empty_hand(hand)

@@ -23,15 +23,8 @@ def blocked_fingers(hand: np.ndarray, margin: float) -> int:
 
 
 def holds_object(hand: np.ndarray, margin: float) -> bool:
-    """Whether the fingers may hold an object: at least one finger blocked short of closure.
-
-    One is enough: a thin object (a stapler, a banana) is often pinned by F3 against F1 and F2,
-    which close past it. With the arm driver's closing, the lift tester lifted 12 of 15 such
-    grasps (and 0 of 14 with no finger blocked) among the planner's top three on 60 novel
-    single-object scenes. A finger stalled on the table instead is caught after the lift: the
-    object is still on the table.
-    """
-    return blocked_fingers(hand, margin) >= 1
+    """Whether the fingers show an object between them (at least two blocked fingers)."""
+    return blocked_fingers(hand, margin) >= 2
 
 
 def grasp_point(grasp: Grasp) -> np.ndarray:

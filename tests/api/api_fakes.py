@@ -141,7 +141,6 @@ class FakeCell:
         self.closed_fingers = (1.2, 1.25, 1.1)  # where the fingers stall on the object
         self.empty_closes = 0  # this many closes first close on nothing
         self.object_lifts = True  # the object leaves the table when the lift ends
-        self.blocked_by_table = False  # the fingers stalled on the table: a squeeze closes them
         self.publish_scenes = True
         self.sensors_missing: list[str] = []  # in each scene perception publishes
         self.cameras: list[CameraView] = []  # the camera views of each scene
@@ -259,10 +258,7 @@ class FakeCell:
                 time.sleep(0.005)
             if then == "lifted" and self.object_lifts:
                 self.on_table = False
-            if then == "closed" and cid.endswith("-squeeze"):
-                if self.blocked_by_table:
-                    self.hand[:3] = CLOSED
-            elif then == "closed":
+            if then == "closed":
                 empty = self.empty_closes > 0
                 self.empty_closes -= empty
                 self.hand[:3] = (CLOSED,) * 3 if empty else self.closed_fingers

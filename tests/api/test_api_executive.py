@@ -48,7 +48,6 @@ def test_a_job_runs_every_stage_then_places_the_object(rig: Rig) -> None:
         "approach",
         "hand-close",
         "lift",
-        "hand-squeeze",
         "place",
         "hand-open",
         "retreat",
@@ -83,14 +82,7 @@ def test_hold_keeps_the_object_after_the_lift(rig: Rig) -> None:
     job_id = rig.submit(after="hold")
     job = rig.finish(job_id)
     assert job.status == "succeeded", job.reason
-    assert _steps(rig, job_id) == [
-        "pre_grasp",
-        "hand-preshape",
-        "approach",
-        "hand-close",
-        "lift",
-        "hand-squeeze",
-    ]
+    assert _steps(rig, job_id) == ["pre_grasp", "hand-preshape", "approach", "hand-close", "lift"]
     assert "place" not in job.timings
 
 
@@ -149,7 +141,7 @@ def test_a_missed_grasp_is_backed_off_from_and_the_next_one_tried(rig: Rig) -> N
     assert job.status == "succeeded", job.reason
     first = ["pre_grasp", "hand-preshape", "approach", "hand-close"]
     back = ["hand-open", "retreat", "hand-restore", "return"]
-    again = [f"try2-{step}" for step in [*first, "lift", "hand-squeeze", "place", *back]]
+    again = [f"try2-{step}" for step in [*first, "lift", "place", *back]]
     assert _steps(rig, job_id) == [*first, *back, *again]
     assert len(set(rig.cell.commands)) == len(rig.cell.commands)  # nothing sent twice
     [missed] = job.attempts
@@ -171,22 +163,11 @@ def test_a_grasp_that_slips_is_set_down_before_the_next_try(rig: Rig) -> None:
     assert job.status == "aborted" and job.stage == "verify"
     assert "still stands on the table" in job.reason
     steps = _steps(rig, job_id)
-    lifted = ["pre_grasp", "hand-preshape", "approach", "hand-close", "lift", "hand-squeeze"]
+    lifted = ["pre_grasp", "hand-preshape", "approach", "hand-close", "lift"]
     back = ["place", "hand-open", "retreat", "hand-restore", "return"]
     again = [f"try2-{step}" for step in lifted]
     assert steps == [*lifted, *back, *again]  # the last try's miss is not backed off from
     assert [a["stage"] for a in job.attempts] == ["verify"]
-
-
-def test_a_finger_blocked_by_the_table_closes_at_the_squeeze_and_the_try_misses(rig: Rig) -> None:
-    """The fingers stalled short of closure on the table, not the object; lifted clear of it,
-    the squeeze closes them and the verify calls the hand empty, whatever the cloud shows."""
-    rig.cell.blocked_by_table = True
-    job_id = rig.submit(after="hold")
-    job = rig.finish(job_id)
-    assert job.status == "aborted" and job.stage == "verify"
-    assert "slipped out during the lift" in job.reason and "closed on nothing" in job.reason
-    assert _steps(rig, job_id)[-2:] == ["lift", "hand-squeeze"]
 
 
 def test_cancel_while_recovering_stops_the_arm_and_tries_no_more(rig: Rig) -> None:
