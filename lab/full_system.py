@@ -6,7 +6,7 @@ evaluation seed, then one POST /grasp runs sensors → perception → planner �
 CAN → physics, and the job's record says how it ended. The scene loop is `stair-grasp demo`'s
 (`api.demo.run_demo`); what is added here is the judging of the finished jobs.
 
-Success is the executive's verdict (`succeeded`: a finger blocked on something and the cloud after
+Success is the executive's verdict (`succeeded`: fingers blocked on something and the cloud after
 the lift no longer showing it on the table) confirmed by the simulator's ground truth: at the
 job's last verify, some object stands at least CONFIRMED_RISE higher than when the job was
 posted. A success the simulator does not confirm is a failure of its own ("unconfirmed"). A failed
