@@ -9,15 +9,16 @@ CAN → physics, and the job's record says how it ended. The scene loop is `stai
 Success is the executive's verdict (`succeeded`: fingers blocked on something and the cloud after
 the lift no longer showing it on the table) confirmed by the simulator's ground truth: at the
 job's last verify, some object stands at least CONFIRMED_RISE higher than when the job was
-posted. A success the simulator does not confirm is a failure of its own ("unconfirmed"). A failed
-job is put in one bucket, from its
-stage, reason and the motion planner's rejections (see `failure_bucket`). Times come from the job
-record: POST to end is `updated - created`; POST to first arm motion (when the job reached the
-move stage) is the time before the first stage (the queue) plus the perceive and plan stages.
+posted. A success the simulator does not confirm is a failure of its own ("unconfirmed"). A
+failed job is put in one bucket, from its stage, reason and the motion planner's rejections (see
+`failure_bucket`). Times come from the job record: POST to end is `updated - created`; POST to
+first arm motion (when the job reached the move stage) is the time before the first stage (the
+queue) plus the perceive and plan stages.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import statistics
 import time
@@ -309,35 +310,35 @@ def run_full_system(
 ) -> dict[str, Any]:
     """Every grasp of `settings` against the running system; summary, settings, each grasp.
     `truth` defaults to the simulator's on the bus."""
-    if truth is None:
-        with Bus("eval-truth", bus_config) as bus:
-            return run_full_system(settings, bus_config, url, token, on_outcome, GroundTruth(bus))
     outcomes: list[Outcome] = []
     t0 = time.monotonic()
-    for kind, n in zip(KINDS, (settings.single, settings.clutter), strict=True):
-        if n == 0:
-            continue
+    with contextlib.ExitStack() as stack:
+        if truth is None:
+            truth = GroundTruth(stack.enter_context(Bus("eval-truth", bus_config)))
+        for kind, n in zip(KINDS, (settings.single, settings.clutter), strict=True):
+            if n == 0:
+                continue
 
-        def judged(run: DemoRun, kind: str = kind, truth: GroundTruth = truth) -> None:
-            outcomes.append(outcome(run, kind, truth.rise(run.seed)))
-            if on_outcome is not None:
-                on_outcome(outcomes[-1])
+            def judged(run: DemoRun, kind: str = kind, truth: GroundTruth = truth) -> None:
+                outcomes.append(outcome(run, kind, truth.rise(run.seed)))
+                if on_outcome is not None:
+                    on_outcome(outcomes[-1])
 
-        run_demo(
-            bus_config,
-            url,
-            token,
-            scenes=n,
-            seed=settings.first_seed(kind),
-            kind=kind,
-            after=settings.after,
-            attempts=settings.attempts,
-            job_timeout=settings.job_timeout,
-            classes=settings.chosen_classes,
-            on_run=judged,
-            record_timeouts=True,
-            on_progress=truth.see,
-        )
+            run_demo(
+                bus_config,
+                url,
+                token,
+                scenes=n,
+                seed=settings.first_seed(kind),
+                kind=kind,
+                after=settings.after,
+                attempts=settings.attempts,
+                job_timeout=settings.job_timeout,
+                classes=settings.chosen_classes,
+                on_run=judged,
+                record_timeouts=True,
+                on_progress=truth.see,
+            )
     return {
         "summary": summarise(outcomes),
         "settings": {**asdict(settings), "classes": list(settings.chosen_classes)},
