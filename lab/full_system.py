@@ -121,18 +121,19 @@ class Outcome:
     timings: dict[str, float] = field(default_factory=dict)
     rejections: tuple[str, ...] = ()
     tries: int = 1  # the job's tries: the one it reports and those that missed before it
-    rise: float | None = None  # m the highest-risen object stood up at the last verify
+    rises: tuple[float, ...] = ()  # m the highest-risen object stood up at each verify, in turn
+    rise: float | None = None  # the last of them: the one that judges a success
 
 
 class GroundTruth:
     """Object heights from the simulator (sim/ground_truth) as each job goes: when it is posted
-    and at each verify. `see` is the demo loop's on_progress; `rise(seed)` is how far the object
-    that rose most had come up at that scene's last verify (None: no verify, or no answer)."""
+    and at each verify. `see` is the demo loop's on_progress; `rises(seed)` is how far the object
+    that rose most had come up at each of that scene's verifies (none: no verify, or no answer)."""
 
     def __init__(self, bus: Bus) -> None:
         self._bus = bus
         self._posted: dict[int, dict[str, float]] = {}
-        self._rise: dict[int, float] = {}
+        self._rises: dict[int, list[float]] = {}
 
     def see(self, seed: int, job: dict[str, Any]) -> None:
         if seed not in self._posted:
@@ -141,10 +142,10 @@ class GroundTruth:
             now, then = self._heights(), self._posted[seed]
             rises = [z - then[name] for name, z in now.items() if name in then]
             if rises:
-                self._rise[seed] = max(rises)
+                self._rises.setdefault(seed, []).append(max(rises))
 
-    def rise(self, seed: int) -> float | None:
-        return self._rise.get(seed)
+    def rises(self, seed: int) -> tuple[float, ...]:
+        return tuple(self._rises.get(seed, ()))
 
     def _heights(self) -> dict[str, float]:
         try:
@@ -230,9 +231,10 @@ def post_to_motion(job: dict[str, Any]) -> float | None:
     return outside + first.get("perceive", 0.0) + first.get("plan", 0.0)
 
 
-def outcome(run: DemoRun, kind: str, rise: float | None) -> Outcome:
-    """A finished demo run judged; `rise` is the simulator's (GroundTruth.rise)."""
+def outcome(run: DemoRun, kind: str, rises: Sequence[float]) -> Outcome:
+    """A finished demo run judged; `rises` are the simulator's (GroundTruth.rises)."""
     job = run.job
+    rise = rises[-1] if rises else None
     bucket = failure_bucket(job, run.timed_out)
     if not bucket and (rise is None or rise < CONFIRMED_RISE):
         bucket = "unconfirmed"
@@ -250,6 +252,7 @@ def outcome(run: DemoRun, kind: str, rise: float | None) -> Outcome:
         timings=dict(job["timings"]),
         rejections=tuple(job.get("rejections") or ()),
         tries=1 + len(job.get("attempts") or ()),
+        rises=tuple(rises),
         rise=rise,
     )
 
@@ -320,7 +323,7 @@ def run_full_system(
                 continue
 
             def judged(run: DemoRun, kind: str = kind, truth: GroundTruth = truth) -> None:
-                outcomes.append(outcome(run, kind, truth.rise(run.seed)))
+                outcomes.append(outcome(run, kind, truth.rises(run.seed)))
                 if on_outcome is not None:
                     on_outcome(outcomes[-1])
 

@@ -6,7 +6,8 @@
   self-collision pairs; a fresh copy per call, so a caller may add its scene to it.
 - `hand_model()` / `hand_collision_model()`: the hand alone, rooted at the palm frame (nq = 8, in
   the order of `HAND_JOINTS`; every hand joint independent, see `hand_configuration`);
-  `hand_boxes(spread, preshape)`: its collision boxes placed in the palm frame.
+  `hand_boxes(spread, preshape)` / `hand_boxes_at(q)`: its collision boxes placed in the palm
+  frame.
 
 Cached models are shared: treat them as read-only.
 """
@@ -109,12 +110,18 @@ def hand_boxes(
     """The hand's collision boxes in the palm frame: poses (7, 4, 4) and half extents (7, 3), in
     `hand_collision_model`'s order (palm, then F1, F2, F3 proximal/distal links); the distal
     links coupled to the proximal ones unless `distal` gives their angle."""
-    hand, geom = _hand()
     q = hand_configuration(spread, preshape)
     if distal is not None:
         q[[2, 5, 7]] = distal
+    return hand_boxes_at(q)
+
+
+def hand_boxes_at(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`hand_boxes` for any hand configuration q (8,) in `HAND_JOINTS` order (each finger its own
+    angles, as a hand that closed on an object has them)."""
+    hand, geom = _hand()
     data, geom_data = hand.createData(), pin.GeometryData(geom)
-    pin.updateGeometryPlacements(hand, data, geom, geom_data, q)
+    pin.updateGeometryPlacements(hand, data, geom, geom_data, np.asarray(q, dtype=float))
     poses = np.array([m.homogeneous for m in geom_data.oMg])
     return poses, np.array([o.geometry.halfSide for o in geom.geometryObjects])
 

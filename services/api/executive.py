@@ -380,7 +380,7 @@ class Executive:
             with self._stage(guard, job.id, "grasp"):
                 self._hand(guard, tag, "close")
                 hand = self._arm.current(guard, since=time.monotonic()).hand
-                if not verify.holds_object(hand, s.empty_hand_margin):
+                if not verify.holds_object(hand, s.empty_hand_margin, s.lift_min_blocked):
                     raise GraspMissedError(_empty_hand(hand), lifted=False)
 
             # 5. lift
@@ -392,7 +392,7 @@ class Executive:
 
             # 6. verify: still held, and gone from where it stood
             with self._stage(guard, job.id, "verify"):
-                self._verify(guard, grasp, scene)
+                self._verify(guard, tag, grasp, scene)
         except GraspMissedError as miss:
             if last:
                 raise
@@ -479,11 +479,11 @@ class Executive:
         command = HandCommand(id=f"{tag}-hand-{what}", action=action, **kwargs)
         self._arm.hand(guard, command, f"hand {what}")
 
-    def _verify(self, guard: JobGuard, grasp: Grasp, before: Scene) -> None:
+    def _verify(self, guard: JobGuard, tag: str, grasp: Grasp, before: Scene) -> None:
         s = self._settings
-        hand = self._arm.current(guard, since=time.monotonic()).hand
-        if not verify.holds_object(hand, s.empty_hand_margin):
-            reason = "the object slipped out during the lift: " + _empty_hand(hand)
+        state = self._arm.current(guard, since=time.monotonic())
+        if not verify.holds_object(state.hand, s.empty_hand_margin, s.lift_min_blocked):
+            reason = "the object slipped out during the lift: " + _empty_hand(state.hand)
             raise GraspMissedError(reason, lifted=True)
         # the first scene to arrive may have been captured during the lift: take the second
         seen = self._scenes.count
@@ -499,9 +499,26 @@ class Executive:
             n1 = verify.table_points_near(after, center, s.verify_radius, top)
         except ValueError as exc:
             raise JobAbortedError(f"cannot verify the lift: {exc}") from None
+        held = verify.points_in_hand(
+            after, state.positions, state.hand, s.in_hand_margin, s.in_hand_clearance
+        )
+        log.info(
+            "%s verify: %d fingers blocked, %d points in the hand, %d -> %d on the table",
+            tag,
+            verify.blocked_fingers(state.hand, s.empty_hand_margin),
+            held,
+            n0,
+            n1,
+        )
         if n0 < s.verify_min_points:
             raise JobAbortedError(
                 f"cannot verify the lift: only {n0} cloud points near the grasp before lifting"
+            )
+        if held < s.verify_in_hand_points:
+            raise GraspMissedError(
+                f"the cameras see nothing between the lifted fingers ({held} cloud points, "
+                f"{s.verify_in_hand_points} needed): the fingers stalled on something else",
+                lifted=True,
             )
         if n1 > s.verify_keep_fraction * n0:
             raise GraspMissedError(

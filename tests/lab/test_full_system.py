@@ -139,7 +139,7 @@ def test_rejections_are_told_apart() -> None:
 def test_post_to_motion_is_the_queue_perceive_and_plan_and_only_once_the_arm_moved() -> None:
     assert post_to_motion(job(queued=0.3)) == pytest.approx(0.3 + 0.6 + 0.9)
     assert post_to_motion(job("aborted", "plan", "x", PLAN)) is None
-    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=job(queued=0.3)), "single", LIFTED)
+    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=job(queued=0.3)), "single", [LIFTED])
     assert judged.post_to_end == pytest.approx(0.3 + sum(SUCCESS_TIMINGS.values()))
     assert (judged.bucket, judged.objects, judged.kind) == ("", ("mug_0",), "single")
 
@@ -150,7 +150,7 @@ def test_a_retried_job_times_its_first_motion_by_its_first_try() -> None:
     missed = {"rank": 1, "stage": "grasp", "reason": "closed on nothing", "timings": first}
     retried = job(timings=both, queued=0.3, attempts=[missed])
     assert post_to_motion(retried) == pytest.approx(0.3 + 0.2 + 0.4)
-    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=retried), "single", LIFTED)
+    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=retried), "single", [LIFTED])
     assert judged.tries == 2 and judged.bucket == ""
 
 
@@ -173,7 +173,7 @@ def runs() -> list[tuple[DemoRun, str]]:
 
 
 def test_the_summary_counts_successes_with_wilson_intervals_beside_the_paper() -> None:
-    summary = summarise([outcome(run, kind, LIFTED) for run, kind in runs()])
+    summary = summarise([outcome(run, kind, [LIFTED]) for run, kind in runs()])
     single, clutter = summary["single"], summary["clutter"]
     assert (single["grasps"], single["successes"], clutter["successes"]) == (3, 2, 0)
     assert single["ci95"] == list(wilson(2, 3)) and clutter["ci95"] == list(wilson(0, 2))
@@ -188,7 +188,7 @@ def test_the_summary_counts_successes_with_wilson_intervals_beside_the_paper() -
 
 
 def test_the_table_shows_rates_times_buckets_and_each_grasp() -> None:
-    outcomes = [outcome(run, kind, LIFTED) for run, kind in runs()]
+    outcomes = [outcome(run, kind, [LIFTED]) for run, kind in runs()]
     result = {
         "summary": summarise(outcomes),
         "settings": {"classes": ["mug", "can"], "after": "hold", "attempts": 3},
@@ -202,9 +202,9 @@ def test_the_table_shows_rates_times_buckets_and_each_grasp() -> None:
     assert len(text.splitlines()) >= 5 + len(outcomes)
 
 
-@pytest.mark.parametrize("rise", [None, 0.01])
-def test_a_success_the_simulator_did_not_see_is_unconfirmed(rise: float | None) -> None:
-    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=job()), "single", rise)
+@pytest.mark.parametrize("rises", [[], [0.01], [0.18, 0.01]])
+def test_a_success_the_simulator_did_not_see_is_unconfirmed(rises: list[float]) -> None:
+    judged = outcome(DemoRun(seed=7, objects=["mug_0"], job=job()), "single", rises)
     assert judged.bucket == "unconfirmed"
     assert summarise([judged])["single"]["successes"] == 0
     row = format_report(
@@ -262,6 +262,7 @@ def test_scenes_come_from_the_evaluation_range_with_novel_classes(monkeypatch, l
     assert all(c["on_progress"] == truth.see for c in calls)
     assert [g["seed"] for g in result["grasps"]] == [base, base + 1, base + 2]
     assert [g["rise"] for g in result["grasps"]] == [pytest.approx(lift)] * 3
+    assert [list(g["rises"]) for g in result["grasps"]] == [[pytest.approx(lift)]] * 3
     assert len(seen) == 3 and result["summary"]["clutter"]["rate"] == rate
 
 
