@@ -42,7 +42,7 @@ BUCKETS = (
     "no candidate",  # the planner ranked no grasp
     "no IK",  # every candidate (or its pre-grasp / lift) lacks an arm IK solution
     "no path",  # some candidate had IK, none a collision-free motion (collisions or OMPL failed)
-    "missed",  # the fingers closed on nothing
+    "missed",  # the fingers closed on nothing, or lifted no weight
     "slipped",  # lost during the lift, or lifted without taking the object off the table
     "unconfirmed",  # the executive verified a lift the simulator did not see
     "arm",  # the arm driver refused or aborted a motion, or is not on the bus
@@ -193,7 +193,7 @@ def failure_bucket(job: dict[str, Any], timed_out: bool = False) -> str:
         return "perception"
     if stage == "plan":
         return _plan_bucket(reason, job.get("rejections") or [])
-    if stage == "grasp" and "closed on nothing" in reason:
+    if (stage == "grasp" and "closed on nothing" in reason) or "feels no weight" in reason:
         return "missed"
     if "slipped" in reason or "still stands on the table" in reason:
         return "slipped"

@@ -6,8 +6,9 @@
   self-collision pairs; a fresh copy per call, so a caller may add its scene to it.
 - `hand_model()` / `hand_collision_model()`: the hand alone, rooted at the palm frame (nq = 8, in
   the order of `HAND_JOINTS`; every hand joint independent, see `hand_configuration`);
-  `hand_boxes(spread, preshape)` / `hand_boxes_at(q)`: its collision boxes placed in the palm
-  frame.
+  `hand_boxes(spread, preshape)`: its collision boxes placed in the palm frame.
+- `holding_torques(q, hand, mass, depth)` and its inverse `held_mass(q, hand, torques, depth)`:
+  the torques that hold arm, hand and a load still; the load the joint torques show.
 
 Cached models are shared: treat them as read-only.
 """
@@ -110,18 +111,12 @@ def hand_boxes(
     """The hand's collision boxes in the palm frame: poses (7, 4, 4) and half extents (7, 3), in
     `hand_collision_model`'s order (palm, then F1, F2, F3 proximal/distal links); the distal
     links coupled to the proximal ones unless `distal` gives their angle."""
+    hand, geom = _hand()
     q = hand_configuration(spread, preshape)
     if distal is not None:
         q[[2, 5, 7]] = distal
-    return hand_boxes_at(q)
-
-
-def hand_boxes_at(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """`hand_boxes` for any hand configuration q (8,) in `HAND_JOINTS` order (each finger its own
-    angles, as a hand that closed on an object has them)."""
-    hand, geom = _hand()
     data, geom_data = hand.createData(), pin.GeometryData(geom)
-    pin.updateGeometryPlacements(hand, data, geom, geom_data, np.asarray(q, dtype=float))
+    pin.updateGeometryPlacements(hand, data, geom, geom_data, q)
     poses = np.array([m.homogeneous for m in geom_data.oMg])
     return poses, np.array([o.geometry.halfSide for o in geom.geometryObjects])
 
@@ -152,3 +147,58 @@ def gravity_torques(q7: np.ndarray) -> np.ndarray:
         _local.data = model.createData()
     zero = np.zeros(model.nv)
     return np.array(pin.rnea(model, _local.data, q, zero, zero), dtype=float)
+
+
+@lru_cache(maxsize=1)
+def _arm_and_hand() -> pin.Model:
+    """The arm with every hand joint free: nq = 7 + 8, the hand's in `HAND_JOINTS` order."""
+    return pin.buildModelFromXML(urdf.wam_urdf(with_hand=True))
+
+
+def holding_torques(
+    q7: np.ndarray, hand: np.ndarray, mass: float = 0.0, depth: float = 0.0
+) -> np.ndarray:
+    """The joint torques (7,) that hold still against gravity the arm, the hand and `mass` kg
+    held `depth` m in front of the palm (along its +z).
+
+    `hand` is ArmState.hand [F1, F2, F3 proximal, spread]; the distal links are taken as coupled
+    (their angle is not reported; a distal link weighs about 0.1 kg and moves a few cm).
+    """
+    full = _arm_and_hand()
+    if getattr(_local, "full", None) is None:
+        _local.full = full.createData()
+    data = _local.full
+    proximal = np.clip(np.asarray(hand[:3], dtype=float), *params.PROXIMAL_RANGE)
+    distal = np.minimum(params.DISTAL_COUPLING * proximal, params.DISTAL_RANGE[1])
+    spread = float(np.clip(hand[3], *params.SPREAD_RANGE))
+    fingers = [proximal[0], distal[0], spread, proximal[1], distal[1], proximal[2], distal[2]]
+    q = np.concatenate([_as_q7(q7), [spread], fingers])
+    zero = np.zeros(full.nv)
+    torques = np.array(pin.rnea(full, data, q, zero, zero)[: params.N_JOINTS], dtype=float)
+    if mass == 0.0:
+        return torques
+    palm = full.getFrameId(PALM_FRAME)
+    pin.computeJointJacobians(full, data, q)
+    pin.updateFramePlacements(full, data)
+    jac = pin.getFrameJacobian(full, data, palm, pin.LOCAL_WORLD_ALIGNED)[:, : params.N_JOINTS]
+    offset = data.oMf[palm].rotation @ np.array([0.0, 0.0, depth])
+    at_point = jac[:3] - pin.skew(offset) @ jac[3:]  # the linear Jacobian of that point
+    load: np.ndarray = torques - mass * (at_point.T @ full.gravity.linear)
+    return load
+
+
+#: N m per kg below which a pose cannot weigh what the hand holds: the palm near above the
+#: shoulder (over the table a kilogram in the hand loads J2 with 6-7 N m)
+MIN_WEIGHING_LEVER = 1.0
+
+
+def held_mass(q7: np.ndarray, hand: np.ndarray, torques: np.ndarray, depth: float) -> float:
+    """The mass (kg) `depth` m in front of the palm whose weight explains the joint torques (7,)
+    beyond what the arm and the hand need (`holding_torques`): a least-squares fit over the seven
+    joints, about 0 for an empty hand. NaN in a pose where a weight there barely loads a joint
+    (less than MIN_WEIGHING_LEVER N m per kg)."""
+    own = holding_torques(q7, hand)
+    per_kg = holding_torques(q7, hand, 1.0, depth) - own
+    if np.linalg.norm(per_kg) < MIN_WEIGHING_LEVER:
+        return float("nan")
+    return float(per_kg @ (np.asarray(torques, dtype=float) - own) / (per_kg @ per_kg))

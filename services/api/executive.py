@@ -481,10 +481,20 @@ class Executive:
 
     def _verify(self, guard: JobGuard, tag: str, grasp: Grasp, before: Scene) -> None:
         s = self._settings
-        state = self._arm.current(guard, since=time.monotonic())
-        if not verify.holds_object(state.hand, s.empty_hand_margin, s.lift_min_blocked):
-            reason = "the object slipped out during the lift: " + _empty_hand(state.hand)
+        states = self._weighing(guard)
+        hand, mass = states[-1].hand, verify.held_mass(states)
+        if not verify.holds_object(hand, s.empty_hand_margin, s.lift_min_blocked):
+            reason = "the object slipped out during the lift: " + _empty_hand(hand)
             raise GraspMissedError(reason, lifted=True)
+        if np.isnan(mass):
+            log.warning("%s verify: the arm cannot weigh the hand's load in this pose", tag)
+        elif mass < s.verify_min_mass:
+            raise GraspMissedError(
+                f"the arm feels no weight in the lifted hand ({1000 * mass:.0f} g, at least "
+                f"{1000 * s.verify_min_mass:.0f} g needed): the fingers stalled on something "
+                "other than the object",
+                lifted=True,
+            )
         # the first scene to arrive may have been captured during the lift: take the second
         seen = self._scenes.count
         after = guard.wait(
@@ -499,14 +509,11 @@ class Executive:
             n1 = verify.table_points_near(after, center, s.verify_radius, top)
         except ValueError as exc:
             raise JobAbortedError(f"cannot verify the lift: {exc}") from None
-        held = verify.points_in_hand(
-            after, state.positions, state.hand, s.in_hand_margin, s.in_hand_clearance
-        )
         log.info(
-            "%s verify: %d fingers blocked, %d points in the hand, %d -> %d on the table",
+            "%s verify: %d fingers blocked, %.0f g in the hand, %d -> %d points on the table",
             tag,
-            verify.blocked_fingers(state.hand, s.empty_hand_margin),
-            held,
+            verify.blocked_fingers(hand, s.empty_hand_margin),
+            1000 * mass,
             n0,
             n1,
         )
@@ -514,18 +521,22 @@ class Executive:
             raise JobAbortedError(
                 f"cannot verify the lift: only {n0} cloud points near the grasp before lifting"
             )
-        if held < s.verify_in_hand_points:
-            raise GraspMissedError(
-                f"the cameras see nothing between the lifted fingers ({held} cloud points, "
-                f"{s.verify_in_hand_points} needed): the fingers stalled on something else",
-                lifted=True,
-            )
         if n1 > s.verify_keep_fraction * n0:
             raise GraspMissedError(
                 f"the object still stands on the table after the lift ({n1} of {n0} points "
                 "remain): the hand may hold only part of it or something else",
                 lifted=True,
             )
+
+    def _weighing(self, guard: JobGuard) -> list[ArmState]:
+        """The arm's states over `weigh_time` once it has come to rest after the lift: what
+        verify.held_mass averages (a state's torques alone carry the controller's ripple)."""
+        self._settled_arm(guard)
+        end = time.monotonic() + self._settings.weigh_time
+        states = [self._arm.current(guard, since=time.monotonic())]
+        while time.monotonic() < end:
+            states.append(self._arm.current(guard, since=time.monotonic()))
+        return states
 
 
 def hand_shape(hand: np.ndarray) -> np.ndarray:

@@ -43,10 +43,11 @@ class ExecutiveSettings:
     retry_angle: float = 0.35  # rad of) one that missed
     lift_height: float = 0.20
     empty_hand_margin: float = 0.15  # rad below full closure that counts as a blocked finger
-    lift_min_blocked: int = 2  # blocked fingers the hand needs before lifting and after
-    in_hand_margin: float = 0.01  # m: cloud points this near a hand link are the hand's
-    in_hand_clearance: float = 0.03  # m: and those this near the table the table's
-    verify_in_hand_points: int = 0  # cloud points between the lifted fingers a lift needs
+    lift_min_blocked: int = 1  # blocked fingers the hand needs before lifting and after
+    weigh_time: float = 0.3  # s of arm states at rest after the lift whose torques are averaged
+    #: kg the arm must feel in the lifted hand (an empty one reads within about 10 g of 0; the
+    #: simulator's objects weigh 20 g and more)
+    verify_min_mass: float = 0.015
     verify_radius: float = 0.06  # around the grasp point, in the table plane
     verify_min_points: int = 20  # object points needed to judge the cloud
     verify_keep_fraction: float = 0.3  # at most this share of the object may remain on the table

@@ -1,13 +1,15 @@
-"""How the executive judges a grasp and a lift: finger positions, the cloud between the lifted
-fingers, and the cloud on the table."""
+"""How the executive judges a grasp and a lift: finger positions, the weight the arm feels,
+and the cloud on the table."""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stair_grasp.common.robot import model, params
-from stair_grasp.schemas import Grasp, Scene
+from stair_grasp.schemas import ArmState, Grasp, Scene
 
 #: How far past the palm surface, along the approach, the object is taken to be.
 GRASP_DEPTH = 0.05
@@ -28,61 +30,14 @@ def holds_object(hand: np.ndarray, margin: float, least: int = 2) -> bool:
     return blocked_fingers(hand, margin) >= least
 
 
-#: Distal angles tried per finger, from coupled to fully closed: the pucks report the proximal
-#: angle only, and a distal link goes on closing after its proximal link has stopped.
-DISTAL_SAMPLES = 4
-
-
-def points_in_hand(
-    scene: Scene, positions: np.ndarray, hand: np.ndarray, margin: float, clearance: float
-) -> int:
-    """Cloud points between the fingers that are not the hand's own: what the hand holds.
-
-    The hand is placed at the arm's joint angles `positions` (7,) with the fingers at their
-    measured proximal angles (`hand`, as ArmState.hand), each distal link anywhere from coupled
-    to fully closed. Between the fingers: inside the finger links' bounding box in the palm frame
-    and in front of the palm. Points within `margin` of a link are the hand's, and points less
-    than `clearance` above the table are the table's.
-    """
-    palm = model.fk_palm(model.arm_model(), positions)
-    pts = np.asarray(scene.points, dtype=float)
-    local = (pts - palm.translation) @ palm.rotation
-    poses, half = _hand_links(np.asarray(hand, dtype=float))
-    finger = np.ones(len(poses), dtype=bool)
-    finger[:: len(poses) // DISTAL_SAMPLES] = False  # each configuration's palm box comes first
-    corners = np.einsum(
-        "nij,nkj->nki", poses[finger, :3, :3], model.BOX_CORNER_SIGNS * half[finger, None]
-    )
-    corners = (corners + poses[finger, None, :3, 3]).reshape(-1, 3)
-    lower, upper = corners.min(axis=0), corners.max(axis=0)
-    lower[2] = 0.0  # the palm's surface
-    inside = np.all((local > lower) & (local < upper), axis=1)
-    if scene.table_plane is not None:
-        normal, offset = np.asarray(scene.table_plane[:3]), float(scene.table_plane[3])
-        inside &= pts @ normal + offset > clearance
-    local = local[inside]
-    own = np.zeros(len(local), dtype=bool)
-    for pose, h in zip(poses, half, strict=True):
-        in_box = (local - pose[:3, 3]) @ pose[:3, :3]
-        own |= np.linalg.norm(np.maximum(np.abs(in_box) - h, 0.0), axis=1) < margin
-    return int(np.count_nonzero(~own))
-
-
-def _hand_links(hand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The hand's boxes (poses (n, 4, 4), half extents (n, 3)) in the palm frame at ArmState.hand
-    [F1, F2, F3 proximal, spread], for DISTAL_SAMPLES distal angles, one hand_boxes_at each."""
-    proximal = hand[:3]
-    coupled = np.minimum(params.DISTAL_COUPLING * proximal, params.DISTAL_RANGE[1])
-    q = np.empty(8)
-    q[[0, 3]] = hand[3]
-    q[[1, 4, 6]] = proximal
-    poses, half = [], []
-    for share in np.linspace(0.0, 1.0, DISTAL_SAMPLES):
-        q[[2, 5, 7]] = coupled + share * (params.DISTAL_RANGE[1] - coupled)
-        p, h = model.hand_boxes_at(q)
-        poses.append(p)
-        half.append(h)
-    return np.concatenate(poses), np.concatenate(half)
+def held_mass(states: Sequence[ArmState]) -> float:
+    """The mass (kg) the arm's joint torques say the hand holds, GRASP_DEPTH in front of the
+    palm: the torques and positions of `states` (the arm at rest) averaged, the fingers as in
+    the last. It is the weight the arm feels, so it does not need the cameras to see the hand
+    (the lifted arm often hides it from them)."""
+    torques = np.mean([st.torques for st in states], axis=0)
+    positions = np.mean([st.positions for st in states], axis=0)
+    return model.held_mass(positions, states[-1].hand, torques, GRASP_DEPTH)
 
 
 def grasp_point(grasp: Grasp) -> np.ndarray:

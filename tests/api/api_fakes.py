@@ -28,8 +28,9 @@ from stair_grasp.api.models import GraspRequest
 from stair_grasp.api.presence import Presence
 from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
+from stair_grasp.api.verify import GRASP_DEPTH
 from stair_grasp.common.bus import Bus, BusConfig
-from stair_grasp.common.robot import params
+from stair_grasp.common.robot import model, params
 from stair_grasp.deploy.router import router_in_thread
 from stair_grasp.schemas import (
     ArmState,
@@ -54,6 +55,10 @@ from stair_grasp.schemas import (
 CLOSED = float(params.PROXIMAL_RANGE[1])
 SEGMENTS = ("pre_grasp", "approach", "lift", "place", "retreat", "return")
 STEP = np.array([0.02, 0.0, 0.0, 0.02, 0.0, 0.0, 0.0])  # rad, each segment's motion
+
+
+#: The fake arm's pose: reaching over the table, where the torques weigh what the hand holds.
+REACHING = np.array([0.0, 1.2, 0.0, 1.5, 0.0, 0.4, 0.0])
 
 
 def free_port() -> int:
@@ -141,6 +146,8 @@ class FakeCell:
         self.closed_fingers = (1.2, 1.25, 1.1)  # where the fingers stall on the object
         self.empty_closes = 0  # this many closes first close on nothing
         self.object_lifts = True  # the object leaves the table when the lift ends
+        self.object_mass = 0.2  # kg the arm's torques show in the hand once it has lifted
+        self.other_load = 0.0  # kg more, in the closed hand, as if it held something else
         self.publish_scenes = True
         self.sensors_missing: list[str] = []  # in each scene perception publishes
         self.cameras: list[CameraView] = []  # the camera views of each scene
@@ -151,7 +158,7 @@ class FakeCell:
         self.hand = np.array([0.1, 0.2, 0.15, 0.0])  # [F1, F2, F3, spread]
         self.mode = "hold"  # the arm's mode in its state
         self.mode_until = 0.0  # monotonic time until which the mode is `mode`, then hold
-        self.positions = np.zeros(7)  # the arm's joints, as the driver reports them
+        self.positions = REACHING.copy()  # the arm's joints, as the driver reports them
         self.velocities = np.zeros(7)
         self.start = np.zeros(7)  # the arm's start in the last MotionRequest
         self.start_hand: np.ndarray | None = None  # its start_hand
@@ -231,13 +238,15 @@ class FakeCell:
     # --- driver ----------------------------------------------------------------------------
 
     def _publish_state(self) -> None:
+        closed = bool(self.hand[:3].any())
+        held = (0.0 if self.on_table else self.object_mass) + self.other_load if closed else 0.0
         self._state_pub.put(
             ArmState(
                 stamp=time.time(),
                 seq=0,
                 positions=self.positions.copy(),
                 velocities=self.velocities.copy(),
-                torques=np.zeros(7),
+                torques=model.holding_torques(self.positions, self.hand, held, GRASP_DEPTH),
                 hand=self.hand.copy(),
                 mode=self.mode if time.monotonic() < self.mode_until else "hold",
             )

@@ -11,7 +11,7 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from api_fakes import CLOSED, SETTINGS, STEP, Rig, running_rig, wait_until
+from api_fakes import CLOSED, REACHING, SETTINGS, STEP, Rig, running_rig, wait_until
 
 from stair_grasp.api.arm_link import BLOCKED
 from stair_grasp.arm_driver.control import NOT_REACHED
@@ -155,13 +155,20 @@ def test_a_missed_grasp_is_backed_off_from_and_the_next_one_tried(rig: Rig) -> N
     assert job.timings["move"] > missed["timings"]["move"]  # both tries' moves add up
 
 
-def test_a_grasp_that_slips_is_set_down_before_the_next_try(rig: Rig) -> None:
+@pytest.mark.parametrize(
+    ("other_load", "reason"),
+    [(0.0, "the arm feels no weight in the lifted hand"), (0.3, "still stands on the table")],
+)
+def test_a_grasp_that_slips_is_set_down_before_the_next_try(
+    rig: Rig, other_load: float, reason: str
+) -> None:
     rig.cell.object_lifts = False
+    rig.cell.other_load = other_load  # the fingers hold nothing, or something else
     rig.cell.grasps_per_plan = 2
     job_id = rig.submit(after="hold", attempts=2)
     job = rig.finish(job_id)
     assert job.status == "aborted" and job.stage == "verify"
-    assert "still stands on the table" in job.reason
+    assert reason in job.reason
     steps = _steps(rig, job_id)
     lifted = ["pre_grasp", "hand-preshape", "approach", "hand-close", "lift"]
     back = ["place", "hand-open", "retreat", "hand-restore", "return"]
@@ -194,6 +201,7 @@ def test_no_new_try_takes_the_grasp_that_missed(rig: Rig) -> None:
 
 def test_an_object_left_on_the_table_fails_verify(rig: Rig) -> None:
     rig.cell.object_lifts = False
+    rig.cell.other_load = 0.3  # the hand lifted something, not the object
     job_id = rig.submit()
     job = rig.finish(job_id)
     assert job.status == "aborted" and job.stage == "verify"
@@ -228,15 +236,15 @@ def test_an_arm_that_stays_faulted_aborts_the_job(rig: Rig) -> None:
 
 
 def test_segments_start_where_the_arm_is_when_it_is_near(rig: Rig) -> None:
-    # The fake arm stays at zero; each fake segment moves 0.02 rad on from the previous one.
+    # The fake arm stays at REACHING; each fake segment moves 0.02 rad on from the previous one.
     job = rig.finish(rig.submit(after="hold"))
     assert job.status == "succeeded", job.reason
     sent = rig.cell.trajectories
-    np.testing.assert_allclose(sent["approach"][0], 0.0)  # 0.02 off: started from the arm
-    np.testing.assert_allclose(sent["approach"][-1], 2 * STEP)
+    np.testing.assert_allclose(sent["approach"][0], REACHING)  # 0.02 off: started from the arm
+    np.testing.assert_allclose(sent["approach"][-1], REACHING + 2 * STEP)
     # 0.04 off at the lift, beyond the tolerance: the offset is faded out over the lift
-    np.testing.assert_allclose(sent["lift"][0], 0.0)
-    np.testing.assert_allclose(sent["lift"][-1], 3 * STEP)
+    np.testing.assert_allclose(sent["lift"][0], REACHING)
+    np.testing.assert_allclose(sent["lift"][-1], REACHING + 3 * STEP)
 
 
 def test_a_lift_starts_once_the_pushed_arm_has_come_to_rest(rig: Rig) -> None:

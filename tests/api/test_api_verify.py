@@ -1,5 +1,5 @@
-"""How a grasp and a lift are judged: blocked fingers, the grasp point, points in the lifted
-hand and on the table."""
+"""How a grasp and a lift are judged: blocked fingers, the weight in the hand, the grasp point,
+points on the table."""
 
 from __future__ import annotations
 
@@ -10,12 +10,12 @@ from stair_grasp.api.verify import (
     GRASP_DEPTH,
     blocked_fingers,
     grasp_point,
+    held_mass,
     holds_object,
-    points_in_hand,
     table_points_near,
 )
 from stair_grasp.common.robot import model, params
-from stair_grasp.schemas import Grasp, Pose, Scene
+from stair_grasp.schemas import ArmState, Grasp, Pose, Scene
 
 CLOSED = params.PROXIMAL_RANGE[1]
 
@@ -42,62 +42,26 @@ def test_fingers_that_stall_early_are_blocked() -> None:
     assert holds_object(np.array([1.0, CLOSED, CLOSED, 0.0]), 0.15, least=1)
 
 
-#: An arm pose whose palm points down, 0.11 m above the base.
-Q_DOWN = np.array([0.0, 0.6, 0.0, 1.6, 0.0, 0.9, 0.0])
-
-
-def _hand_surface(hand: np.ndarray, rng: np.random.Generator, noise: float) -> np.ndarray:
-    """Points on the faces of the hand's links (palm frame) at `hand` ([F1, F2, F3, spread]),
-    the distal links coupled, with Gaussian `noise`."""
-    q = model.hand_configuration(hand[3], hand[0])
-    q[[1, 4, 6]] = hand[:3]
-    q[[2, 5, 7]] = np.minimum(params.DISTAL_COUPLING * hand[:3], params.DISTAL_RANGE[1])
-    poses, half = model.hand_boxes_at(q)
-    faces = []
-    for pose, h in zip(poses, half, strict=True):
-        u = rng.uniform(-1.0, 1.0, (300, 3))
-        axis = rng.integers(0, 3, 300)
-        u[np.arange(300), axis] = np.sign(u[np.arange(300), axis])
-        faces.append((u * h) @ pose[:3, :3].T + pose[:3, 3])
-    pts = np.concatenate(faces)
-    return pts + rng.normal(0.0, noise, pts.shape)
-
-
-def _in_base(points_palm: np.ndarray) -> np.ndarray:
-    palm = model.fk_palm(model.arm_model(), Q_DOWN)
-    return points_palm @ palm.rotation.T + palm.translation
-
-
-def test_points_between_the_fingers_are_counted_the_hands_own_are_not() -> None:
-    rng = np.random.default_rng(1)
-    holding = np.array([1.1, 1.1, 1.1, 0.0])
-    obj = rng.uniform([-0.02, -0.02, 0.03], [0.02, 0.02, 0.07], (200, 3))  # between the fingers
-    hand = _hand_surface(holding, rng, noise=0.003)
-    lifted = _scene(_in_base(np.r_[hand, obj]), [0.0, 0.0, 1.0, 0.3])  # table 0.3 m below
-    assert points_in_hand(lifted, Q_DOWN, holding, 0.01, 0.03) == pytest.approx(200, abs=20)
-    assert points_in_hand(_scene(_in_base(hand)), Q_DOWN, holding, 0.01, 0.03) == 0
-    # fingers that closed fully on nothing, their distal links curled beyond coupled
-    empty = np.array([CLOSED, CLOSED, CLOSED, 0.0])
-    assert (
-        points_in_hand(
-            _scene(_in_base(_hand_surface(empty, rng, 0.003))), Q_DOWN, empty, 0.01, 0.03
-        )
-        == 0
+def _state(positions: np.ndarray, torques: np.ndarray, hand: np.ndarray) -> ArmState:
+    zero = np.zeros(7)
+    return ArmState(
+        stamp=0.0,
+        seq=0,
+        positions=positions,
+        velocities=zero,
+        torques=torques,
+        hand=hand,
+        mode="hold",
     )
 
 
-def test_points_in_hand_leave_out_the_table_and_what_lies_beside_the_hand() -> None:
-    rng = np.random.default_rng(2)
-    holding = np.array([1.1, 1.1, 1.1, 0.0])
-    obj = rng.uniform([-0.02, -0.02, 0.03], [0.02, 0.02, 0.07], (200, 3))
-    beside = obj + np.array([0.0, 0.3, 0.0])  # a neighbour 0.3 m to the side
-    base = _in_base(np.r_[obj, beside])
-    assert points_in_hand(_scene(base, [0.0, 0.0, 1.0, 1.0]), Q_DOWN, holding, 0.01, 0.03) == 200
-    # a table that the points lie on (less than 3 cm above it): none of them are held
-    top = float(base[:200, 2].max())
-    assert (
-        points_in_hand(_scene(base, [0.0, 0.0, 1.0, -top + 0.02]), Q_DOWN, holding, 0.01, 0.03) == 0
-    )
+def test_the_weight_in_the_hand_is_read_from_the_averaged_torques() -> None:
+    q = np.array([0.0, 1.2, 0.0, 1.5, 0.0, 0.4, 0.0])
+    hand = np.array([1.2, 1.2, 1.2, 0.0])
+    tau = np.array([0.0, 2.0, 0.0, 1.0, 0.0, 0.1, 0.0])
+    ripple = np.array([0.0, 0.3, 0.0, -0.2, 0.0, 0.05, 0.0])
+    states = [_state(q, tau + ripple, hand), _state(q, tau - ripple, hand)]
+    assert held_mass(states) == pytest.approx(model.held_mass(q, hand, tau, GRASP_DEPTH))
 
 
 def test_grasp_point_lies_along_the_approach() -> None:

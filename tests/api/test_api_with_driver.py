@@ -31,7 +31,11 @@ from stair_grasp.schemas import ArmState, keys
 pytestmark = pytest.mark.integration
 
 Q0 = np.array([0.0, -1.0, 0.0, 2.0, 0.0, 0.5, 0.0])
-SETTINGS = ExecutiveSettings(scene_timeout=2.0, command_margin=3.0, hand_timeout=10.0)
+#: The virtual pucks' arm has no weight in it (the driver runs on `fake_gravity`): the executive
+#: cannot weigh a load from its torques, so the weight check is off here.
+SETTINGS = ExecutiveSettings(
+    scene_timeout=2.0, command_margin=3.0, hand_timeout=10.0, verify_min_mass=-np.inf
+)
 
 
 class Cell:

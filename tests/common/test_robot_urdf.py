@@ -298,6 +298,38 @@ def test_gravity_torques_are_the_gradient_of_potential_energy() -> None:
     assert extra == pytest.approx(params.HAND_MASS * 9.81 * lever, rel=0.15)
 
 
+def _torques_holding(q7: np.ndarray, hand_q: np.ndarray, mass: float, depth: float) -> np.ndarray:
+    """The torques that hold the arm, the hand at `hand_q` (8,) and `mass` kg `depth` m in front
+    of the palm still: the payload added to the palm's body, the model's gravity computed anew."""
+    full = pin.buildModelFromXML(urdf.wam_urdf(with_hand=True))
+    palm = full.frames[full.getFrameId(model.PALM_FRAME)]
+    at = palm.placement.act(np.array([0.0, 0.0, depth]))  # in the palm joint's frame
+    full.inertias[palm.parentJoint] += pin.Inertia(mass, at, np.zeros((3, 3)))
+    q = np.concatenate([q7, hand_q])
+    zero = np.zeros(full.nv)
+    return np.asarray(pin.rnea(full, full.createData(), q, zero, zero))[:7]
+
+
+@pytest.mark.parametrize("mass", [0.0, 0.02, 0.4])
+def test_held_mass_is_the_payload_the_torques_carry(mass: float) -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        q7 = rng.uniform(params.WAM_LOWER, params.WAM_UPPER)
+        hand = np.array([1.2, 1.4, 0.9, 0.3])  # [F1, F2, F3, spread], distal links coupled
+        hand_q = model.hand_configuration(0.3, 1.2)
+        hand_q[[4, 5]] = 1.4, params.DISTAL_COUPLING * 1.4
+        hand_q[[6, 7]] = 0.9, params.DISTAL_COUPLING * 0.9
+        tau = _torques_holding(q7, hand_q, mass, 0.05)
+        np.testing.assert_allclose(model.holding_torques(q7, hand, mass, 0.05), tau, atol=1e-9)
+        assert model.held_mass(q7, hand, tau, 0.05) == pytest.approx(mass, abs=1e-6)
+
+
+def test_a_pose_that_cannot_weigh_gives_nan() -> None:
+    up = np.zeros(7)  # the palm straight above the shoulder: a weight there loads no joint
+    hand = np.zeros(4)
+    assert np.isnan(model.held_mass(up, hand, model.holding_torques(up, hand, 0.5, 0.05), 0.05))
+
+
 def test_bad_joint_vectors_are_refused() -> None:
     with pytest.raises(ValueError):
         model.gravity_torques(np.zeros(6))

@@ -114,6 +114,8 @@ CASES = [
     (job("aborted", "verify", "the object still stands on the table after the lift (80 of 90 "
          "points remain): the hand may hold only part of it or something else"), False,
      "slipped"),
+    (job("aborted", "verify", "the arm feels no weight in the lifted hand (-3 g, at least 15 g "
+         "needed): the fingers stalled on something other than the object"), False, "missed"),
     (job("aborted", "verify", "cannot verify the lift: only 3 cloud points near the grasp "
          "before lifting"), False, "perception"),
     (job("aborted", "verify", "internal error in the executive: boom"), False, "other"),
