@@ -51,6 +51,8 @@ def start_where_the_arm_is(
     at q and end on the plan. Farther off, the plan is sent as it is (the driver refuses a
     trajectory that does not start at the arm, with a reason).
 
+    No waypoint goes beyond a joint limit farther than the start does (the driver refuses that).
+
     The first waypoint alone set to q, the arm's few milliradians of hold error became a step
     between two samples 20 ms apart, and the driver slowed the whole segment 2.6-6.5 times to keep
     that step within the acceleration limits.
@@ -67,7 +69,11 @@ def start_where_the_arm_is(
     else:
         return positions
     positions += (1.0 - minimum_jerk(np.clip(times / ramp, 0.0, 1.0)))[:, None] * offset
-    return positions
+    # a plan along a joint limit plus the offset of an arm resting a hair outside it (the home
+    # pose rests on two) would pass the limit: keep to it, as the driver asks, or to the start
+    lower = np.minimum(params.WAM_LOWER, positions[0])
+    upper = np.maximum(params.WAM_UPPER, positions[0])
+    return np.clip(positions, lower, upper)
 
 
 def catch_up_time(offset: np.ndarray) -> float:

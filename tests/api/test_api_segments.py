@@ -61,7 +61,7 @@ def test_a_small_offset_is_made_up_soon_within_the_acceleration_limits() -> None
 
 def test_a_larger_offset_fades_out_smoothly_over_the_segment() -> None:
     times = np.linspace(0.0, 2.0, 21)
-    plan = np.outer(times, np.ones(7))
+    plan = np.outer(times, np.full(7, 0.5))  # within every joint's limits
     q = plan[0] + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.2, 0.0])  # the wrist pushed 0.2 rad
     sent = start_where_the_arm_is(_segment(list(times), plan), q, 0.1, 0.3)
     np.testing.assert_allclose(sent[0], q)
@@ -76,3 +76,20 @@ def test_a_larger_offset_fades_out_smoothly_over_the_segment() -> None:
     np.testing.assert_allclose(
         start_where_the_arm_is(_segment(list(times), plan), far, 0.1, 0.3), plan
     )
+
+
+def test_an_offset_does_not_push_a_plan_along_a_limit_past_it() -> None:
+    # the arm rests at home a hair past J4's upper limit; the plan runs along the limit
+    limit = params.WAM_UPPER[3]
+    q = params.WAM_HOME.copy()
+    q[3] = limit + 2e-4
+    plan = np.repeat(params.WAM_HOME[None], 5, axis=0)
+    plan[:, 0] = np.linspace(0.0, 0.4, 5)  # J1 turns; J4 stays on its limit
+    sent = start_where_the_arm_is(_segment([0.0, 0.5, 1.0, 1.5, 2.0], plan), q, 0.1)
+    np.testing.assert_allclose(sent[0], q)
+    assert sent[:, 3].max() <= q[3] and sent[-1, 3] == pytest.approx(limit)
+    # and an arm inside the limits never gets a waypoint outside them
+    q[3] = limit - 2e-4
+    q[1] = params.WAM_LOWER[1] - 1e-4  # J2 a hair below its lower limit
+    sent = start_where_the_arm_is(_segment([0.0, 0.5, 1.0, 1.5, 2.0], plan), q, 0.1)
+    assert sent[:, 3].max() <= limit and sent[:, 1].min() >= q[1]
