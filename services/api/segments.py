@@ -73,7 +73,8 @@ def start_where_the_arm_is(
     # pose rests on two) would pass the limit: keep to it, as the driver asks, or to the start
     lower = np.minimum(params.WAM_LOWER, positions[0])
     upper = np.maximum(params.WAM_UPPER, positions[0])
-    return np.clip(positions, lower, upper)
+    kept: np.ndarray = np.clip(positions, lower, upper)
+    return kept
 
 
 def catch_up_time(offset: np.ndarray) -> float:

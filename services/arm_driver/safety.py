@@ -123,8 +123,10 @@ def check_trajectory(trajectory: Trajectory, current: np.ndarray, start_toleranc
     pos, _, _ = trajectory.dense()
     outside = (pos < lower) | (pos > upper)
     if outside.any():
-        joint = int(np.argwhere(outside)[0][1])
+        sample, joint = (int(i) for i in np.argwhere(outside)[0])
+        at, start = trajectory.dense_times()[sample], trajectory.positions[0, joint]
         raise TrajectoryError(
             f"trajectory leaves the limits of joint {joint + 1} "
-            f"[{params.WAM_LOWER[joint]:.2f}, {params.WAM_UPPER[joint]:.2f}] rad"
+            f"[{params.WAM_LOWER[joint]:.2f}, {params.WAM_UPPER[joint]:.2f}] rad: "
+            f"{pos[sample, joint]:.4f} at {at:.2f} s (it starts at {start:.4f})"
         )

@@ -49,6 +49,12 @@ class Trajectory:
         pos, vel, acc = (np.concatenate([p[i] for p in parts]) for i in range(3))
         return pos, vel, acc
 
+    def dense_times(self) -> np.ndarray:
+        """The times (N,) of `dense`'s samples."""
+        s = np.linspace(0.0, 1.0, _CHECK_SAMPLES)
+        starts, ends = self.times[:-1], self.times[1:]
+        return np.concatenate([a + s * (b - a) for a, b in zip(starts, ends, strict=True)])
+
     def _segment(self, k: int, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Segment k at normalised times s (m,) in [0, 1]: position, velocity, acceleration."""
         h = float(self.times[k + 1] - self.times[k])

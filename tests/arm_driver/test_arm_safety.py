@@ -108,7 +108,10 @@ def test_trajectory_checks() -> None:
         check_trajectory(_traj(q, q), q + np.array([0.2, 0, 0, 0, 0, 0, 0]), 0.05)
     beyond = q.copy()
     beyond[3] = 3.2
-    with pytest.raises(TrajectoryError, match="joint 4"):
+    with pytest.raises(
+        TrajectoryError,
+        match=r"joint 4 \[-0\.90, 3\.10\] rad: 3\.1\d{3} at \d\.\d\d s \(it starts at 2\.2000\)",
+    ):
         check_trajectory(_traj(q, beyond), q, 0.05)
     home = params.WAM_HOME.copy()
     home[1] = params.WAM_LOWER[1] - 0.004  # resting a hair past the J2 stop
