@@ -105,6 +105,12 @@ class Watchdog:
         self.since.clear()
 
 
+#: rad a trajectory may pass a joint limit, or the start beyond one, by: the quintics between its
+#: samples wiggle by up to 5e-8 rad where a joint holds still while its start offset fades out
+#: (a pre_grasp from the home pose, refused for 3.1005 at J4 when it started at 3.1005).
+LIMIT_SLACK = 1e-6
+
+
 def check_trajectory(trajectory: Trajectory, current: np.ndarray, start_tolerance: float) -> None:
     """Refuse (TrajectoryError) a trajectory that leaves the joint limits or does not start here."""
     if trajectory.positions.shape[1] != params.N_JOINTS:
@@ -117,9 +123,9 @@ def check_trajectory(trajectory: Trajectory, current: np.ndarray, start_toleranc
             f"(tolerance {start_tolerance:.3f})"
         )
     # An arm resting on a limit (the home pose does) may start a hair outside it: it may move
-    # back in, never further out.
-    lower = np.minimum(params.WAM_LOWER, trajectory.positions[0]) - 1e-9
-    upper = np.maximum(params.WAM_UPPER, trajectory.positions[0]) + 1e-9
+    # back in, never further out (but for the quintics' wiggle between samples, LIMIT_SLACK).
+    lower = np.minimum(params.WAM_LOWER, trajectory.positions[0]) - LIMIT_SLACK
+    upper = np.maximum(params.WAM_UPPER, trajectory.positions[0]) + LIMIT_SLACK
     pos, _, _ = trajectory.dense()
     outside = (pos < lower) | (pos > upper)
     if outside.any():

@@ -9,6 +9,7 @@ from stair_grasp.arm_driver.errors import SettingsError, TrajectoryError
 from stair_grasp.arm_driver.safety import Action, Watchdog, check_trajectory
 from stair_grasp.arm_driver.settings import ArmDriverSettings
 from stair_grasp.arm_driver.trajectory import plan
+from stair_grasp.common.ramps import minimum_jerk
 from stair_grasp.common.robot import params
 
 S = ArmDriverSettings(
@@ -120,6 +121,17 @@ def test_trajectory_checks() -> None:
     deeper[1] -= 0.1
     with pytest.raises(TrajectoryError, match="joint 2"):
         check_trajectory(_traj(home, deeper), home, 0.05)
+
+
+def test_a_start_past_a_limit_may_fade_back_while_the_joint_holds() -> None:
+    # From home, 0.5 mrad past J4's limit: J1 turns while J4's offset fades out over 0.2 s, as
+    # the executive sends it; the quintics between the samples wiggle by ~1e-8 rad past the start
+    t = np.arange(0.0, 1.0 + 1e-9, 0.02)
+    positions = np.tile(params.WAM_HOME, (len(t), 1))
+    positions[:, 0] = 0.3 * minimum_jerk(t)
+    positions[:, 3] = params.WAM_UPPER[3] + 5e-4 * (1.0 - minimum_jerk(np.clip(t / 0.2, 0, 1)))
+    trajectory = plan(t, positions, params.WAM_MAX_VELOCITY, params.WAM_MAX_ACCELERATION)
+    check_trajectory(trajectory, positions[0], 0.05)
 
 
 def test_settings_from_env_and_transport() -> None:
