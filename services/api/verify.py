@@ -25,7 +25,7 @@ def blocked_fingers(hand: np.ndarray, margin: float) -> int:
     return int(np.count_nonzero(np.asarray(hand[:3]) < closed))
 
 
-def holds_object(hand: np.ndarray, margin: float, least: int = 2) -> bool:
+def holds_object(hand: np.ndarray, margin: float, least: int) -> bool:
     """Whether the fingers show an object between them (at least `least` blocked fingers)."""
     return blocked_fingers(hand, margin) >= least
 

@@ -37,8 +37,8 @@ def _scene(points: np.ndarray, plane: list[float] | None = (0.0, 0.0, 1.0, 0.0))
 def test_fingers_that_stall_early_are_blocked() -> None:
     assert blocked_fingers(np.array([CLOSED, CLOSED, CLOSED, 0.0]), 0.15) == 0
     assert blocked_fingers(np.array([1.0, CLOSED - 0.05, 1.1, 0.0]), 0.15) == 2
-    assert not holds_object(np.array([1.0, CLOSED, CLOSED, 0.0]), 0.15)
-    assert holds_object(np.array([1.0, 1.2, 1.1, np.pi]), 0.15)
+    assert not holds_object(np.array([1.0, CLOSED, CLOSED, 0.0]), 0.15, least=2)
+    assert holds_object(np.array([1.0, 1.2, 1.1, np.pi]), 0.15, least=2)
     assert holds_object(np.array([1.0, CLOSED, CLOSED, 0.0]), 0.15, least=1)
 
 
