@@ -4,14 +4,14 @@ perceive (a scene newer than the try, or captured just before the request with t
 since; every sensor's if one comes soon) → plan (ranked grasps, then arm motions for them, tried
 in order by the planner, the transit checked with the hand as it is) → move (to the pre-grasp,
 preshape the hand there, in free space; the approach is guarded: a hand blocked a little early
-stays there) → grasp (close until the fingers stall) → lift → verify
-(fingers still blocked, the object gone from the table) → place (the default: set it down, open,
+stays there) → grasp (close until the fingers stall) → lift → verify (fingers still blocked, a
+weight in the hand, the object gone from the table) → place (the default: set it down, open,
 retreat along the approach, the hand back to its start shape, return) → done. Each stage is timed
 into the job; any failure ends it aborted with a reason, a cancel ends it canceled, the arm
-holding. A try that misses (the hand closed on nothing, the object slipped out) is the one
-failure tried again, up to the request's `attempts`: recover (whatever the hand holds set down,
-the hand opened, backed off, returned) and a new try from perceive, without the grasps near those
-that missed. No command is sent twice.
+holding. A try that misses (the hand closed on nothing or lifted nothing, the object slipped
+out) is the one failure tried again, up to the request's `attempts`: recover (whatever the hand
+holds set down, the hand opened, backed off, returned) and a new try from perceive, without the
+grasps near those that missed. No command is sent twice.
 """
 
 from __future__ import annotations
@@ -390,7 +390,7 @@ class Executive:
                 # which judges whether the object came up (a miss is then set down, tried again)
                 self._moves(guard, tag, lift, blocked_ok=True, fade=True)
 
-            # 6. verify: still held, and gone from where it stood
+            # 6. verify: still held, a weight in the hand, and gone from where it stood
             with self._stage(guard, job.id, "verify"):
                 self._verify(guard, tag, grasp, scene)
         except GraspMissedError as miss:
