@@ -122,7 +122,11 @@ class Outcome:
     rejections: tuple[str, ...] = ()
     tries: int = 1  # the job's tries: the one it reports and those that missed before it
     rises: tuple[float, ...] = ()  # m the highest-risen object stood up at each verify, in turn
-    rise: float | None = None  # the last of them: the one that judges a success
+
+    @property
+    def rise(self) -> float | None:
+        """The last verify's rise: the one that judges a success (None: no verify)."""
+        return self.rises[-1] if self.rises else None
 
 
 class GroundTruth:
@@ -234,9 +238,8 @@ def post_to_motion(job: dict[str, Any]) -> float | None:
 def outcome(run: DemoRun, kind: str, rises: Sequence[float]) -> Outcome:
     """A finished demo run judged; `rises` are the simulator's (GroundTruth.rises)."""
     job = run.job
-    rise = rises[-1] if rises else None
     bucket = failure_bucket(job, run.timed_out)
-    if not bucket and (rise is None or rise < CONFIRMED_RISE):
+    if not bucket and (not rises or rises[-1] < CONFIRMED_RISE):
         bucket = "unconfirmed"
     return Outcome(
         kind=kind,
@@ -253,7 +256,6 @@ def outcome(run: DemoRun, kind: str, rises: Sequence[float]) -> Outcome:
         rejections=tuple(job.get("rejections") or ()),
         tries=1 + len(job.get("attempts") or ()),
         rises=tuple(rises),
-        rise=rise,
     )
 
 

@@ -17,7 +17,8 @@ import numpy as np
 
 from stair_grasp.arm_driver.errors import TrajectoryError
 
-_CHECK_SAMPLES = 24  # per segment, for the limit checks
+#: Where each segment is sampled for the limit checks, as shares of its time.
+_CHECK_SHARES = np.linspace(0.0, 1.0, 24)
 
 
 @dataclass(frozen=True)
@@ -44,16 +45,16 @@ class Trajectory:
 
     def dense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Samples of every segment: positions, velocities, accelerations, each (N, n)."""
-        s = np.linspace(0.0, 1.0, _CHECK_SAMPLES)
-        parts = [self._segment(k, s) for k in range(len(self.times) - 1)]
+        parts = [self._segment(k, _CHECK_SHARES) for k in range(len(self.times) - 1)]
         pos, vel, acc = (np.concatenate([p[i] for p in parts]) for i in range(3))
         return pos, vel, acc
 
     def dense_times(self) -> np.ndarray:
         """The times (N,) of `dense`'s samples."""
-        s = np.linspace(0.0, 1.0, _CHECK_SAMPLES)
         starts, ends = self.times[:-1], self.times[1:]
-        return np.concatenate([a + s * (b - a) for a, b in zip(starts, ends, strict=True)])
+        return np.concatenate(
+            [a + _CHECK_SHARES * (b - a) for a, b in zip(starts, ends, strict=True)]
+        )
 
     def _segment(self, k: int, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Segment k at normalised times s (m,) in [0, 1]: position, velocity, acceleration."""

@@ -263,7 +263,6 @@ def test_scenes_come_from_the_evaluation_range_with_novel_classes(monkeypatch, l
     assert all(c["classes"] == NOVEL_CLASSES and c["record_timeouts"] for c in calls)
     assert all(c["on_progress"] == truth.see for c in calls)
     assert [g["seed"] for g in result["grasps"]] == [base, base + 1, base + 2]
-    assert [g["rise"] for g in result["grasps"]] == [pytest.approx(lift)] * 3
     assert [list(g["rises"]) for g in result["grasps"]] == [[pytest.approx(lift)]] * 3
     assert len(seen) == 3 and result["summary"]["clutter"]["rate"] == rate
 
