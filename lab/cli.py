@@ -25,7 +25,9 @@ def register(subparsers: Any) -> None:
             "objects) in the simulator, perceive them, plan hand-only candidates, label a "
             "sample of them with the floating-hand lift test (--perturbations: by the majority "
             "of jittered trials), balance the set, compare classifiers by k-fold "
-            "cross-validation (accuracy, ROC-AUC) and write the best as a model file."
+            "cross-validation (accuracy, ROC-AUC) and write the best as a model file "
+            "(--mining-scenes: after adding the first fit's own top-ranked candidates on more "
+            "scenes, labelled the same way)."
         ),
     )
     train.add_argument("--output", type=Path, default=Path("grasp_model.skops"), metavar="PATH",
@@ -42,6 +44,16 @@ def register(subparsers: Any) -> None:
         help="also try each grasp K times "
         "from a jittered pose and label it by the majority (even K; 0: the exact pose only)",
     )
+    train.add_argument(
+        "--mining-scenes",
+        type=int,
+        default=0,
+        metavar="M",
+        help="then on M more scenes, label the first fit's own top-ranked candidates and learn "
+        "again (hard examples; 0: none)",
+    )
+    train.add_argument("--mining-top", type=int, default=10, metavar="K",
+                       help="top-ranked candidates labelled per mining scene (10)")  # fmt: skip
     train.add_argument(
         "--clutter-fraction", type=float, default=0.25, help="share of clutter scenes (0.25)"
     )
@@ -123,6 +135,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             scenes=args.scenes,
             grasps_per_scene=args.grasps_per_scene,
             perturbations=args.perturbations,
+            mining_scenes=args.mining_scenes,
+            mining_top=args.mining_top,
             clutter_fraction=args.clutter_fraction,
             folds=args.folds,
             classifiers=_names(args.classifiers) or tuple(CLASSIFIERS),
@@ -179,6 +193,13 @@ def format_training(report: dict[str, Any]) -> str:
             f"chosen, scenes held out: its first-ranked candidate held in "
             f"{pick['top1_success']:.0%} of scenes; a random candidate in "
             f"{pick['random_success']:.0%}"
+        )
+    mined = report.get("mining") or {}
+    if mined:
+        lines.append(
+            f"mining: {mined['labelled']} of the first fit's top candidates on {mined['scenes']} "
+            f"new scenes added; its first-ranked held in {mined['first_fit_top1_success']:.0%} "
+            f"of them, its top ones in {mined['first_fit_top_success']:.0%}"
         )
     lines.append(f"took {report['seconds']['total']:.0f} s")
     return "\n".join(lines)

@@ -15,6 +15,12 @@
 4. The planner's learning (`grasp_planner.training.learn`) balances the set, compares the
    classifiers by k-fold cross-validation and refits the chosen one (`training.choose`), with its
    report.
+5. With `mining_scenes` M > 0, hard examples: on M more scenes, the planner ranks its candidates
+   with that first fit, as the product does, and the `mining_top` it ranks first are labelled as
+   above and added to the set, which is learnt again. Random candidates teach the classifier
+   to tell good grasps from bad ones; its own first choices teach it to order the best ones,
+   the choice that selection makes (hard example mining, as Dex-Net and GPD retrain on their
+   own mistakes).
 """
 
 from __future__ import annotations
@@ -50,6 +56,8 @@ log = logging.getLogger(__name__)
 DEFAULT_CLASSES = (*TRAIN_CLASSES, "procedural")
 #: Scene seeds of training start here (evaluation draws its own, from another range).
 TRAIN_SEED_BASE = 10_000
+#: Scene seeds of hard-example mining start here (apart from training's and evaluation's).
+MINING_SEED_BASE = 30_000
 #: A perturbed trial's pose error: a shift of this standard deviation along each axis (m) and a
 #: rotation of this standard deviation (rad) about a random axis.
 PERTURB_SHIFT = 0.004
@@ -64,6 +72,8 @@ class TrainingSettings:
     clutter_fraction: float = 0.25  # share of the scenes that are clutter of the training classes
     grasps_per_scene: int = 50  # candidates lift-tested per scene (fewer if fewer exist)
     perturbations: int = 0  # extra trials per grasp from jittered poses (0: the exact pose only)
+    mining_scenes: int = 0  # scenes whose first-ranked candidates (by the first fit) are added
+    mining_top: int = 10  # candidates labelled per mining scene: the first fit's top ones
     classes: tuple[str, ...] = ()  # () = DEFAULT_CLASSES
     folds: int = 10
     seed: int = 0
@@ -73,6 +83,8 @@ class TrainingSettings:
     def __post_init__(self) -> None:
         if self.scenes < 1 or self.grasps_per_scene < 1 or self.folds < 2 or self.workers < 1:
             raise ValueError("scenes, grasps_per_scene, workers must be >= 1 and folds >= 2")
+        if self.mining_scenes < 0 or self.mining_top < 1:
+            raise ValueError("mining_scenes must be >= 0 and mining_top >= 1")
         if self.perturbations < 0 or self.perturbations % 2:
             raise ValueError("perturbations must be an even number >= 0 (the vote needs no ties)")
         if not 0.0 <= self.clutter_fraction <= 1.0:
@@ -146,11 +158,36 @@ def perturbed(palm: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return moved
 
 
+def candidates_to_label(
+    cloud: SceneInput, seed: int, grasps: int, ranker: GraspClassifier | None
+) -> tuple[int, list[Grasp]]:
+    """How many candidates the planner kept, and the ones to label: `grasps` drawn at random
+    among all it keeps with the training settings (ranker None), or the `grasps` that `ranker`
+    ranks first with the product's settings (hard examples: the ones selection meets)."""
+    try:
+        if ranker is None:
+            found = all_candidates(cloud, training_planner_settings(seed)).grasps
+            rng = np.random.default_rng(seed)
+            return len(found), [found[i] for i in np.sort(rng.permutation(len(found))[:grasps])]
+        planner = Planner(PlannerSettings(seed=seed), scorer=ranker)
+        ranked = planner.plan(cloud, hand_only=True, top_k=grasps)
+        return ranked.counts.get("collision_free", 0), ranked.grasps
+    except (PlannerError, ValueError) as exc:  # a planner bug costs this scene, not the run
+        log.warning("scene %d: the planner failed, no labels from it: %s", seed, exc)
+        return 0, []
+
+
 def label_scene(
-    seed: int, clutter: bool, classes: Sequence[str], grasps: int, perturbations: int = 0
+    seed: int,
+    clutter: bool,
+    classes: Sequence[str],
+    grasps: int,
+    perturbations: int = 0,
+    ranker: GraspClassifier | None = None,
 ) -> SceneLabels:
-    """Make, perceive and plan on one scene; lift-test up to `grasps` random candidates, each at
-    its pose and `perturbations` times near it; the label is the majority of the outcomes."""
+    """Make, perceive and plan on one scene; lift-test up to `grasps` candidates
+    (`candidates_to_label`), each at its pose and `perturbations` times near it; the label is the
+    majority of the outcomes."""
     clock = {"start": time.perf_counter()}
     kind = "clutter" if clutter else "single"
     try:
@@ -160,14 +197,9 @@ def label_scene(
         return SceneLabels(seed, kind, features_of([]), np.zeros(0, dtype=int), (), 0, {})
     (cloud,) = perceive(scene, seed)
     clock["perceived"] = time.perf_counter()
-    try:
-        found = all_candidates(cloud, training_planner_settings(seed)).grasps
-    except (PlannerError, ValueError) as exc:  # a planner bug costs this scene, not the run
-        log.warning("scene %d: the planner failed, no labels from it: %s", seed, exc)
-        found = []
+    found, chosen = candidates_to_label(cloud, seed, grasps, ranker)
     clock["planned"] = time.perf_counter()
     rng = np.random.default_rng(seed)
-    chosen = [found[i] for i in np.sort(rng.permutation(len(found))[:grasps])]
     tester = LiftTester(scene)
     results, labels = [], []
     for g in chosen:
@@ -185,50 +217,90 @@ def label_scene(
         features=features_of(chosen),
         labels=np.array(labels, dtype=int),
         reasons=tuple(r.reason for r in results),
-        candidates=len(found),
+        candidates=found,
         seconds={n: b - a for n, a, b in zip(names, steps, steps[1:], strict=False)},
     )
 
 
-def _label_job(job: tuple[int, bool, tuple[str, ...], int, int]) -> SceneLabels:
+def _label_job(
+    job: tuple[int, bool, tuple[str, ...], int, int, GraspClassifier | None],
+) -> SceneLabels:
     logging.basicConfig(level=logging.WARNING)
     return label_scene(*job)
 
 
-def generate(settings: TrainingSettings) -> tuple[LabelledSet, list[SceneLabels]]:
-    """Label candidates on settings.scenes simulated scenes of the training classes."""
-    n_clutter = round(settings.scenes * settings.clutter_fraction)
+def generate(
+    settings: TrainingSettings, ranker: GraspClassifier | None = None
+) -> tuple[LabelledSet, list[SceneLabels]]:
+    """Label candidates on simulated scenes of the training classes: settings.scenes scenes and
+    random candidates, or with a ranker, settings.mining_scenes others and its first-ranked."""
+    count, base, grasps = (
+        (settings.scenes, TRAIN_SEED_BASE, settings.grasps_per_scene)
+        if ranker is None
+        else (settings.mining_scenes, MINING_SEED_BASE, settings.mining_top)
+    )
+    n_clutter = round(count * settings.clutter_fraction)
     jobs = [
         (
-            TRAIN_SEED_BASE + settings.seed * 1000 + k,
+            base + settings.seed * 1000 + k,
             k < n_clutter,
             settings.object_classes,
-            settings.grasps_per_scene,
+            grasps,
             settings.perturbations,
+            ranker,
         )
-        for k in range(settings.scenes)
+        for k in range(count)
     ]
     scenes = run_scenes(jobs, _label_job, settings.workers)
-    X = np.concatenate([s.features for s in scenes]).reshape(-1, len(FEATURE_NAMES))
-    y = np.concatenate([s.labels for s in scenes]).astype(int)
-    groups = np.concatenate([np.full(len(s.labels), s.seed) for s in scenes])
-    reasons = np.array([r for s in scenes for r in s.reasons], dtype=str)
-    return LabelledSet(X, y, groups, reasons), scenes
+    return LabelledSet.concatenate([scene_set(s) for s in scenes]), scenes
+
+
+def scene_set(labels: SceneLabels) -> LabelledSet:
+    """One scene's labels as a LabelledSet (its rows grouped by the scene's seed)."""
+    n = len(labels.labels)
+    return LabelledSet(
+        labels.features.reshape(-1, len(FEATURE_NAMES)),
+        labels.labels.astype(int),
+        np.full(n, labels.seed),
+        np.array(labels.reasons, dtype=str).reshape(n),
+    )
+
+
+def mining_report(scenes: Sequence[SceneLabels]) -> dict[str, Any]:
+    """What the first fit's own choices did on the mining scenes (new scenes, so held out): how
+    often its first-ranked candidate held, and its top ones on average."""
+    ranked = [s.labels for s in scenes if len(s.labels)]
+    return {
+        "scenes": len(scenes),
+        "labelled": int(sum(len(r) for r in ranked)),
+        "first_fit_top1_success": float(np.mean([r[0] for r in ranked])) if ranked else 0.0,
+        "first_fit_top_success": float(np.mean(np.concatenate(ranked))) if ranked else 0.0,
+    }
 
 
 def train(
     settings: TrainingSettings, raw: LabelledSet | None = None
 ) -> tuple[GraspClassifier, dict[str, Any], LabelledSet]:
     """`stair-grasp train` but writing the file: the model, its report and the labelled set
-    (generated unless given)."""
+    (generated unless given; with settings.mining_scenes, the mined examples added)."""
     t0 = time.perf_counter()
     if raw is None:
         raw, _ = generate(settings)
     t_data = time.perf_counter() - t0
     model, _ = learn(raw, settings.classifiers, settings.folds, settings.seed)
+    mined: dict[str, Any] = {}
+    if settings.mining_scenes:
+        t_mine = time.perf_counter()
+        hard, scenes = generate(settings, ranker=model)
+        mined = {**mining_report(scenes), "seconds": time.perf_counter() - t_mine}
+        log.info("mining: %s", mined)
+        raw = LabelledSet.concatenate([raw, hard])
+        model, _ = learn(raw, settings.classifiers, settings.folds, settings.seed)
     model.report.update(
         settings={**asdict(settings), "classes": list(settings.object_classes)},
         seconds={"data": t_data, "total": time.perf_counter() - t0},
         trained_at=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     )
+    if mined:
+        model.report["mining"] = mined
     return model, model.report, raw

@@ -99,6 +99,15 @@ class LabelledSet:
         )  # fmt: skip
 
     @classmethod
+    def concatenate(cls, sets: Sequence[LabelledSet]) -> LabelledSet:
+        """The rows of all `sets`, in order (an empty set if none)."""
+        if not sets:
+            empty = np.zeros(0)
+            return cls(empty.reshape(0, len(FEATURE_NAMES)), empty.astype(int), empty, empty)
+        columns = zip(*((s.X, s.y, s.groups, s.reasons) for s in sets), strict=True)
+        return cls(*(np.concatenate(c) for c in columns))
+
+    @classmethod
     def load(cls, path: str | Path) -> LabelledSet:
         """Read a set written by save; ValueError if unreadable or of another feature schema."""
         try:

@@ -97,3 +97,13 @@ def test_a_labelled_set_round_trips_through_a_plain_npz(tmp_path) -> None:
         LabelledSet.load(tmp_path / "other.npz")
     with pytest.raises(ValueError):
         LabelledSet.load(tmp_path / "missing.npz")
+
+
+def test_labelled_sets_concatenate_row_by_row() -> None:
+    a, b = separable(40), separable(20)
+    both = LabelledSet.concatenate([a, b])
+    np.testing.assert_array_equal(both.X, np.concatenate([a.X, b.X]))
+    np.testing.assert_array_equal(both.groups[40:], b.groups)
+    assert list(both.reasons[38:42]) == [*a.reasons[38:], *b.reasons[:2]]
+    none = LabelledSet.concatenate([])
+    assert none.X.shape == (0, len(FEATURE_NAMES)) and len(none.y) == 0

@@ -53,6 +53,8 @@ def test_one_outcome_only_is_a_clear_error() -> None:
         {"classifiers": ("tree",)},
         {"perturbations": -2},
         {"perturbations": 3},
+        {"mining_scenes": -1},
+        {"mining_top": 0},
     ],
 )
 def test_bad_training_settings_are_refused(kwargs) -> None:
@@ -79,6 +81,35 @@ def test_a_simulated_scene_gives_lift_labels_for_planner_candidates() -> None:
     }
     assert list(labels.labels) == [r == "lifted" for r in labels.reasons]
     assert set(labels.seconds) == {"perceive", "plan", "lift"}
+
+
+def test_a_mining_scene_labels_the_rankers_first_choices_in_its_order() -> None:
+    # the real chain again, the candidates now chosen by the packaged model as the product ranks
+    ranker = GraspClassifier.load(None)
+    labels = training.label_scene(30_004, False, ("block",), grasps=3, ranker=ranker)
+    assert 0 < len(labels.labels) <= 3 and labels.candidates >= len(labels.labels)
+    scores = ranker.predict_proba(labels.features)
+    assert np.all(np.diff(scores) <= 1e-12)
+
+
+def test_mining_adds_the_first_fits_top_choices_and_learns_again(monkeypatch) -> None:
+    data, hard = labelled(), labelled(40, seed=1)
+    rankers = []
+
+    def mined(settings, ranker=None):
+        rankers.append(ranker)
+        scene = training.SceneLabels(30_000, "single", hard.X[:3], np.array([1, 0, 1]), (), 9)
+        return hard, [scene]
+
+    monkeypatch.setattr(training, "generate", mined)
+    settings = TrainingSettings(folds=3, classifiers=("logistic",), workers=1, mining_scenes=1)
+    model, report, raw = training.train(settings, data)
+    assert len(rankers) == 1 and isinstance(rankers[0], GraspClassifier)
+    assert rankers[0] is not model and report["labelled"] == len(data.y) + len(hard.y)
+    assert np.array_equal(raw.X, np.concatenate([data.X, hard.X]))
+    assert report["mining"]["first_fit_top1_success"] == 1.0
+    assert report["mining"]["first_fit_top_success"] == pytest.approx(2 / 3)
+    assert report["mining"]["labelled"] == 3 and report["mining"]["seconds"] >= 0.0
 
 
 def test_a_perturbed_pose_is_a_small_rigid_move() -> None:
