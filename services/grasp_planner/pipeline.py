@@ -13,7 +13,8 @@
     5. features      the paper's 19 features of each remaining candidate's local cloud, and
                      those of the hand's pose and what lies between its fingers
     6. score         the grasp classifier's probability of success
-    7. rank          best first, the top k as Grasps
+    7. rank          best first (`ranking`: the classifier's few best, the object deepest
+                     in the hand first), the top k as Grasps
 
 Each stage is delegated; `plan` returns a GraspList with per-stage timings and counts, and when
 it is empty, the reason.
@@ -37,6 +38,7 @@ from stair_grasp.common.voxels import voxel_means
 from stair_grasp.grasp_planner import candidates, image_points, occlusion, orientations
 from stair_grasp.grasp_planner.errors import ModelError
 from stair_grasp.grasp_planner.features import FEATURE_NAMES, compute_features
+from stair_grasp.grasp_planner.ranking import ranked
 from stair_grasp.grasp_planner.scene_input import SceneInput, checked
 from stair_grasp.grasp_planner.settings import PlannerSettings
 from stair_grasp.schemas import Grasp, GraspList, Pose
@@ -214,7 +216,8 @@ class Planner:
 
         # 7. rank
         with clock.stage("rank"):
-            order = np.argsort(-scores, kind="stable")[:top_k]
+            depth = features[:, FEATURE_NAMES.index("grasp_depth")]
+            order = ranked(scores, depth, top_k, s.deep_first)
             quats = Rotation.from_matrix(poses[order, :3, :3]).as_quat().reshape(-1, 4)
             grasps = [
                 _grasp(

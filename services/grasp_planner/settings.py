@@ -107,6 +107,7 @@ class PlannerSettings:
     seed: int = 0
     top_k: int = 10
     max_candidates: int = 1000  # points x orientations are cut to this many before IK
+    deep_first: int = 5  # the best-scored this many are offered deepest grasp first (ranking)
     grasp_model: str = ""  # path of the grasp classifier; "" = the packaged one
     point_model: str = ""  # path of the 2-D grasp-point classifier; "" = the packaged one
     scene_checks: SceneChecks = field(default_factory=SceneChecks)
@@ -116,8 +117,8 @@ class PlannerSettings:
     fingers: FingerParams = field(default_factory=FingerParams)
 
     def __post_init__(self) -> None:
-        if self.top_k < 1 or self.max_candidates < 1:
-            raise SettingsError("top_k and max_candidates must be >= 1")
+        if self.top_k < 1 or self.max_candidates < 1 or self.deep_first < 0:
+            raise SettingsError("top_k and max_candidates must be >= 1, deep_first >= 0")
 
     @classmethod
     def load(cls, env: Mapping[str, str] | None = None) -> PlannerSettings:

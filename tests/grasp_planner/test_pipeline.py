@@ -48,8 +48,10 @@ def test_box_on_table_gives_checked_ranked_grasps(planner: Planner) -> None:
     result = planner.plan(scene, "r1", top_k=5)
     assert result.reason == "" and 1 <= len(result.grasps) <= 5
     assert [g.rank for g in result.grasps] == list(range(1, len(result.grasps) + 1))
-    scores = [g.score for g in result.grasps]
-    assert scores == sorted(scores, reverse=True) and all(0 <= s <= 1 for s in scores)
+    assert all(0 <= g.score <= 1 for g in result.grasps)
+    # the best-scored (all five here) offered with the object deepest in the hand first
+    depths = [g.features["grasp_depth"] for g in result.grasps if g.features["grasp_depth"] > 0]
+    assert depths == sorted(depths)
     assert set(STAGES) <= set(result.timings) and result.timings["total"] > 0
     c = result.counts
     assert c["candidates"] >= c["ik"] >= c["collision_free"] >= c["grasps"] == len(result.grasps)

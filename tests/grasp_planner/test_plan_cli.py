@@ -177,3 +177,7 @@ def test_settings_toml_and_env(tmp_path: Path) -> None:
     path.write_text("nonsense = 1\n")
     with pytest.raises(SettingsError, match="unknown"):
         PlannerSettings().with_toml(path)
+    s = PlannerSettings.load({"STAIR_PLANNER_DEEP_FIRST": "0"})
+    assert s.deep_first == 0
+    with pytest.raises(SettingsError, match="deep_first"):
+        PlannerSettings.load({"STAIR_PLANNER_DEEP_FIRST": "-1"})

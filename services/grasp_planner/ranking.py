@@ -1,0 +1,27 @@
+"""Stage 7: the order in which the planner offers its grasps.
+
+The classifier finds the good grasps but orders its best ones poorly: among its five best in a
+scene, how well a grasp scores says little about which of them holds (in clutter, a within-scene
+ROC-AUC of 0.51 over its ten best). How deep the object sits in the closing hand says more: an
+object held near the palm is wrapped by the fingers' whole length, one held at the fingertips is
+pinched and slips. So the classifier's `deep_first` best come first in the order of their
+`grasp_depth` (grasp_geometry: the mean distance of the points between the fingers from the
+palm), the shallowest first; the rest follow by score. A grasp with nothing between its fingers
+(grasp_depth 0) is not deep: it keeps its place behind them. Measured in docs/measurements.md
+(2026-12-24): the lab eval's first choices lifted 3-8 % more often.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def ranked(scores: np.ndarray, depths: np.ndarray, top_k: int, deep_first: int) -> np.ndarray:
+    """Indices of the top_k grasps, best first: the `deep_first` best-scored ordered by depth
+    (N,), ascending, those with depth 0 last among them; then the others by score.
+    deep_first 0 or 1 ranks by score alone. Ties keep the order of the input."""
+    by_score = np.argsort(-np.asarray(scores), kind="stable")
+    head, tail = by_score[:deep_first], by_score[deep_first:]
+    depth = np.asarray(depths)[head]
+    head = head[np.argsort(np.where(depth > 0.0, depth, np.inf), kind="stable")]
+    return np.concatenate([head, tail])[:top_k]

@@ -1,0 +1,31 @@
+"""Stage 7's order: the classifier's few best, the object deepest in the hand first."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stair_grasp.grasp_planner.ranking import ranked
+
+SCORES = np.array([0.2, 0.9, 0.8, 0.7, 0.6, 0.5])
+DEPTHS = np.array([0.01, 0.06, 0.03, 0.0, 0.02, 0.005])
+
+
+def test_the_best_scored_come_shallowest_first_then_the_rest_by_score() -> None:
+    # the three best (1, 2, 3) by depth, 3 (nothing between the fingers) last; then 4, 5, 0
+    assert ranked(SCORES, DEPTHS, top_k=6, deep_first=3).tolist() == [2, 1, 3, 4, 5, 0]
+
+
+def test_top_k_cuts_after_the_reorder() -> None:
+    assert ranked(SCORES, DEPTHS, top_k=1, deep_first=5).tolist() == [5]
+    assert ranked(SCORES, DEPTHS, top_k=2, deep_first=2).tolist() == [2, 1]
+
+
+def test_deep_first_zero_or_one_ranks_by_score_alone() -> None:
+    by_score = [1, 2, 3, 4, 5, 0]
+    assert ranked(SCORES, DEPTHS, top_k=6, deep_first=0).tolist() == by_score
+    assert ranked(SCORES, DEPTHS, top_k=6, deep_first=1).tolist() == by_score
+
+
+def test_all_empty_keeps_the_score_order_and_no_candidates_give_none() -> None:
+    assert ranked(SCORES, np.zeros(6), top_k=3, deep_first=6).tolist() == [1, 2, 3]
+    assert ranked(np.zeros(0), np.zeros(0), top_k=3, deep_first=5).tolist() == []
