@@ -1,14 +1,15 @@
 """Stage 7: the order in which the planner offers its grasps.
 
 The classifier finds the good grasps but orders its best ones poorly: among its five best in a
-scene, how well a grasp scores says little about which of them holds (in clutter, a within-scene
-ROC-AUC of 0.51 over its ten best). How deep the object sits in the closing hand says more: an
-object held near the palm is wrapped by the fingers' whole length, one held at the fingertips is
-pinched and slips. So the classifier's `deep_first` best come first in the order of their
-`grasp_depth` (grasp_geometry: the mean distance of the points between the fingers from the
-palm), the shallowest first; the rest follow by score. A grasp with nothing between its fingers
-(grasp_depth 0) is not deep: it keeps its place behind them. Measured in docs/measurements.md
-(2026-12-24): the lab eval's first choices lifted 3-8 % more often.
+scene, how well a grasp scores says little about which of them holds (in clutter, it put 51 % of
+a capture's pairs of a lifting and a missing grasp in the right order). How deep the object sits
+in the closing hand says more: an object held near the palm is wrapped by the fingers' whole
+length, one held at the fingertips is pinched and slips. So the classifier's `deep_first` best
+come first in the order of their `grasp_depth` (grasp_geometry: the mean distance of the points
+between the fingers from the palm), the shallowest first; the rest follow by score. A grasp with
+nothing between its fingers (grasp_depth 0) is not deep: it keeps its place behind them.
+Measured in docs/measurements.md (2026-12-24): the lab eval's first choices lifted 3 (single
+objects) and 8 (clutter) points more often.
 """
 
 from __future__ import annotations
