@@ -46,6 +46,8 @@ from stair_grasp.schemas import Grasp, GraspList, Pose
 log = logging.getLogger(__name__)
 
 STAGES = ("points", "orientations", "ik", "fingers", "features", "score", "rank")
+#: The feature column that ranking orders the best-scored grasps by.
+_DEPTH = FEATURE_NAMES.index("grasp_depth")
 
 
 class Scorer(Protocol):
@@ -216,8 +218,7 @@ class Planner:
 
         # 7. rank
         with clock.stage("rank"):
-            depth = features[:, FEATURE_NAMES.index("grasp_depth")]
-            order = ranked(scores, depth, top_k, s.deep_first)
+            order = ranked(scores, features[:, _DEPTH], top_k, s.deep_first)
             quats = Rotation.from_matrix(poses[order, :3, :3]).as_quat().reshape(-1, 4)
             grasps = [
                 _grasp(

@@ -107,7 +107,7 @@ class PlannerSettings:
     seed: int = 0
     top_k: int = 10
     max_candidates: int = 1000  # points x orientations are cut to this many before IK
-    deep_first: int = 5  # the best-scored this many are offered deepest grasp first (ranking)
+    deep_first: int = 5  # this many best-scored: the object deepest in the hand first (ranking)
     grasp_model: str = ""  # path of the grasp classifier; "" = the packaged one
     point_model: str = ""  # path of the 2-D grasp-point classifier; "" = the packaged one
     scene_checks: SceneChecks = field(default_factory=SceneChecks)

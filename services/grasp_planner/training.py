@@ -103,7 +103,8 @@ class LabelledSet:
         """The rows of all `sets`, in order (an empty set if none)."""
         if not sets:
             empty = np.zeros(0)
-            return cls(empty.reshape(0, len(FEATURE_NAMES)), empty.astype(int), empty, empty)
+            no_features = empty.reshape(0, len(FEATURE_NAMES))
+            return cls(no_features, empty.astype(int), empty, np.zeros(0, dtype=str))
         columns = zip(*((s.X, s.y, s.groups, s.reasons) for s in sets), strict=True)
         return cls(*(np.concatenate(c) for c in columns))
 

@@ -107,3 +107,4 @@ def test_labelled_sets_concatenate_row_by_row() -> None:
     assert list(both.reasons[38:42]) == [*a.reasons[38:], *b.reasons[:2]]
     none = LabelledSet.concatenate([])
     assert none.X.shape == (0, len(FEATURE_NAMES)) and len(none.y) == 0
+    assert none.reasons.dtype.kind == "U" and len(none.reasons) == 0
