@@ -1,4 +1,4 @@
-"""`stair-grasp train` and `stair-grasp eval`: the laboratory's learning and evaluation tools.
+"""`stair-grasp train`, `eval` and `label-noise`: the laboratory's learning and evaluation tools.
 
 Only argparse at the top: training, the simulator and perception load when a command runs.
 """
@@ -14,7 +14,7 @@ EXIT_OK, EXIT_FAILED = 0, 2
 
 
 def register(subparsers: Any) -> None:
-    """Add `train` and `eval` to the `stair-grasp` command tree."""
+    """Add `train`, `eval` and `label-noise` to the `stair-grasp` command tree."""
     from stair_grasp.common import runtime
 
     train = subparsers.add_parser(
@@ -110,6 +110,30 @@ def register(subparsers: Any) -> None:
     runtime.add_client_args(ev)
     ev.set_defaults(func=cmd_eval)
 
+    noise = subparsers.add_parser(
+        "label-noise",
+        help="measure how repeatable train's lift-test label is (the accuracy it allows)",
+        description=(
+            "Lift-test random candidates of training-class scenes at their pose and at --draws "
+            "poses jittered as train jitters them; report how often two independent labellings "
+            "(the majority of 1 + --perturbations trials) agree, and the balanced accuracy of "
+            "the best classifier that knew each grasp's chance of lifting (the ceiling of "
+            "train's cross-validated accuracy)."
+        ),
+    )
+    noise.add_argument("--scenes", type=int, default=40, help="scenes (40)")
+    noise.add_argument("--grasps-per-scene", type=int, default=30, help="grasps per scene (30)")
+    noise.add_argument("--draws", type=int, default=10, help="jittered trials per grasp (10)")
+    noise.add_argument(
+        "--perturbations",
+        type=int,
+        default=2,
+        help="jittered trials in train's label (2, as the packaged model)",
+    )
+    noise.add_argument("--workers", type=int, default=2, help="worker processes (2)")
+    noise.add_argument("--json", action="store_true", help="print the report as JSON")
+    noise.set_defaults(func=cmd_label_noise)
+
 
 def _names(text: str) -> tuple[str, ...]:
     return tuple(c.strip() for c in text.split(",") if c.strip())
@@ -203,6 +227,41 @@ def format_training(report: dict[str, Any]) -> str:
         )
     lines.append(f"took {report['seconds']['total']:.0f} s")
     return "\n".join(lines)
+
+
+def cmd_label_noise(args: argparse.Namespace) -> int:
+    import json
+
+    from stair_grasp.lab.label_noise import NoiseSettings, measure
+
+    _setup_logging()
+    try:
+        settings = NoiseSettings(
+            scenes=args.scenes,
+            grasps_per_scene=args.grasps_per_scene,
+            draws=args.draws,
+            perturbations=args.perturbations,
+            workers=args.workers,
+        )
+    except ValueError as exc:
+        print(f"stair-grasp label-noise: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    report = measure(settings)
+    print(json.dumps(report, indent=2) if args.json else format_label_noise(report))
+    return EXIT_OK
+
+
+def format_label_noise(report: dict[str, Any]) -> str:
+    """The label-noise report as sentences a person reads."""
+    return (
+        f"{report['grasps']} grasps on {report['scenes']} training-class scenes: "
+        f"{100 * report['exact_success_rate']:.1f} % lift at their pose, "
+        f"{100 * report['label_success_rate']:.1f} % labelled successes on average, "
+        f"{100 * report['uncertain_share']:.1f} % lift at some jittered poses and not others.\n"
+        f"Two labellings agree on {100 * report['agreement']:.1f} % of grasps; the best "
+        f"classifier that knew each grasp's chance would score {100 * report['ceiling']:.1f} % "
+        "balanced accuracy against one labelling."
+    )
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
