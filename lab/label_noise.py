@@ -4,8 +4,8 @@ it can be.
 A label is the majority of 1 + K lift tests: one at the grasp's pose, which is deterministic,
 and K at poses jittered by the error of executing it (`training.perturbed`), which are not. So
 one grasp can be labelled either way, and no classifier is right against every labelling.
-On random candidates of training-class scenes (`training.all_candidates`, as `train` samples
-them), each grasp is tested at its pose and at `draws` jittered poses. The share p of the
+On random candidates of training-class scenes (`training.candidates_to_label`, as `train`
+samples them), each grasp is tested at its pose and at `draws` jittered poses. The share p of the
 jittered ones that lifted estimates its chance; with the exact outcome it gives q, the chance
 that a labelling calls the grasp a success (`label_probability`). From the q of all grasps:
 
@@ -25,12 +25,7 @@ from scipy.stats import binom
 
 from stair_grasp.grasp_planner.motion import palm_matrix
 from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
-from stair_grasp.lab.training import (
-    DEFAULT_CLASSES,
-    all_candidates,
-    perturbed,
-    training_planner_settings,
-)
+from stair_grasp.lab.training import DEFAULT_CLASSES, candidates_to_label, perturbed
 from stair_grasp.simulator.errors import SceneError
 from stair_grasp.simulator.lift import LiftTester
 
@@ -38,6 +33,8 @@ log = logging.getLogger(__name__)
 
 #: Scene seeds of this measurement start here (apart from training's, mining's, evaluation's).
 NOISE_SEED_BASE = 45_000
+#: The report's shares (`summarise`), each in [0, 1].
+RATES = ("label_success_rate", "exact_success_rate", "uncertain_share", "agreement", "ceiling")
 
 
 @dataclass(frozen=True)
@@ -98,9 +95,8 @@ def lift_scene(seed: int, clutter: bool, grasps: int, draws: int) -> tuple[np.nd
         log.warning("scene %d: no scene, not measured: %s", seed, exc)
         return np.zeros(0, dtype=bool), np.zeros(0)
     (cloud,) = perceive(scene, seed)
-    found = all_candidates(cloud, training_planner_settings(seed)).grasps
+    _, chosen = candidates_to_label(cloud, seed, grasps, ranker=None)
     rng = np.random.default_rng(seed)
-    chosen = [found[i] for i in np.sort(rng.permutation(len(found))[:grasps])]
     tester = LiftTester(scene)
     exact, share = [], []
     for g in chosen:
@@ -120,14 +116,16 @@ def _scene_job(job: tuple[int, bool, int, int]) -> tuple[np.ndarray, np.ndarray]
 
 def summarise(exact: np.ndarray, share: np.ndarray, perturbations: int) -> dict[str, float]:
     """The report of the tested grasps' exact outcomes and jittered shares."""
+    if len(exact) == 0:
+        return {"grasps": 0, **dict.fromkeys(RATES, 0.0)}
     q = label_probability(exact, share, perturbations)
     return {
         "grasps": len(q),
-        "label_success_rate": float(q.mean()) if len(q) else 0.0,
-        "exact_success_rate": float(np.mean(exact)) if len(q) else 0.0,
-        "uncertain_share": float(np.mean((share > 0) & (share < 1))) if len(q) else 0.0,
-        "agreement": agreement(q) if len(q) else 0.0,
-        "ceiling": balanced_ceiling(q) if len(q) else 0.0,
+        "label_success_rate": float(q.mean()),
+        "exact_success_rate": float(np.mean(exact)),
+        "uncertain_share": float(np.mean((share > 0) & (share < 1))),
+        "agreement": agreement(q),
+        "ceiling": balanced_ceiling(q),
     }
 
 

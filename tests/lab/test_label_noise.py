@@ -14,6 +14,7 @@ from stair_grasp.lab.label_noise import (
     balanced_ceiling,
     label_probability,
 )
+from stair_grasp.simulator.errors import SceneError
 
 
 def test_the_label_is_the_majority_of_the_exact_and_the_jittered_trials() -> None:
@@ -73,12 +74,29 @@ def test_bad_settings_are_refused(kwargs) -> None:
         NoiseSettings(**kwargs)
 
 
+def test_the_report_of_no_grasps_is_empty_and_of_certain_ones_perfect() -> None:
+    empty = label_noise.summarise(np.zeros(0, dtype=bool), np.zeros(0), 2)
+    assert empty["grasps"] == 0 and all(empty[k] == 0.0 for k in label_noise.RATES)
+    sure = label_noise.summarise(np.array([True, False]), np.array([1.0, 0.0]), 2)
+    assert sure["agreement"] == sure["ceiling"] == 1.0 and sure["uncertain_share"] == 0.0
+    assert sure["label_success_rate"] == sure["exact_success_rate"] == 0.5
+
+
+def test_a_scene_that_cannot_be_laid_costs_that_scene(monkeypatch, caplog) -> None:
+    def no_scene(*args: object) -> None:
+        raise SceneError("the object rolled off")
+
+    monkeypatch.setattr(label_noise, "make_scene", no_scene)
+    exact, share = label_noise.lift_scene(45_000, False, grasps=3, draws=2)
+    assert len(exact) == len(share) == 0 and "rolled off" in caplog.text
+
+
 def test_a_simulated_scene_is_measured_and_reported() -> None:
     report = label_noise.measure(
         NoiseSettings(scenes=1, grasps_per_scene=2, draws=2, clutter_fraction=0.0, workers=1)
     )
     assert report["scenes"] == 1 and report["grasps"] == 2
-    for key in ("agreement", "ceiling", "label_success_rate", "uncertain_share"):
+    for key in label_noise.RATES:
         assert 0.0 <= report[key] <= 1.0
     assert report["agreement"] >= 0.5 and report["ceiling"] >= 0.5
     assert "Two labellings agree" in cli.format_label_noise(report)
