@@ -8,13 +8,15 @@
   the order of `HAND_JOINTS`; every hand joint independent, see `hand_configuration`);
   `hand_boxes(spread, preshape)`: its collision boxes placed in the palm frame.
 - `holding_torques(q, hand, mass, depth)` and its inverse `held_mass(q, hand, torques, depth)`:
-  the torques that hold arm, hand and a load still; the load the joint torques show.
+  the torques that hold arm, hand and a load still; the least load the joint torques show
+  (`finger_links`: what a finger's motor reading says of its two links).
 
 Cached models are shared: treat them as read-only.
 """
 
 from __future__ import annotations
 
+import itertools
 import threading
 from functools import lru_cache
 
@@ -155,21 +157,47 @@ def _arm_and_hand() -> pin.Model:
     return pin.buildModelFromXML(urdf.wam_urdf(with_hand=True))
 
 
+def finger_links(motor: np.ndarray, broken: np.ndarray | None = None) -> np.ndarray:
+    """Proximal and distal angles (2, 3) of F1, F2, F3 whose motors read `motor` (3,) rad.
+
+    A motor reads on the proximal scale (barrett-wam.md): coupled, the distal link follows the
+    proximal one, and travel past the proximal limit curls the distal link on. Once a blocked
+    proximal link breaks the TorqueSwitch away, the motor's further travel all goes to the distal
+    link, and the reading alone no longer tells the two links' angles apart. `broken[i]` takes
+    finger i's clutch as broken away as early as its reading allows: its distal link at the limit
+    and its proximal link where the rest of the travel leaves it.
+    """
+    m = np.asarray(motor, dtype=float).reshape(3)
+    hi_prox, hi_dist = params.PROXIMAL_RANGE[1], params.DISTAL_RANGE[1]
+    proximal = np.clip(m, 0.0, hi_prox)
+    distal = np.minimum(params.DISTAL_COUPLING * proximal + np.maximum(m - hi_prox, 0.0), hi_dist)
+    if broken is not None:
+        early = np.clip((m - hi_dist) / (1.0 - params.DISTAL_COUPLING), 0.0, hi_prox)
+        early_distal = np.clip(m - (1.0 - params.DISTAL_COUPLING) * early, 0.0, hi_dist)
+        sel = np.asarray(broken, dtype=bool).reshape(3)
+        proximal = np.where(sel, early, proximal)
+        distal = np.where(sel, early_distal, distal)
+    return np.stack([proximal, distal])
+
+
 def holding_torques(
-    q7: np.ndarray, hand: np.ndarray, mass: float = 0.0, depth: float = 0.0
+    q7: np.ndarray,
+    hand: np.ndarray,
+    mass: float = 0.0,
+    depth: float = 0.0,
+    broken: np.ndarray | None = None,
 ) -> np.ndarray:
     """The joint torques (7,) that hold still against gravity the arm, the hand and `mass` kg
     held `depth` m in front of the palm (along its +z).
 
-    `hand` is ArmState.hand [F1, F2, F3 proximal, spread]; the distal links are taken as coupled
-    (their angle is not reported; a distal link weighs about 0.1 kg and moves a few cm).
+    `hand` is ArmState.hand [F1, F2, F3 motor, spread]; its fingers' links as `finger_links`
+    places them (coupled, unless `broken` says which TorqueSwitches broke away).
     """
     full = _arm_and_hand()
     if getattr(_local, "full", None) is None:
         _local.full = full.createData()
     data = _local.full
-    proximal = np.clip(np.asarray(hand[:3], dtype=float), *params.PROXIMAL_RANGE)
-    distal = np.minimum(params.DISTAL_COUPLING * proximal, params.DISTAL_RANGE[1])
+    proximal, distal = finger_links(np.asarray(hand[:3], dtype=float), broken)
     spread = float(np.clip(hand[3], *params.SPREAD_RANGE))
     fingers = [proximal[0], distal[0], spread, proximal[1], distal[1], proximal[2], distal[2]]
     q = np.concatenate([_as_q7(q7), [spread], fingers])
@@ -193,12 +221,20 @@ MIN_WEIGHING_LEVER = 1.0
 
 
 def held_mass(q7: np.ndarray, hand: np.ndarray, torques: np.ndarray, depth: float) -> float:
-    """The mass (kg) `depth` m in front of the palm whose weight explains the joint torques (7,)
-    beyond what the arm and the hand need (`holding_torques`): a least-squares fit over the seven
-    joints, about 0 for an empty hand. NaN in a pose where a weight there barely loads a joint
-    (less than MIN_WEIGHING_LEVER N m per kg)."""
+    """The least mass (kg) `depth` m in front of the palm whose weight explains the joint torques
+    (7,) beyond what the arm and the hand need (`holding_torques`): a least-squares fit over the
+    seven joints, about 0 for an empty hand. The fit is made for every way the fingers' links can
+    stand behind their motor readings (each TorqueSwitch held or broken away early,
+    `finger_links`) and the smallest is returned: a finger stalled on the table with its distal
+    link curled on moves the hand's own weight by as much as a light object would weigh. NaN in
+    a pose where a weight there barely loads a joint (less than MIN_WEIGHING_LEVER N m per kg)."""
+    tau = np.asarray(torques, dtype=float)
     own = holding_torques(q7, hand)
     per_kg = holding_torques(q7, hand, 1.0, depth) - own
     if np.linalg.norm(per_kg) < MIN_WEIGHING_LEVER:
         return float("nan")
-    return float(per_kg @ (np.asarray(torques, dtype=float) - own) / (per_kg @ per_kg))
+    masses = [
+        per_kg @ (tau - holding_torques(q7, hand, broken=np.array(broken))) / (per_kg @ per_kg)
+        for broken in itertools.product((False, True), repeat=3)
+    ]
+    return float(min(masses))

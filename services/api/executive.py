@@ -510,9 +510,11 @@ class Executive:
         except ValueError as exc:
             raise JobAbortedError(f"cannot verify the lift: {exc}") from None
         log.info(
-            "%s verify: %d fingers blocked, %.0f g in the hand, %d -> %d points on the table",
+            "%s verify: %d fingers blocked (F1, F2, F3 at %s), %.0f g in the hand, "
+            "%d -> %d points on the table",
             tag,
             verify.blocked_fingers(hand, s.empty_hand_margin),
+            _degrees(hand[:3]),
             1000 * mass,
             n0,
             n1,
@@ -554,6 +556,9 @@ def _arm_not_ready(mode: str, faults: list[str]) -> str:
     return f"the arm is {mode}{detail}, not holding: it cannot start a grasp"
 
 
+def _degrees(angles: np.ndarray) -> str:
+    return ", ".join(f"{np.degrees(a):.0f}°" for a in angles)
+
+
 def _empty_hand(hand: np.ndarray) -> str:
-    angles = ", ".join(f"{np.degrees(a):.0f}°" for a in hand[:3])
-    return f"the fingers closed on nothing (F1, F2, F3 at {angles}); the arm holds"
+    return f"the fingers closed on nothing (F1, F2, F3 at {_degrees(hand[:3])}); the arm holds"

@@ -310,18 +310,64 @@ def _torques_holding(q7: np.ndarray, hand_q: np.ndarray, mass: float, depth: flo
     return np.asarray(pin.rnea(full, full.createData(), q, zero, zero))[:7]
 
 
+def _hand_q(spread: float, links: np.ndarray) -> np.ndarray:
+    """The hand's configuration (8,) with F1, F2, F3 at links (2, 3): proximal, distal angles."""
+    q = model.hand_configuration(spread, 0.0)
+    q[[1, 4, 6]] = links[0]
+    q[[2, 5, 7]] = links[1]
+    return q
+
+
 @pytest.mark.parametrize("mass", [0.0, 0.02, 0.4])
 def test_held_mass_is_the_payload_the_torques_carry(mass: float) -> None:
     rng = np.random.default_rng(5)
-    for _ in range(3):
+    for fingers in ([1.2, 1.4, 0.9], [0.0, 0.0, 0.0]):
         q7 = rng.uniform(params.WAM_LOWER, params.WAM_UPPER)
-        hand = np.array([1.2, 1.4, 0.9, 0.3])  # [F1, F2, F3, spread], distal links coupled
-        hand_q = model.hand_configuration(0.3, 1.2)
-        hand_q[[4, 5]] = 1.4, params.DISTAL_COUPLING * 1.4
-        hand_q[[6, 7]] = 0.9, params.DISTAL_COUPLING * 0.9
-        tau = _torques_holding(q7, hand_q, mass, 0.05)
+        hand = np.array([*fingers, 0.3])  # [F1, F2, F3, spread]
+        coupled = np.stack([fingers, params.DISTAL_COUPLING * np.array(fingers)])
+        tau = _torques_holding(q7, _hand_q(0.3, coupled), mass, 0.05)
         np.testing.assert_allclose(model.holding_torques(q7, hand, mass, 0.05), tau, atol=1e-9)
-        assert model.held_mass(q7, hand, tau, 0.05) == pytest.approx(mass, abs=1e-6)
+        weighed = model.held_mass(q7, hand, tau, 0.05)
+        if not any(fingers):  # open fingers: their readings leave the links no choice
+            assert weighed == pytest.approx(mass, abs=1e-6)
+        else:  # the least of the loads their links may explain
+            assert mass - 0.03 < weighed <= mass + 1e-9
+
+
+def test_finger_links_account_for_the_motor_travel() -> None:
+    motor = np.array([0.3, 1.5, 3.2])
+    coupled = model.finger_links(motor)
+    np.testing.assert_allclose(coupled[0], [0.3, 1.5, params.PROXIMAL_RANGE[1]])
+    np.testing.assert_allclose(coupled[1][:2], params.DISTAL_COUPLING * motor[:2])
+    assert coupled[1][2] == pytest.approx(params.DISTAL_RANGE[1])
+    early = model.finger_links(motor, np.array([True, True, True]))
+    # broken away: the motor's reading is the proximal angle plus the distal travel beyond the coupling
+    travel = early[0] + early[1] - params.DISTAL_COUPLING * early[0]
+    np.testing.assert_allclose(travel[:2], motor[:2])
+    assert early[1][1] == pytest.approx(params.DISTAL_RANGE[1])  # as early as 1.5 rad allows
+    assert early[0][1] < coupled[0][1]
+    np.testing.assert_allclose(early[:, 2], coupled[:, 2])  # fully closed: no choice
+
+
+def test_a_broken_away_finger_does_not_weigh_like_a_load() -> None:
+    """A finger stalled on the table reads the proximal angle plus its distal link's travel: the
+    links taken as coupled put the hand's own weight elsewhere, which looked like grams held."""
+    rng = np.random.default_rng(11)
+    motor = np.array([1.45, 1.45, 1.45])
+    hand = np.array([*motor, 0.0])
+    broken = model.finger_links(motor, np.array([True, True, True]))
+    ghosts = []
+    for _ in range(6):
+        q7 = rng.uniform(params.WAM_LOWER, params.WAM_UPPER)
+        tau = _torques_holding(q7, _hand_q(0.0, broken), 0.0, 0.05)
+        weighed = model.held_mass(q7, hand, tau, 0.05)
+        if np.isnan(weighed):
+            continue
+        assert weighed <= 1e-6
+        own = model.holding_torques(q7, hand)
+        per_kg = model.holding_torques(q7, hand, 1.0, 0.05) - own
+        ghosts.append(per_kg @ (tau - own) / (per_kg @ per_kg))  # the links taken as coupled
+    assert max(np.abs(ghosts)) > 0.005  # what the coupled model alone reads: 5 g and more
 
 
 def test_a_pose_that_cannot_weigh_gives_nan() -> None:
