@@ -37,5 +37,10 @@ class GraspMissedError(JobAbortedError):
         self.lifted = lifted
 
 
+class ArmOffPlanError(JobAbortedError):
+    """A contact pushed the arm farther from a segment's start than a segment fades out: the
+    driver would refuse the segment, so it is not sent."""
+
+
 class JobCanceledError(ApiError):
     """A running job was canceled and has stopped."""

@@ -31,6 +31,7 @@ import numpy as np
 from stair_grasp.api import verify
 from stair_grasp.api.arm_link import ArmLink
 from stair_grasp.api.errors import (
+    ArmOffPlanError,
     GraspMissedError,
     JobAbortedError,
     JobCanceledError,
@@ -39,7 +40,13 @@ from stair_grasp.api.errors import (
 from stair_grasp.api.events import JobEvents
 from stair_grasp.api.presence import Presence
 from stair_grasp.api.retry import untried
-from stair_grasp.api.segments import Segments, index_after, split, start_where_the_arm_is
+from stair_grasp.api.segments import (
+    Segments,
+    index_after,
+    off_plan,
+    split,
+    start_where_the_arm_is,
+)
 from stair_grasp.api.settings import ExecutiveSettings
 from stair_grasp.api.store import JobRow, JobStore
 from stair_grasp.api.waiting import POLL, JobGuard, Latest
@@ -288,7 +295,9 @@ class Executive:
     ) -> None:
         """Try `n`: perceive, plan (grasps near those tried dropped), move, grasp, lift, verify,
         then place or hold. A miss (GraspMissedError) that is not the `last` try first brings
-        the hand back: the object set down if lifted, the hand opened, backed off, returned.
+        the hand back: the object set down if lifted, the hand opened, backed off, returned; if
+        the set-down pushed the arm too far off the plan to back off along it, the next try's
+        motion plan starts where the arm stands.
         The arm's commands are named <job id>-<step>, from the second try <job id>-try<n>-<step>."""
         s = self._settings
         request, started = job.request, time.monotonic()
@@ -400,7 +409,10 @@ class Executive:
             with self._stage(guard, job.id, "recover"):
                 if miss.lifted:  # whatever the hand may still hold goes back down
                     self._moves(guard, tag, place, blocked_ok=True)
-                self._back_off(guard, tag, retreat, start_hand)
+                try:
+                    self._back_off(guard, tag, retreat, start_hand)
+                except ArmOffPlanError as exc:  # the set-down pushed the arm off the plan
+                    log.warning("%s: %s; the next try plans from where the arm stands", tag, exc)
             raise
 
         # 7. place (the default: set it down, open, retreat) or hold
@@ -456,11 +468,14 @@ class Executive:
         contacts (closing fingers, an object set down) push the arm a little off the plan.
         With `fade`, an offset up to `lift_rebase_tolerance` is faded out over the segment, which
         starts once the pushed arm has come to rest: one sent while a joint still moves starts
-        where the arm no longer is, and the driver refuses it."""
+        where the arm no longer is, and the driver refuses it. A larger offset raises
+        ArmOffPlanError and sends nothing (the driver would refuse the segment)."""
         s = self._settings
         for seg in segments:
             q = self._settled_arm(guard) if fade else self._arm.current(guard).positions
             limit = s.lift_rebase_tolerance if fade else 0.0
+            if fade and (reason := off_plan(seg, q, max(limit, s.rebase_tolerance))):
+                raise ArmOffPlanError(reason)
             positions = start_where_the_arm_is(seg, q, s.rebase_tolerance, limit)
             self._arm.move(guard, f"{tag}-{seg.name}", seg.times, positions, seg.name, blocked_ok)
 

@@ -77,6 +77,19 @@ def start_where_the_arm_is(
     return kept
 
 
+def off_plan(segment: TrajectorySegment, q: np.ndarray, tolerance: float) -> str | None:
+    """Why the segment cannot start from the arm at q, more than `tolerance` (rad) from its
+    first waypoint at some joint; None when it can."""
+    offset = np.abs(np.asarray(q, dtype=float) - np.asarray(segment.positions[0], dtype=float))
+    joint = int(np.argmax(offset))
+    if offset[joint] <= tolerance:
+        return None
+    return (
+        f"the arm stands {offset[joint]:.3f} rad from the {segment.name}'s start at joint "
+        f"{joint + 1}, more than the {tolerance:.2f} rad a segment fades out"
+    )
+
+
 def catch_up_time(offset: np.ndarray) -> float:
     """How long (s) a minimum-jerk ramp takes to make up `offset` (rad per joint) using no more
     than CATCH_UP_ACCELERATION_SHARE of any joint's acceleration limit (at least MIN_CATCH_UP)."""

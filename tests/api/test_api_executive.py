@@ -177,6 +177,31 @@ def test_a_grasp_that_slips_is_set_down_before_the_next_try(
     assert [a["stage"] for a in job.attempts] == ["verify"]
 
 
+def test_a_set_down_that_pushes_the_arm_off_the_plan_is_tried_again_from_there(
+    rig: Rig,
+) -> None:
+    """The set-down of a slipped grasp pushes the wrist 0.5 rad off the plan: the back-off along
+    the plan would be refused, so none is sent and the next try plans from where the arm is."""
+    rig.cell.object_lifts = False
+    rig.cell.grasps_per_plan = 2
+    pushed = REACHING + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0])
+
+    def push_on_set_down() -> None:
+        while not any(c.endswith("-place") for c in rig.cell.commands):
+            time.sleep(0.005)
+        rig.cell.positions = pushed.copy()
+
+    threading.Thread(target=push_on_set_down, daemon=True).start()
+    job_id = rig.submit(after="hold", attempts=2)
+    job = rig.finish(job_id)
+    assert job.status == "aborted" and job.stage == "verify"  # the object never comes up
+    lifted = ["pre_grasp", "hand-preshape", "approach", "hand-close", "lift"]
+    again = [f"try2-{step}" for step in lifted]
+    assert _steps(rig, job_id) == [*lifted, "place", "hand-open", *again]
+    np.testing.assert_allclose(rig.cell.start, pushed)  # try 2 planned from the pushed arm
+    assert [a["stage"] for a in job.attempts] == ["verify"]
+
+
 def test_cancel_while_recovering_stops_the_arm_and_tries_no_more(rig: Rig) -> None:
     rig.cell.empty_closes = 1
     rig.cell.grasps_per_plan = 2

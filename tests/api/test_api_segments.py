@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from stair_grasp.api.errors import JobAbortedError
-from stair_grasp.api.segments import catch_up_time, index_after, split, start_where_the_arm_is
+from stair_grasp.api.segments import (
+    catch_up_time,
+    index_after,
+    off_plan,
+    split,
+    start_where_the_arm_is,
+)
 from stair_grasp.common.ramps import minimum_jerk
 from stair_grasp.common.robot import params
 from stair_grasp.schemas import TrajectorySegment
@@ -93,3 +99,12 @@ def test_an_offset_does_not_push_a_plan_along_a_limit_past_it() -> None:
     q[1] = params.WAM_LOWER[1] - 1e-4  # J2 a hair below its lower limit
     sent = start_where_the_arm_is(_segment([0.0, 0.5, 1.0, 1.5, 2.0], plan), q, 0.1)
     assert sent[:, 3].max() <= limit and sent[:, 1].min() >= q[1]
+
+
+def test_off_plan_names_the_joint_farthest_from_the_start() -> None:
+    seg = _segment([0.0, 1.0], np.zeros((2, 7)))
+    assert off_plan(seg, np.full(7, 0.3), 0.3) is None
+    q = np.array([0.1, 0.0, 0.0, 0.0, 0.0, -0.319, 0.0])
+    reason = off_plan(seg, q, 0.3)
+    assert reason is not None
+    assert "0.319 rad from the lift's start at joint 6" in reason and "0.30 rad" in reason

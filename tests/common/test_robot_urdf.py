@@ -341,7 +341,7 @@ def test_finger_links_account_for_the_motor_travel() -> None:
     np.testing.assert_allclose(coupled[1][:2], params.DISTAL_COUPLING * motor[:2])
     assert coupled[1][2] == pytest.approx(params.DISTAL_RANGE[1])
     early = model.finger_links(motor, np.array([True, True, True]))
-    # broken away: the motor's reading is the proximal angle plus the distal travel beyond the coupling
+    # broken away: the reading is the proximal angle plus the distal travel past the coupling
     travel = early[0] + early[1] - params.DISTAL_COUPLING * early[0]
     np.testing.assert_allclose(travel[:2], motor[:2])
     assert early[1][1] == pytest.approx(params.DISTAL_RANGE[1])  # as early as 1.5 rad allows
