@@ -130,6 +130,13 @@ def register(subparsers: Any) -> None:
         default=2,
         help="jittered trials in train's label (2, as the packaged model)",
     )
+    noise.add_argument(
+        "--physics-draws",
+        type=int,
+        default=0,
+        help="also test each scene with its objects' mass and friction drawn anew this many "
+        "times (0): the ceiling of a classifier that cannot see them",
+    )
     noise.add_argument("--workers", type=int, default=2, help="worker processes (2)")
     noise.add_argument("--json", action="store_true", help="print the report as JSON")
     noise.set_defaults(func=cmd_label_noise)
@@ -241,6 +248,7 @@ def cmd_label_noise(args: argparse.Namespace) -> int:
             grasps_per_scene=args.grasps_per_scene,
             draws=args.draws,
             perturbations=args.perturbations,
+            physics_draws=args.physics_draws,
             workers=args.workers,
         )
     except ValueError as exc:
@@ -253,8 +261,10 @@ def cmd_label_noise(args: argparse.Namespace) -> int:
 
 def format_label_noise(report: dict[str, Any]) -> str:
     """The label-noise report as sentences a person reads."""
+    worlds = report.get("physics_draws", 0)
+    physics = f", each also in {worlds} worlds of re-drawn mass and friction" if worlds else ""
     return (
-        f"{report['grasps']} grasps on {report['scenes']} training-class scenes: "
+        f"{report['grasps']} grasps on {report['scenes']} training-class scenes{physics}: "
         f"{100 * report['exact_success_rate']:.1f} % lift at their pose, "
         f"{100 * report['label_success_rate']:.1f} % labelled successes on average, "
         f"{100 * report['uncertain_share']:.1f} % lift at some jittered poses and not others.\n"

@@ -465,13 +465,28 @@ def make_object(class_name: str, rng: np.random.Generator, name: str | None = No
     if builder is None:
         raise ObjectError(f"unknown object class {class_name!r}; known: {', '.join(ALL_CLASSES)}")
     d = builder(rng)
-    volume = sum(shapes.geom_volume(g) * g.density_factor for g in d.geoms)
-    mass = float(np.clip(d.density * volume, *MASS_RANGE))
     x, y, z, w = d.rest.as_quat()
     rest = (float(x), float(y), float(z), float(w))
+    mass = _mass(d.geoms, d.density)
     return ObjectSpec(
         name or class_name, class_name, tuple(d.geoms), mass, float(d.friction), d.rgba, rest
     )
+
+
+def redraw_physics(obj: ObjectSpec, rng: np.random.Generator) -> ObjectSpec:
+    """The object's shape with the mass and friction of a fresh draw of its class: what no
+    camera sees of it. An object of no generated class (a user's mesh) is returned as it is."""
+    builder = _BUILDERS.get(obj.class_name)
+    if builder is None:
+        return obj
+    d = builder(rng)
+    return replace(obj, mass=_mass(obj.geoms, d.density), friction=float(d.friction))
+
+
+def _mass(geoms: Sequence[GeomSpec], density: float) -> float:
+    """The mass (kg) of geoms of `density` (kg/m^3, scaled by each geom's factor), in MASS_RANGE."""
+    volume = sum(shapes.geom_volume(g) * g.density_factor for g in geoms)
+    return float(np.clip(density * volume, *MASS_RANGE))
 
 
 def random_object(

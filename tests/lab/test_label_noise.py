@@ -67,7 +67,14 @@ def _expected_balanced(q: np.ndarray, order: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"scenes": 0}, {"draws": 0}, {"perturbations": 1}, {"clutter_fraction": 2.0}]
+    "kwargs",
+    [
+        {"scenes": 0},
+        {"draws": 0},
+        {"perturbations": 1},
+        {"clutter_fraction": 2.0},
+        {"physics_draws": -1},
+    ],
 )
 def test_bad_settings_are_refused(kwargs) -> None:
     with pytest.raises(ValueError):
@@ -82,6 +89,13 @@ def test_the_report_of_no_grasps_is_empty_and_of_certain_ones_perfect() -> None:
     assert sure["label_success_rate"] == sure["exact_success_rate"] == 0.5
 
 
+def test_a_grasp_that_lifts_in_one_world_only_is_a_coin_toss() -> None:
+    """Worlds of re-drawn physics: q is the mean over them."""
+    report = label_noise.summarise(np.array([[True, False]]), np.array([[1.0, 0.0]]), 2)
+    assert report["label_success_rate"] == report["exact_success_rate"] == 0.5
+    assert report["agreement"] == 0.5 and report["uncertain_share"] == 1.0
+
+
 def test_a_scene_that_cannot_be_laid_costs_that_scene(monkeypatch, caplog) -> None:
     def no_scene(*args: object) -> None:
         raise SceneError("the object rolled off")
@@ -92,14 +106,16 @@ def test_a_scene_that_cannot_be_laid_costs_that_scene(monkeypatch, caplog) -> No
 
 
 def test_a_simulated_scene_is_measured_and_reported() -> None:
-    report = label_noise.measure(
-        NoiseSettings(scenes=1, grasps_per_scene=2, draws=2, clutter_fraction=0.0, workers=1)
+    settings = NoiseSettings(
+        scenes=1, grasps_per_scene=2, draws=2, clutter_fraction=0.0, physics_draws=1, workers=1
     )
-    assert report["scenes"] == 1 and report["grasps"] == 2
+    report = label_noise.measure(settings)
+    assert report["scenes"] == 1 and report["grasps"] == 2 and report["physics_draws"] == 1
     for key in label_noise.RATES:
         assert 0.0 <= report[key] <= 1.0
     assert report["agreement"] >= 0.5 and report["ceiling"] >= 0.5
-    assert "Two labellings agree" in cli.format_label_noise(report)
+    text = cli.format_label_noise(report)
+    assert "Two labellings agree" in text and "1 worlds of re-drawn mass" in text
 
 
 def test_label_noise_is_on_the_command_line_and_refuses_bad_settings(capsys) -> None:

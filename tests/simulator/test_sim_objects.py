@@ -124,6 +124,20 @@ def test_a_bowl_made_of_tiles_holds_a_ball() -> None:
     assert ball_pos[2] > physics.TABLE_TOP_Z + 0.01
 
 
+def test_redrawn_physics_keeps_the_shape_and_draws_mass_and_friction_anew(tmp_path) -> None:
+    obj = objects.make_object("procedural", np.random.default_rng(3))
+    rng = np.random.default_rng(4)
+    drawn = [objects.redraw_physics(obj, rng) for _ in range(5)]
+    assert all(d.geoms == obj.geoms and d.name == obj.name for d in drawn)
+    assert len({d.friction for d in drawn}) == 5 and len({d.mass for d in drawn}) > 1
+    assert all(0.3 <= d.friction <= 1.0 for d in drawn)  # the procedural class's range
+    assert all(objects.MASS_RANGE[0] <= d.mass <= objects.MASS_RANGE[1] for d in drawn)
+    path = tmp_path / "box.stl"
+    trimesh.creation.box((0.1, 0.06, 0.04)).export(path)
+    mesh = objects.object_from_mesh(path, mass=0.3, friction=0.6)
+    assert objects.redraw_physics(mesh, rng) == mesh  # no class to draw from: as it is
+
+
 def test_mesh_object_is_its_convex_hull(tmp_path) -> None:
     path = tmp_path / "box.stl"
     trimesh.creation.box((0.1, 0.06, 0.04)).export(path)
