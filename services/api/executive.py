@@ -420,7 +420,13 @@ class Executive:
             with self._stage(guard, job.id, "place"):
                 # the object may meet the table before the plan's pose: set down there
                 self._moves(guard, tag, place, blocked_ok=True)
-                self._back_off(guard, tag, retreat, start_hand)
+                try:
+                    self._back_off(guard, tag, retreat, start_hand)
+                except ArmOffPlanError as exc:
+                    raise JobAbortedError(
+                        f"the object is set down and the hand open, but {exc}: the arm holds "
+                        "there, and the next job plans from where it stands"
+                    ) from None
 
     def _back_off(
         self, guard: JobGuard, tag: str, retreat: Segments, start_hand: np.ndarray

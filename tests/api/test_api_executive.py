@@ -202,6 +202,24 @@ def test_a_set_down_that_pushes_the_arm_off_the_plan_is_tried_again_from_there(
     assert [a["stage"] for a in job.attempts] == ["verify"]
 
 
+def test_a_place_that_pushes_the_arm_off_the_plan_ends_with_the_object_set_down(
+    rig: Rig,
+) -> None:
+    pushed = REACHING + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0])
+
+    def push_on_set_down() -> None:
+        while not any(c.endswith("-place") for c in rig.cell.commands):
+            time.sleep(0.005)
+        rig.cell.positions = pushed.copy()
+
+    threading.Thread(target=push_on_set_down, daemon=True).start()
+    job = rig.finish(rig.submit())
+    assert job.status == "aborted" and job.stage == "place"
+    assert "object is set down and the hand open" in job.reason
+    assert "0.500 rad from the retreat's start at joint 6" in job.reason
+    assert _steps(rig, job.id)[-2:] == ["place", "hand-open"]  # no retreat sent
+
+
 def test_cancel_while_recovering_stops_the_arm_and_tries_no_more(rig: Rig) -> None:
     rig.cell.empty_closes = 1
     rig.cell.grasps_per_plan = 2
