@@ -47,11 +47,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("scene", type=Path, help="scene JSON (scenes.save_scene)")
     parser.add_argument("grasps", type=Path, help="grasp JSON (the `plan` output)")
     parser.add_argument("--workers", type=int, default=1, help="processes to spread trials over")
+    parser.add_argument(
+        "--descent",
+        type=float,
+        default=0.0,
+        help="m the palm moves on along its approach while the fingers close (0: held still, "
+        "the contract's grasp; more: a pinch, a what-if)",
+    )
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args(argv)
     try:
         scene = scenes.load_scene(args.scene)
-        results = lift.lift_trials(scene, read_grasps(args.grasps), workers=args.workers)
+        settings = lift.LiftSettings(close_descent=args.descent)
+        results = lift.lift_trials(scene, read_grasps(args.grasps), settings, args.workers)
     except SimulatorError as exc:
         print(f"error: {exc}")
         return 2

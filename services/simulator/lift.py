@@ -8,6 +8,9 @@ object the hand touched most hangs more than success_clearance above the table a
 the hand at the end.
 A hand that, open at the pose or at the start of the approach, presses more than
 collision_tolerance into the table or an object fails at once.
+With `close_descent` > 0 (not the contract's grasp, which holds the palm still: a what-if for a
+pinch primitive) the palm moves on along +z while the fingers close, at close_descent_speed, by
+at most close_descent, and the lift starts where it stopped.
 
 The hand's root `bh_palm` (the palm frame itself) is a free body welded to a mocap target that
 moves along the trial's path; gravity is compensated on the hand, so the weld carries only what
@@ -55,6 +58,8 @@ class LiftSettings:
     approach_speed: float = 0.25
     close_speed: float = 2.0  # rad/s of each finger motor
     close_target: float = params.PROXIMAL_RANGE[1] + params.DISTAL_RANGE[1]
+    close_descent: float = 0.0  # m the palm moves on along its approach while closing
+    close_descent_speed: float = 0.1
     stall_time: float = 0.05
     stall_progress: float = 0.002  # rad: less than this in stall_time is a stall
     max_close_time: float = 2.0
@@ -63,6 +68,10 @@ class LiftSettings:
     hold_time: float = 1.0
     success_clearance: float = 0.10  # the object's lowest point above the table top, m
     collision_tolerance: float = params.COLLISION_TOLERANCE
+
+    def __post_init__(self) -> None:
+        if not (self.close_descent >= 0.0 and self.close_descent_speed > 0.0):
+            raise CommandError("close_descent must be >= 0 m and close_descent_speed > 0 m/s")
 
 
 @dataclass(frozen=True)
@@ -157,15 +166,15 @@ class LiftTester:
         for k in range(1, n + 1):
             self._control_step(start + (T[:3, 3] - start) * minimum_jerk(k / n))
         # close until every finger stalls
-        self._close()
+        closed = self._close(T[:3, 3], R[:, 2])
         touched = self._touch_counts()
         if touched.max(initial=0) == 0:
             return self._result(False, "nothing_grasped", t0)
         target = int(np.argmax(touched))
         # lift straight up, then hold
-        top = T[:3, 3] + np.array([0.0, 0.0, s.lift_height])
+        top = closed + np.array([0.0, 0.0, s.lift_height])
         n = max(1, round(s.lift_height / s.lift_speed / self._dt))
-        path = [T[:3, 3] + (top - T[:3, 3]) * minimum_jerk(k / n) for k in range(1, n + 1)]
+        path = [closed + (top - closed) * minimum_jerk(k / n) for k in range(1, n + 1)]
         path += [top] * round(s.hold_time / self._dt)
         untouched = 0
         for k, pos in enumerate(path):
@@ -203,15 +212,19 @@ class LiftTester:
         self.drive.update(self._dt)
         mujoco.mj_step(self.model, self.data)
 
-    def _close(self) -> None:
+    def _close(self, palm_pos: np.ndarray, approach: np.ndarray) -> np.ndarray:
+        """Close the fingers until each stalls, the palm at palm_pos or moving on along
+        `approach` (close_descent); where the palm ended."""
         s, drive = self.settings, self.drive
         targets = np.array([s.close_target] * 3 + [drive.setpoint[3]])
         speeds = np.array([s.close_speed] * 3 + [0.0])
         drive.command(targets, speeds)
         window = max(1, round(s.stall_time / self._dt))
         history = [drive.motor_positions()[:3]]
-        for _ in range(round(s.max_close_time / self._dt)):
-            self._control_step(self.data.mocap_pos[0].copy())
+        pos = palm_pos
+        for k in range(1, round(s.max_close_time / self._dt) + 1):
+            pos = palm_pos + approach * min(s.close_descent, s.close_descent_speed * k * self._dt)
+            self._control_step(pos)
             history.append(drive.motor_positions()[:3])
             if len(history) > window:
                 moving = history[-1] - history[-1 - window] > s.stall_progress
@@ -221,6 +234,7 @@ class LiftTester:
                 targets[:3] = np.where(moving, targets[:3], drive.setpoint[:3])
                 drive.command(targets, speeds)
         drive.stop()
+        return pos
 
     def _penetration_at(self, palm_pos: np.ndarray) -> float:
         """Deepest penetration (m, >= 0) of the hand into anything, the hand placed at palm_pos."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stair_grasp.common.robot import params
+from stair_grasp.common.robot import model, params
 from stair_grasp.simulator import lift, objects, physics, scenes, shapes
 from stair_grasp.simulator.errors import CommandError
 from stair_grasp.simulator.scenes import PlacedObject, Scene
@@ -105,6 +105,28 @@ def test_a_batch_over_worker_processes_gives_the_same_results(block_scene: Scene
     parallel = lift.lift_trials(block_scene, grasps, workers=2)
     assert [r.success for r in parallel] == [True, False, False, True, True]
     assert [(r.reason, r.rise) for r in parallel] == [(r.reason, r.rise) for r in serial]
+
+
+def test_a_pinch_lowering_the_palm_lifts_a_marker_lying_flat() -> None:
+    """No palm held still lifts a thin rod off the table: where the closing fingertips reach its
+    middle, the open ones press into the table. Moving the palm on while they close does."""
+    radius = 0.009
+    rod = shapes.segment("capsule", radius, (-0.06, 0.0, 0.0), (0.06, 0.0, 0.0))
+    marker = objects.ObjectSpec("marker", "marker", (rod,), 0.025, 0.45, (0.1, 0.2, 0.8, 1))
+    placed = PlacedObject(marker, (0.55, 0.0, physics.TABLE_TOP_Z + radius + 0.001), (0, 0, 0, 1))
+    scene = scenes.settle_scene(Scene((placed,)))
+    preshape = 1.4
+    poses, half = model.hand_boxes(0.0, preshape)
+    reach = max(
+        float(np.abs(half[k]) @ np.abs(poses[k, 2, :3]) + poses[k, 2, 3]) for k in range(1, 7)
+    )
+    palm = _palm(0.55, 0.0, physics.TABLE_TOP_Z + 0.003 + reach)  # fingertips 3 mm up
+    held = lift.LiftTester(scene).trial(palm, 0.0, preshape)
+    pinch = lift.LiftTester(scene, lift.LiftSettings(close_descent=0.025)).trial(
+        palm, 0.0, preshape
+    )
+    assert not held.success
+    assert pinch.success, pinch
 
 
 def test_pose_matrix_reads_a_grasp_pose() -> None:
