@@ -177,6 +177,19 @@ def test_a_grasp_that_slips_is_set_down_before_the_next_try(
     assert [a["stage"] for a in job.attempts] == ["verify"]
 
 
+def _push_wrist_on_set_down(rig: Rig) -> np.ndarray:
+    """Once the place is sent, the fake arm stands with J6 0.5 rad off: the positions."""
+    pushed = REACHING + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0])
+
+    def push() -> None:
+        while not any(c.endswith("-place") for c in rig.cell.commands):
+            time.sleep(0.005)
+        rig.cell.positions = pushed.copy()
+
+    threading.Thread(target=push, daemon=True).start()
+    return pushed
+
+
 def test_a_set_down_that_pushes_the_arm_off_the_plan_is_tried_again_from_there(
     rig: Rig,
 ) -> None:
@@ -184,14 +197,7 @@ def test_a_set_down_that_pushes_the_arm_off_the_plan_is_tried_again_from_there(
     the plan would be refused, so none is sent and the next try plans from where the arm is."""
     rig.cell.object_lifts = False
     rig.cell.grasps_per_plan = 2
-    pushed = REACHING + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0])
-
-    def push_on_set_down() -> None:
-        while not any(c.endswith("-place") for c in rig.cell.commands):
-            time.sleep(0.005)
-        rig.cell.positions = pushed.copy()
-
-    threading.Thread(target=push_on_set_down, daemon=True).start()
+    pushed = _push_wrist_on_set_down(rig)
     job_id = rig.submit(after="hold", attempts=2)
     job = rig.finish(job_id)
     assert job.status == "aborted" and job.stage == "verify"  # the object never comes up
@@ -205,14 +211,7 @@ def test_a_set_down_that_pushes_the_arm_off_the_plan_is_tried_again_from_there(
 def test_a_place_that_pushes_the_arm_off_the_plan_ends_with_the_object_set_down(
     rig: Rig,
 ) -> None:
-    pushed = REACHING + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0])
-
-    def push_on_set_down() -> None:
-        while not any(c.endswith("-place") for c in rig.cell.commands):
-            time.sleep(0.005)
-        rig.cell.positions = pushed.copy()
-
-    threading.Thread(target=push_on_set_down, daemon=True).start()
+    _push_wrist_on_set_down(rig)
     job = rig.finish(rig.submit())
     assert job.status == "aborted" and job.stage == "place"
     assert "object is set down and the hand open" in job.reason
