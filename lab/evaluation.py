@@ -78,6 +78,7 @@ class Trial:
     planner_score: float
     random_success: bool
     random_reason: str
+    object_classes: tuple[str, ...] = ()  # the classes of `objects`, in order
 
 
 def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -95,6 +96,7 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
     """All trials of one scene (arm: plan with the arm's IK and collision checks)."""
     scene = make_scene(seed, clutter, classes)
     names = tuple(p.obj.name for p in scene.objects)
+    classes_of = tuple(p.obj.class_name for p in scene.objects)
     kind = "clutter" if clutter else "single"
     scorer = GraspClassifier.load(model)
     tester = LiftTester(scene)
@@ -110,10 +112,12 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
             )
         except (PlannerError, ValueError) as exc:  # a planner bug fails the trial, not the run
             log.warning("scene %d trial %d: the planner failed: %s", seed, t, exc)
-            out.append(Trial(seed, kind, names, 0, False, "planner_error", 0.0, False, "no_grasp"))
+            out.append(Trial(seed, kind, names, 0, False, "planner_error", 0.0, False, "no_grasp",
+                             classes_of))  # fmt: skip
             continue
         if not grasps:
-            out.append(Trial(seed, kind, names, 0, False, "no_grasp", 0.0, False, "no_grasp"))
+            out.append(Trial(seed, kind, names, 0, False, "no_grasp", 0.0, False, "no_grasp",
+                             classes_of))  # fmt: skip
             continue
         best, other = grasps[0], grasps[int(rng.integers(len(grasps)))]
         mine = tester.trial(palm_matrix(best), best.spread, best.preshape)
@@ -129,6 +133,7 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
                 best.score,
                 rand.success,
                 rand.reason,
+                classes_of,
             )
         )
     return out
@@ -146,7 +151,8 @@ def _rate(successes: int, n: int) -> dict[str, Any]:
 
 
 def summarise(trials: Sequence[Trial]) -> dict[str, Any]:
-    """Per kind (single, clutter): planner and random-baseline success with Wilson intervals."""
+    """Per kind (single, clutter): planner and random-baseline success with Wilson intervals;
+    single objects also by class."""
     out: dict[str, Any] = {}
     for kind in ("single", "clutter"):
         rows = [t for t in trials if t.kind == kind]
@@ -162,7 +168,21 @@ def summarise(trials: Sequence[Trial]) -> dict[str, Any]:
             "planner_outcomes": reasons,
             "paper": PAPER[kind],
         }
+        if kind == "single":
+            out[kind]["by_class"] = _by_class(rows)
     return out
+
+
+def _by_class(rows: Sequence[Trial]) -> dict[str, dict[str, Any]]:
+    """The planner's success per class of the scenes' single objects, worst first."""
+    counts: dict[str, list[int]] = {}
+    for t in rows:
+        if t.object_classes:
+            tally = counts.setdefault(t.object_classes[0], [0, 0])
+            tally[0] += t.planner_success
+            tally[1] += 1
+    rates = {cls: _rate(k, n) for cls, (k, n) in counts.items()}
+    return dict(sorted(rates.items(), key=lambda item: (item[1]["rate"], item[0])))
 
 
 def evaluate(settings: EvalSettings) -> dict[str, Any]:
@@ -198,6 +218,10 @@ def format_report(result: dict[str, Any]) -> str:
     for kind, row in result["summary"].items():
         outcomes = ", ".join(f"{k} {v}" for k, v in sorted(row["planner_outcomes"].items()))
         lines.append(f"{kind} planner outcomes: {outcomes}")
+    by_class = result["summary"].get("single", {}).get("by_class", {})
+    if by_class:
+        cells = (f"{c} {r['successes']}/{r['trials']}" for c, r in by_class.items())
+        lines.append(f"single objects by class: {', '.join(cells)}")
     return "\n".join(lines)
 
 

@@ -31,21 +31,24 @@ def test_no_trials_know_nothing() -> None:
     assert evaluation.wilson(0, 0) == (0.0, 1.0)
 
 
-def _trial(kind: str, mine: bool, rand: bool, seed: int = 1) -> Trial:
-    return Trial(seed, kind, ("mug_0",), 10, mine, "lifted" if mine else "dropped", 0.8, rand,
-                 "lifted" if rand else "dropped")  # fmt: skip
+def _trial(kind: str, mine: bool, rand: bool, seed: int = 1, cls: str = "mug") -> Trial:
+    return Trial(seed, kind, (f"{cls}_0",), 10, mine, "lifted" if mine else "dropped", 0.8, rand,
+                 "lifted" if rand else "dropped", (cls,))  # fmt: skip
 
 
 def test_the_summary_counts_planner_and_baseline_per_kind() -> None:
-    trials = [_trial("single", True, False)] * 9 + [_trial("single", False, True, seed=2)]
+    trials = [_trial("single", True, False)] * 9 + [_trial("single", False, True, 2, "marker")]
     trials += [_trial("clutter", True, True, seed=3)] * 4
     s = evaluation.summarise(trials)
     assert s["single"]["planner"]["rate"] == 0.9 and s["single"]["random"]["rate"] == 0.1
     assert s["single"]["scenes"] == 2 and s["clutter"]["planner"]["trials"] == 4
     assert s["single"]["planner"]["ci95"] == pytest.approx(list(evaluation.wilson(9, 10)))
     assert s["single"]["planner_outcomes"] == {"lifted": 9, "dropped": 1}
+    assert list(s["single"]["by_class"]) == ["marker", "mug"]  # the worst first
+    assert s["single"]["by_class"]["mug"]["successes"] == 9 and "by_class" not in s["clutter"]
     text = evaluation.format_report({"summary": s})
     assert "76%" in text and "75%" in text and "GPD" in text and "90.0%" in text
+    assert "single objects by class: marker 0/1, mug 9/9" in text
 
 
 @pytest.mark.parametrize(
