@@ -80,7 +80,8 @@ def register(subparsers: Any) -> None:
         description=(
             "Floating-hand lift tests on simulated scenes of classes not used in training, "
             "single objects and clutter, several trials per scene: success with Wilson 95% "
-            "intervals beside a random-grasp baseline and the paper's numbers. With "
+            "intervals beside a random-grasp baseline and the paper's numbers, and single "
+            "objects by class. With "
             "--full-system: one grasp per scene through the HTTP API of the running simulated "
             "system (started here when none runs): success, time per grasp and where the "
             "failures came from."
