@@ -38,8 +38,8 @@ class GraspMissedError(JobAbortedError):
 
 
 class ArmOffPlanError(JobAbortedError):
-    """A contact pushed the arm farther from a segment's start than a segment fades out: the
-    driver would refuse the segment, so it is not sent."""
+    """The arm stands farther from a segment's start than the segment can make up (a contact
+    pushed it, or it stopped short): the driver would refuse the segment, so it is not sent."""
 
 
 class JobCanceledError(ApiError):

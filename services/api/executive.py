@@ -474,13 +474,13 @@ class Executive:
         contacts (closing fingers, an object set down) push the arm a little off the plan.
         With `fade`, an offset up to `lift_rebase_tolerance` is faded out over the segment, which
         starts once the pushed arm has come to rest: one sent while a joint still moves starts
-        where the arm no longer is, and the driver refuses it. A larger offset raises
-        ArmOffPlanError and sends nothing (the driver would refuse the segment)."""
+        where the arm no longer is, and the driver refuses it. An offset larger than a segment
+        can take raises ArmOffPlanError and sends nothing (the driver would refuse it)."""
         s = self._settings
         for seg in segments:
             q = self._settled_arm(guard) if fade else self._arm.current(guard).positions
             limit = s.lift_rebase_tolerance if fade else 0.0
-            if fade and (reason := off_plan(seg, q, max(limit, s.rebase_tolerance))):
+            if reason := off_plan(seg, q, max(limit, s.rebase_tolerance)):
                 raise ArmOffPlanError(reason)
             positions = start_where_the_arm_is(seg, q, s.rebase_tolerance, limit)
             self._arm.move(guard, f"{tag}-{seg.name}", seg.times, positions, seg.name, blocked_ok)

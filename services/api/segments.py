@@ -86,7 +86,7 @@ def off_plan(segment: TrajectorySegment, q: np.ndarray, tolerance: float) -> str
         return None
     return (
         f"the arm stands {offset[joint]:.3f} rad from the {segment.name}'s start at joint "
-        f"{joint + 1}, more than the {tolerance:.2f} rad a segment fades out"
+        f"{joint + 1}, more than the {tolerance:.2f} rad a segment may start from it"
     )
 
 

@@ -159,6 +159,7 @@ class FakeCell:
         self.mode = "hold"  # the arm's mode in its state
         self.mode_until = 0.0  # monotonic time until which the mode is `mode`, then hold
         self.positions = REACHING.copy()  # the arm's joints, as the driver reports them
+        self.ends_at: dict[str, np.ndarray] = {}  # where a segment leaves the arm, not its end
         self.velocities = np.zeros(7)
         self.start = np.zeros(7)  # the arm's start in the last MotionRequest
         self.start_hand: np.ndarray | None = None  # its start_hand
@@ -255,7 +256,16 @@ class FakeCell:
     def _status(self, cid: str, state: str, reason: str = "") -> CommandStatus:
         return CommandStatus(id=cid, stamp=time.time(), state=state, reason=reason)
 
-    def _run(self, cid: str, duration: float, then: str = "", reason: str = "") -> None:
+    def _run(
+        self,
+        cid: str,
+        duration: float,
+        then: str = "",
+        reason: str = "",
+        end: np.ndarray | None = None,
+    ) -> None:
+        """Run a command for `duration` s; a trajectory that succeeds leaves the arm at `end`."""
+
         def go() -> None:
             self._status_pub.put(self._status(cid, "executing"))
             deadline = time.monotonic() + duration
@@ -273,6 +283,8 @@ class FakeCell:
                 self.hand[:3] = (CLOSED,) * 3 if empty else self.closed_fingers
             if then == "opened":
                 self.hand[:3] = 0.0
+            if end is not None and not reason:
+                self.positions = end.copy()
             state = "aborted" if reason else "succeeded"
             self._status_pub.put(self._status(cid, state, reason))
 
@@ -283,7 +295,9 @@ class FakeCell:
         name = msg.id.rsplit("-", 1)[-1]
         self.trajectories[name] = np.asarray(msg.positions, dtype=float)
         reason = self.abort_reason if name == self.abort_segment else ""
-        self._run(msg.id, float(msg.times[-1]), "lifted" if name == "lift" else "", reason)
+        then = "lifted" if name == "lift" else ""
+        end = self.ends_at.get(name, self.trajectories[name][-1])
+        self._run(msg.id, float(msg.times[-1]), then, reason, end)
         return self._status(msg.id, "accepted")
 
     def _hand(self, msg: HandCommand) -> CommandStatus:

@@ -48,6 +48,7 @@ def test_demo_lays_out_scenes_and_grasps_in_each(bus_config: BusConfig, tmp_path
     def reset(cell: FakeCell, req: SimReset) -> SimStatus:
         resets.append(req)
         cell.on_table = True  # a new layout: an object on the table again
+        cell.positions = params.WAM_HOME.copy()
         cell.mode, cell.mode_until = "fault", time.monotonic() + 0.3  # the arm jumped home
         return SimStatus(ok=True, objects=[f"box_{req.seed}"])
 
@@ -146,6 +147,7 @@ def test_the_demo_tells_each_stage_and_draws_the_chosen_grasp(
         image = np.zeros((120, 160, 3), np.uint8) if req.seed == 0 else None
         cell.cameras = [CameraView(name="stereo", K=K, T_base_cam=down, image=image)]
         cell.on_table = True  # a new layout: an object on the table again
+        cell.positions = params.WAM_HOME.copy()
         return SimStatus(ok=True, objects=[f"box_{req.seed}"])
 
     with demo_cell(bus_config, tmp_path, reset) as (cell, server, token):

@@ -178,16 +178,18 @@ def test_a_grasp_that_slips_is_set_down_before_the_next_try(
 
 
 def _push_wrist_on_set_down(rig: Rig) -> np.ndarray:
-    """Once the place is sent, the fake arm stands with J6 0.5 rad off: the positions."""
+    """The place leaves the fake arm with J6 0.5 rad off: the positions."""
     pushed = REACHING + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.0])
-
-    def push() -> None:
-        while not any(c.endswith("-place") for c in rig.cell.commands):
-            time.sleep(0.005)
-        rig.cell.positions = pushed.copy()
-
-    threading.Thread(target=push, daemon=True).start()
+    rig.cell.ends_at["place"] = pushed
     return pushed
+
+
+def test_a_segment_that_cannot_start_from_the_arm_is_not_sent(rig: Rig) -> None:
+    rig.cell.ends_at["pre_grasp"] = REACHING + np.array([0.5, 0, 0, 0, 0, 0, 0])
+    job = rig.finish(rig.submit())
+    assert job.status == "aborted" and job.stage == "move"
+    assert "0.480 rad from the approach's start at joint 1" in job.reason
+    assert _steps(rig, job.id) == ["pre_grasp", "hand-preshape"]
 
 
 def test_a_set_down_that_pushes_the_arm_off_the_plan_is_tried_again_from_there(
@@ -278,7 +280,9 @@ def test_an_arm_that_stays_faulted_aborts_the_job(rig: Rig) -> None:
 
 
 def test_segments_start_where_the_arm_is_when_it_is_near(rig: Rig) -> None:
-    # The fake arm stays at REACHING; each fake segment moves 0.02 rad on from the previous one.
+    # Each fake segment moves 0.02 rad on from the previous one; the pre-grasp and the approach
+    # leave the arm at REACHING, 0.02 and then 0.04 rad short of their ends.
+    rig.cell.ends_at.update(pre_grasp=REACHING, approach=REACHING)
     job = rig.finish(rig.submit(after="hold"))
     assert job.status == "succeeded", job.reason
     sent = rig.cell.trajectories
