@@ -229,12 +229,13 @@ def held_mass(q7: np.ndarray, hand: np.ndarray, torques: np.ndarray, depth: floa
     link curled on moves the hand's own weight by as much as a light object would weigh. NaN in
     a pose where a weight there barely loads a joint (less than MIN_WEIGHING_LEVER N m per kg)."""
     tau = np.asarray(torques, dtype=float)
-    own = holding_torques(q7, hand)
-    per_kg = holding_torques(q7, hand, 1.0, depth) - own
+    coupled = holding_torques(q7, hand)
+    per_kg = holding_torques(q7, hand, 1.0, depth) - coupled
     if np.linalg.norm(per_kg) < MIN_WEIGHING_LEVER:
         return float("nan")
-    masses = [
-        per_kg @ (tau - holding_torques(q7, hand, broken=np.array(broken))) / (per_kg @ per_kg)
+    stances = [coupled] + [
+        holding_torques(q7, hand, broken=np.array(broken))
         for broken in itertools.product((False, True), repeat=3)
+        if any(broken)
     ]
-    return float(min(masses))
+    return float(min(per_kg @ (tau - own) / (per_kg @ per_kg) for own in stances))
