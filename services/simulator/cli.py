@@ -91,6 +91,10 @@ def cmd_reset(args: argparse.Namespace) -> int:
     request = SimReset(kind=args.scene, seed=args.seed, scene_file=args.scene_file)
     try:
         with Bus("cli_sim", runtime.bus_config(args)) as bus:
+            # a request sent before this new session has met the simulator finds no one to answer
+            if bus.wait_for({"simulator"}, timeout=args.timeout):
+                print(f"error: no simulator on the bus within {args.timeout:.1f} s")
+                return 2
             status = bus.request(keys.SIM_RESET, request, SimStatus, timeout=args.timeout)
     except BusError as exc:
         print(f"error: {exc}")
