@@ -20,11 +20,12 @@ from stair_grasp.simulator.errors import ObjectError
 from stair_grasp.simulator.shapes import GeomSpec, Quat
 
 TRAIN_CLASSES = ("plate", "bowl", "block")
-#: Random unions of convex primitives (Tobin et al., 2018), and random columns of them standing
-#: up: classes to train on beside the paper's, to widen the shapes a classifier learns from (the
-#: paper's plates, bowls and blocks all lie low), none of them a novel class. `stair-grasp train`
-#: draws the first by default; the columns did not help (lab.training.DEFAULT_CLASSES).
-PROCEDURAL_CLASSES = ("procedural", "column")
+#: Random unions of convex primitives (Tobin et al., 2018), random columns of them standing up,
+#: and random slender ones lying flat: classes to train on beside the paper's, to widen the
+#: shapes a classifier learns from (the paper's plates, bowls and blocks all lie low), none of
+#: them a novel class. `stair-grasp train` draws the first by default
+#: (lab.training.DEFAULT_CLASSES).
+PROCEDURAL_CLASSES = ("procedural", "column", "slender")
 NOVEL_CLASSES = (
     "mug",
     "cup",
@@ -269,6 +270,53 @@ def _column(rng: np.random.Generator) -> _Draw:
     )
 
 
+#: A slender object's piece kinds, and each piece's cross-section half-width and half-length (m).
+_SLENDER_PIECES = ("capsule", "cylinder", "box")
+_SLENDER_HALF_WIDTH = (0.006, 0.016)
+_SLENDER_HALF_LENGTH = (0.035, 0.08)
+
+
+def _slender_piece(
+    rng: np.random.Generator, start: np.ndarray, heading: float
+) -> tuple[GeomSpec, np.ndarray]:
+    """A long thin convex piece lying flat, from `start` along `heading` (rad in the table's
+    plane), of a random kind, size and density factor (1-4: a metal head, a hollow handle);
+    and its other end."""
+    kind = _SLENDER_PIECES[int(rng.integers(len(_SLENDER_PIECES)))]
+    half_width, half_length = rng.uniform(*_SLENDER_HALF_WIDTH), rng.uniform(*_SLENDER_HALF_LENGTH)
+    direction = np.array([np.cos(heading), np.sin(heading), 0.0])
+    end = start + 2.0 * half_length * direction
+    factor = float(rng.uniform(1.0, 4.0))
+    if kind == "box":
+        half = (half_length, half_width, half_width * rng.uniform(0.3, 1.0))
+        R = Rotation.from_euler("z", heading).as_matrix()
+        return shapes.box(half, (start + end) / 2, R, density_factor=factor), end
+    return shapes.segment(kind, half_width, start, end, density_factor=factor), end
+
+
+def _slender(rng: np.random.Generator) -> _Draw:
+    """A random slender object lying flat (a tool, a utensil, a pen: the procedural objects'
+    pieces are at most 9 cm long): one to three long thin pieces, each starting somewhere along
+    the one before and turning by up to 90 degrees in the table's plane."""
+    start, heading = np.zeros(3), 0.0
+    piece, end = _slender_piece(rng, start, heading)
+    geoms = [piece]
+    for _ in range(int(rng.integers(0, 3))):
+        start = start + rng.uniform(0.2, 1.0) * (end - start)
+        heading += rng.uniform(-np.pi / 2, np.pi / 2)
+        piece, end = _slender_piece(rng, start, heading)
+        geoms.append(piece)
+    centre = shapes.bounds(geoms).mean(axis=0)
+    geoms = [_moved(g, -centre) for g in geoms]
+    return _Draw(
+        geoms,
+        rng.uniform(200, 1200),
+        rng.uniform(0.3, 1.0),
+        _colour(rng, rng.uniform(0.15, 0.85, 3).tolist()),
+        _UP,
+    )
+
+
 # --- novel classes ------------------------------------------------------------------------------
 
 
@@ -443,6 +491,7 @@ _BUILDERS: dict[str, Callable[[np.random.Generator], _Draw]] = {
     "block": _block,
     "procedural": _procedural,
     "column": _column,
+    "slender": _slender,
     "mug": _mug,
     "cup": _cup,
     "can": _can,

@@ -97,6 +97,23 @@ def test_columns_are_one_body_and_most_stand_taller_than_wide() -> None:
     assert standing >= 6
 
 
+def test_slender_objects_are_one_long_low_body() -> None:
+    """A slender object's pieces make one body, at least three times as long as it is tall, and
+    settled on the table it still lies flat."""
+    rng = np.random.default_rng(3)
+    drawn = [objects.make_object("slender", rng) for _ in range(20)]
+    assert {len(o.geoms) for o in drawn} == {1, 2, 3}
+    assert {g.kind for o in drawn for g in o.geoms} == {"capsule", "cylinder", "box"}
+    for obj in drawn:
+        size = np.diff(obj.bounds(), axis=0)[0]
+        assert max(size[:2]) >= 3 * size[2], obj
+        _assert_one_body(obj)
+    for seed in range(4):
+        (p,) = scenes.single_object_scene(seed=seed, classes=("slender",)).objects
+        b = p.obj.bounds(Rotation.from_quat(p.quaternion).as_matrix())
+        assert b[1, 2] - b[0, 2] < 0.045
+
+
 def test_unknown_class_is_a_typed_error() -> None:
     with pytest.raises(ObjectError, match="unknown object class"):
         objects.make_object("teapot", np.random.default_rng(0))
