@@ -6,11 +6,14 @@ Only argparse at the top: training, the simulator and perception load when a com
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 EXIT_OK, EXIT_FAILED = 0, 2
+
+T = TypeVar("T")
 
 
 def register(subparsers: Any) -> None:
@@ -147,6 +150,14 @@ def _names(text: str) -> tuple[str, ...]:
     return tuple(c.strip() for c in text.split(",") if c.strip())
 
 
+def _settings(cls: type[T], args: argparse.Namespace, **given: Any) -> T:
+    """A settings dataclass from the parsed options of its fields' names (an option left None
+    keeps the field's default), `given` overriding them."""
+    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    values = {k: v for k, v in vars(args).items() if k in names and v is not None}
+    return cls(**{**values, **given})
+
+
 def _setup_logging() -> None:
     import logging
 
@@ -163,18 +174,11 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     _setup_logging()
     try:
-        settings = TrainingSettings(
-            scenes=args.scenes,
-            grasps_per_scene=args.grasps_per_scene,
-            perturbations=args.perturbations,
-            mining_scenes=args.mining_scenes,
-            mining_top=args.mining_top,
-            clutter_fraction=args.clutter_fraction,
-            folds=args.folds,
+        settings = _settings(
+            TrainingSettings,
+            args,
             classifiers=_names(args.classifiers) or tuple(CLASSIFIERS),
             classes=_names(args.classes),
-            workers=args.workers,
-            seed=args.seed,
         )
         given = None if args.from_data is None else LabelledSet.load(args.from_data)
         model, report, data = train(settings, given)
@@ -244,14 +248,7 @@ def cmd_label_noise(args: argparse.Namespace) -> int:
 
     _setup_logging()
     try:
-        settings = NoiseSettings(
-            scenes=args.scenes,
-            grasps_per_scene=args.grasps_per_scene,
-            draws=args.draws,
-            perturbations=args.perturbations,
-            physics_draws=args.physics_draws,
-            workers=args.workers,
-        )
+        settings = _settings(NoiseSettings, args)
     except ValueError as exc:
         print(f"stair-grasp label-noise: {exc}", file=sys.stderr)
         return EXIT_FAILED
@@ -285,15 +282,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
         return cmd_eval_full_system(args)
     _setup_logging()
     try:
-        settings = EvalSettings(
+        settings = _settings(
+            EvalSettings,
+            args,
             single_scenes=26 if args.single is None else args.single,
             clutter_scenes=10 if args.clutter is None else args.clutter,
-            trials=args.trials,
             classes=_names(args.classes),
-            workers=args.workers,
-            seed=args.seed,
             model=None if args.model is None else str(args.model),
-            arm=args.arm,
         )
         result = evaluate(settings)
     except (ValueError, PlannerError) as exc:
@@ -323,15 +318,7 @@ def cmd_eval_full_system(args: argparse.Namespace) -> int:
 
     _setup_logging()
     try:
-        settings = FullSystemSettings(
-            single=10 if args.single is None else args.single,
-            clutter=5 if args.clutter is None else args.clutter,
-            seed=args.seed,
-            classes=_names(args.classes),
-            after=args.after,
-            job_timeout=args.job_timeout,
-            **({} if args.attempts is None else {"attempts": args.attempts}),
-        )
+        settings = _settings(FullSystemSettings, args, classes=_names(args.classes))
         with instance(args, command="eval"):
             token = read_token(runtime.data_dir(args) / "token")
             result = run_full_system(
