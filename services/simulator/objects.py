@@ -23,8 +23,8 @@ TRAIN_CLASSES = ("plate", "bowl", "block")
 #: Random unions of convex primitives (Tobin et al., 2018), random columns of them standing up,
 #: and random slender ones lying flat: classes to train on beside the paper's, to widen the
 #: shapes a classifier learns from (the paper's plates, bowls and blocks all lie low), none of
-#: them a novel class. `stair-grasp train` draws the first by default
-#: (lab.training.DEFAULT_CLASSES).
+#: them a novel class. `stair-grasp train` draws the first by default; the columns and the
+#: slender ones did not help (lab.training.DEFAULT_CLASSES, docs/measurements.md).
 PROCEDURAL_CLASSES = ("procedural", "column", "slender")
 NOVEL_CLASSES = (
     "mug",
