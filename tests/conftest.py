@@ -13,16 +13,10 @@ import time
 from collections.abc import Iterator
 
 import pytest
+from helpers import free_port
 
 from stair_grasp.common.bus import BusConfig
 from stair_grasp.deploy.router import router_in_thread
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def wait_port(port: int, timeout: float = 10.0) -> None:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -21,6 +20,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from helpers import free_port, wait_until
 
 from stair_grasp.api.events import JobEvents
 from stair_grasp.api.executive import NEEDS, Executive
@@ -59,21 +59,6 @@ STEP = np.array([0.02, 0.0, 0.0, 0.02, 0.0, 0.0, 0.0])  # rad, each segment's mo
 
 #: The fake arm's pose: reaching over the table, where the torques weigh what the hand holds.
 REACHING = np.array([0.0, 1.2, 0.0, 1.5, 0.0, 0.4, 0.0])
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def wait_until(predicate, timeout: float) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def the_grasp(rank: int = 1) -> Grasp:

@@ -11,7 +11,8 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from api_fakes import CLOSED, REACHING, SETTINGS, STEP, Rig, running_rig, wait_until
+from api_fakes import CLOSED, REACHING, SETTINGS, STEP, Rig, running_rig
+from helpers import wait_until
 
 from stair_grasp.api.arm_link import BLOCKED
 from stair_grasp.arm_driver.control import NOT_REACHED

@@ -7,7 +7,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from api_fakes import Rig, running_rig, wait_until
+from api_fakes import Rig, running_rig
+from helpers import wait_until
 
 pytestmark = pytest.mark.integration
 

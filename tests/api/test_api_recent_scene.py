@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from api_fakes import SETTINGS, Rig, running_rig, wait_until
+from api_fakes import SETTINGS, Rig, running_rig
+from helpers import wait_until
 
 pytestmark = pytest.mark.integration
 

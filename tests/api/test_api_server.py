@@ -10,7 +10,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from api_fakes import Server, wait_until
+from api_fakes import Server
+from helpers import wait_until
 
 from stair_grasp.api.store import JobStore
 from stair_grasp.common.bus import Bus, BusConfig

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "arm_driver"))  # the driver tests' helpers
-from api_fakes import FakeCell, wait_until
+from api_fakes import FakeCell
 from arm_fakes import fake_gravity, running_sim
+from helpers import wait_until
 
 from stair_grasp.api.events import JobEvents
 from stair_grasp.api.executive import NEEDS, Executive

@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -14,6 +13,7 @@ import time
 
 import pytest
 from arm_fakes import SimBus
+from helpers import free_port
 
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.schemas import ArmState, Health, keys
@@ -97,12 +97,6 @@ class DriverProcess:
         if self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait()
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_without_a_can_server_the_driver_retries_quietly_and_stops_at_once(

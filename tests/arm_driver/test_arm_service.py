@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
 
 import numpy as np
 import pytest
 from arm_fakes import SimBus, fake_gravity
+from helpers import wait_until
 
 from stair_grasp.arm_driver.service import ArmService
 from stair_grasp.common.bus import Bus, BusConfig
@@ -24,15 +24,6 @@ from stair_grasp.schemas import (
 )
 
 pytestmark = pytest.mark.integration
-
-
-def wait_until(predicate: Callable[[], bool], timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def test_service_publishes_state_and_runs_commands(sim_bus: SimBus, bus_config: BusConfig) -> None:

@@ -14,16 +14,11 @@ from pathlib import Path
 
 import httpx
 import pytest
+from helpers import free_port
 
 pytestmark = pytest.mark.integration
 
 FIXTURES = Path(__file__).parent / "fixture_services"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def alive(pid: int) -> bool:

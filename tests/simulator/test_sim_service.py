@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import free_port
 
 from stair_grasp.common import barrett as bt
 from stair_grasp.common.barrett_properties import Prop
@@ -97,15 +98,9 @@ def _count(frames: dict[str, int], name: str, msg: DepthImage | StereoImages) ->
     frames[name] += 1
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.mark.integration
 def test_the_simulator_process_serves_the_bus_and_can(router: BusConfig) -> None:
-    can_port = _free_port()
+    can_port = free_port()
     cmd = [
         sys.executable,
         "-m",
