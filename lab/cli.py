@@ -72,8 +72,9 @@ def register(subparsers: Any) -> None:
     train.add_argument("--seed", type=int, default=0, help="random seed (0)")
     train.add_argument("--save-data", type=Path, default=None, metavar="NPZ",
                        help="also write the labelled set (plain .npz)")  # fmt: skip
-    train.add_argument("--from-data", type=Path, default=None, metavar="NPZ",
-                       help="train on a saved labelled set instead of simulating")  # fmt: skip
+    train.add_argument("--from-data", type=Path, nargs="+", default=None, metavar="NPZ",
+                       help="train on saved labelled sets (their rows together) instead of "
+                       "simulating")  # fmt: skip
     train.add_argument("--json", action="store_true", help="print the training report as JSON")
     train.set_defaults(func=cmd_train)
 
@@ -180,7 +181,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             classifiers=_names(args.classifiers) or tuple(CLASSIFIERS),
             classes=_names(args.classes),
         )
-        given = None if args.from_data is None else LabelledSet.load(args.from_data)
+        given = None if args.from_data is None else LabelledSet.load_all(args.from_data)
         model, report, data = train(settings, given)
         path = model.save(args.output)
         if args.save_data is not None:

@@ -109,6 +109,19 @@ class LabelledSet:
         return cls(*(np.concatenate(c) for c in columns))
 
     @classmethod
+    def load_all(cls, paths: Sequence[str | Path]) -> LabelledSet:
+        """The rows of the sets at `paths`, together; ValueError if two of them share a scene
+        (cross-validation by scene would then see one scene on both sides)."""
+        sets = [cls.load(p) for p in paths]
+        seen: set[float] = set()
+        for path, labelled in zip(paths, sets, strict=True):
+            scenes = set(np.unique(labelled.groups).tolist())
+            if shared := scenes & seen:
+                raise ValueError(f"{path}: scenes {sorted(shared)[:5]} are in an earlier set too")
+            seen |= scenes
+        return cls.concatenate(sets)
+
+    @classmethod
     def load(cls, path: str | Path) -> LabelledSet:
         """Read a set written by save; ValueError if unreadable or of another feature schema."""
         try:

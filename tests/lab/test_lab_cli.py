@@ -57,6 +57,29 @@ def test_train_from_saved_data_writes_the_model(tmp_path, capsys) -> None:
     assert json.loads(capsys.readouterr().out)["labelled"] == 120
 
 
+def test_train_takes_several_saved_sets_of_other_scenes(tmp_path, capsys) -> None:
+    rng = np.random.default_rng(1)
+    for name, first_scene in (("a", 0), ("b", 20), ("c", 25)):
+        y = (rng.random(60) < 0.4).astype(int)
+        X = rng.normal(size=(60, N_FEATURES)) + 3.0 * y[:, None]
+        groups = first_scene + np.arange(60) // 6
+        LabelledSet(X, y, groups, np.where(y == 1, "lifted", "dropped")).save(
+            tmp_path / f"{name}.npz"
+        )
+    argv = ["train", "--folds", "3", "--classifiers", "logistic", "--json"]
+    out = ["--output", str(tmp_path / "m.skops")]
+    args = build_parser().parse_args(
+        [*argv, *out, "--from-data", *(str(tmp_path / f"{n}.npz") for n in "ab")]
+    )
+    assert args.func(args) == cli.EXIT_OK
+    assert json.loads(capsys.readouterr().out)["labelled"] == 120
+    args = build_parser().parse_args(
+        [*argv, *out, "--from-data", *(str(tmp_path / f"{n}.npz") for n in "bc")]
+    )
+    assert args.func(args) == cli.EXIT_FAILED
+    assert "scenes [25, 26, 27, 28, 29] are in an earlier set too" in capsys.readouterr().err
+
+
 def test_unusable_input_is_a_clear_failure(tmp_path, capsys) -> None:
     args = build_parser().parse_args(["train", "--from-data", str(tmp_path / "none.npz")])
     assert args.func(args) == cli.EXIT_FAILED
