@@ -210,6 +210,24 @@ def _inner_point(g: GeomSpec, rng: np.random.Generator) -> np.ndarray:
     return point
 
 
+def _random_physics(
+    rng: np.random.Generator, geoms: list[GeomSpec], rest: Rotation | None = None
+) -> _Draw:
+    """A procedural object: its geoms centred on their bounds, a density (200-1200 kg/m^3),
+    friction (0.3-1.0) and colour drawn at random, and `rest` (None: any orientation, drawn
+    last)."""
+    centre = shapes.bounds(geoms).mean(axis=0)
+    density, friction = rng.uniform(200, 1200), rng.uniform(0.3, 1.0)
+    rgba = _colour(rng, rng.uniform(0.15, 0.85, 3).tolist())
+    return _Draw(
+        [_moved(g, -centre) for g in geoms],
+        density,
+        friction,
+        rgba,
+        Rotation.random(random_state=rng) if rest is None else rest,
+    )
+
+
 def _procedural(rng: np.random.Generator) -> _Draw:
     """Tobin et al. (2018)'s random objects: a union of one to four convex primitives, each
     centred inside one before it so that they overlap, laid in any orientation (the settling
@@ -218,15 +236,7 @@ def _procedural(rng: np.random.Generator) -> _Draw:
     for _ in range(int(rng.integers(0, 4))):
         parent = geoms[int(rng.integers(len(geoms)))]
         geoms.append(_primitive(rng, _inner_point(parent, rng)))
-    centre = shapes.bounds(geoms).mean(axis=0)
-    geoms = [_moved(g, -centre) for g in geoms]
-    return _Draw(
-        geoms,
-        rng.uniform(200, 1200),
-        rng.uniform(0.3, 1.0),
-        _colour(rng, rng.uniform(0.15, 0.85, 3).tolist()),
-        Rotation.random(random_state=rng),
-    )
+    return _random_physics(rng, geoms)
 
 
 #: A column's piece kinds above its flat-bottomed base, its height and each piece's half-width (m).
@@ -258,16 +268,7 @@ def _column(rng: np.random.Generator) -> _Draw:
         kind = kinds[int(rng.integers(len(kinds)))]
         geoms.append(_column_piece(kind, rng.uniform(*_COLUMN_HALF_WIDTH, 2), float(h), z))
         z += 0.8 * float(h)
-    centre = shapes.bounds(geoms).mean(axis=0)
-    geoms = [_moved(g, -centre) for g in geoms]
-    yaw = Rotation.from_euler("z", rng.uniform(-np.pi, np.pi))
-    return _Draw(
-        geoms,
-        rng.uniform(200, 1200),
-        rng.uniform(0.3, 1.0),
-        _colour(rng, rng.uniform(0.15, 0.85, 3).tolist()),
-        yaw,
-    )
+    return _random_physics(rng, geoms, Rotation.from_euler("z", rng.uniform(-np.pi, np.pi)))
 
 
 #: A slender object's piece kinds, and each piece's cross-section half-width and half-length (m).
@@ -306,15 +307,7 @@ def _slender(rng: np.random.Generator) -> _Draw:
         heading += rng.uniform(-np.pi / 2, np.pi / 2)
         piece, end = _slender_piece(rng, start, heading)
         geoms.append(piece)
-    centre = shapes.bounds(geoms).mean(axis=0)
-    geoms = [_moved(g, -centre) for g in geoms]
-    return _Draw(
-        geoms,
-        rng.uniform(200, 1200),
-        rng.uniform(0.3, 1.0),
-        _colour(rng, rng.uniform(0.15, 0.85, 3).tolist()),
-        _UP,
-    )
+    return _random_physics(rng, geoms, _UP)
 
 
 # --- novel classes ------------------------------------------------------------------------------
