@@ -113,7 +113,7 @@ class LabelledSet:
         """The rows of the sets at `paths`, together; ValueError if two of them share a scene
         (cross-validation by scene would then see one scene on both sides)."""
         sets = [cls.load(p) for p in paths]
-        seen: set[float] = set()
+        seen: set[int] = set()
         for path, labelled in zip(paths, sets, strict=True):
             scenes = set(np.unique(labelled.groups).tolist())
             if shared := scenes & seen:
