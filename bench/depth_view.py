@@ -1,7 +1,7 @@
 """A depth view of a benchmark cloud, so that the planner's occlusion feature has its real input.
 
 A pinhole camera above the table (the simulator's ToF resolution, 176 x 144, aimed by the
-simulator's `look_at`) sees the cloud; its depth image is perception's z-buffer of the points
+`look_at` of common.imaging) sees the cloud; its depth image is the z-buffer of the points
 (`register_depth`, one pixel per point).
 """
 
@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from stair_grasp.perception.geometry import register_depth
+from stair_grasp.common.imaging import look_at, register_depth
 from stair_grasp.schemas import CameraView
-from stair_grasp.simulator.sensors import look_at
 
 WIDTH, HEIGHT, FOCAL = 176, 144, 220.0
 

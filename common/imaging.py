@@ -1,9 +1,11 @@
-"""Images the services derive from sensor frames, and the pinhole projection into them,
-computed one way wherever they are needed."""
+"""Images the services derive from sensor frames, the pinhole projection into them and the
+z-buffer of points seen from a camera, computed one way wherever they are needed."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def amplitude_image(amplitude: np.ndarray | None, depth: np.ndarray) -> np.ndarray:
@@ -35,3 +37,43 @@ def project(
     inside = front & (u >= 0) & (u < w) & (v >= 0) & (v < h)
     col, row = (np.where(inside, c, 0).astype(np.int64) for c in (u, v))
     return col, row, z, inside
+
+
+def register_depth(
+    points_base: np.ndarray,
+    K: np.ndarray,
+    T_base_cam: np.ndarray,
+    shape: tuple[int, int],
+    splat: int = 1,
+) -> np.ndarray:
+    """Z-buffer depth (H, W) float32 of points seen by a camera; 0 where no point falls.
+
+    Each point covers a (2*splat+1)^2 pixel square, so a sparse cloud still fills the image
+    where it has surface; the nearest point wins every pixel.
+    """
+    h, w = shape
+    u, v, z, inside = project(points_base, K, np.linalg.inv(T_base_cam), shape)
+    zbuf = np.full(h * w, np.inf)
+    np.minimum.at(zbuf, v[inside] * w + u[inside], z[inside])
+    window = np.ones((2 * splat + 1,) * 2, np.uint8)
+    image: np.ndarray = cv2.erode(zbuf.reshape(h, w).astype(np.float32), window)
+    image[~np.isfinite(image)] = 0.0
+    return image.astype(np.float32)
+
+
+def look_at(position: ArrayLike, target: ArrayLike) -> np.ndarray:
+    """T_base_cam of an OpenCV camera at `position` looking at `target`, image rows level
+    (looking straight down or up, image +x is base +x). ValueError if the two coincide."""
+    p, t = np.asarray(position, float), np.asarray(target, float)
+    z = t - p
+    if np.linalg.norm(z) < 1e-9:
+        raise ValueError("a camera cannot look at its own position")
+    z /= np.linalg.norm(z)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    if np.linalg.norm(x) < 1e-9:
+        x = np.array([1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    T[:3, 3] = p
+    return T

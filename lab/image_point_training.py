@@ -12,7 +12,7 @@ from collections.abc import Iterator
 import mujoco
 import numpy as np
 
-from stair_grasp.common.imaging import amplitude_image
+from stair_grasp.common.imaging import amplitude_image, look_at
 from stair_grasp.grasp_planner.image_points import training_examples
 from stair_grasp.schemas import CameraView
 from stair_grasp.simulator import lift, scenes, sensors, textures
@@ -51,7 +51,7 @@ def _scene_examples(
     # The world the service sees: the robot in view, the objects and table textured.
     world = World(scene, prepare=lambda spec, sc: textures.apply_textures(spec, sc, seed))
     mujoco.mj_forward(world.model, world.data)
-    pose = sensors.look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT)
+    pose = look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT)
     camera = sensors.ToFCamera(world.model, pose, sensors.ToFSettings(seed=seed))
     try:
         frame, info = camera.capture(world.data), camera.info()

@@ -209,7 +209,9 @@ class Planner:
 
         # 5. features
         with clock.stage("features"):
-            views = occlusion.depth_views(scene.views)
+            views = occlusion.depth_views(scene.views) or occlusion.rendered_views(
+                scene.points, scene.viewpoints
+            )
             features = compute_features(scene.points, poses, spread, preshape, plane, views)
 
         # 6. score

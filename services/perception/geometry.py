@@ -1,11 +1,9 @@
-"""Pinhole geometry: depth images to points, rigid transforms, points back into depth images."""
+"""Pinhole geometry: depth images to points, rigid transforms, depth edges."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
-
-from stair_grasp.common.imaging import project
 
 
 def _window(size: int) -> np.ndarray:
@@ -35,27 +33,6 @@ def transform(points: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Apply the 4x4 rigid transform T to points (..., 3)."""
     out: np.ndarray = points @ T[:3, :3].T + T[:3, 3]
     return out
-
-
-def register_depth(
-    points_base: np.ndarray,
-    K: np.ndarray,
-    T_base_cam: np.ndarray,
-    shape: tuple[int, int],
-    splat: int = 1,
-) -> np.ndarray:
-    """Z-buffer depth (H, W) float32 of points seen by a camera; 0 where no point falls.
-
-    Each point covers a (2*splat+1)^2 pixel square, so a sparse cloud still fills the image
-    where it has surface; the nearest point wins every pixel.
-    """
-    h, w = shape
-    u, v, z, inside = project(points_base, K, np.linalg.inv(T_base_cam), shape)
-    zbuf = np.full(h * w, np.inf)
-    np.minimum.at(zbuf, v[inside] * w + u[inside], z[inside])
-    image: np.ndarray = cv2.erode(zbuf.reshape(h, w).astype(np.float32), _window(2 * splat + 1))
-    image[~np.isfinite(image)] = 0.0
-    return image.astype(np.float32)
 
 
 def drop_depth_edges(

@@ -21,16 +21,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stair_grasp.common.imaging import amplitude_image
+from stair_grasp.common.imaging import amplitude_image, register_depth
 from stair_grasp.common.voxels import voxel_means
 from stair_grasp.perception import fusion
 from stair_grasp.perception.errors import FrameError, PerceptionError
-from stair_grasp.perception.geometry import (
-    backproject,
-    backproject_image,
-    register_depth,
-    transform,
-)
+from stair_grasp.perception.geometry import backproject, backproject_image, transform
 from stair_grasp.perception.inputs import SensorFrame
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.perception.stereo import StereoMatcher

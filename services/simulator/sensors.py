@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 from scipy.ndimage import maximum_filter, minimum_filter
 
+from stair_grasp.common.imaging import look_at
 from stair_grasp.schemas import CameraInfo, DepthImage, StereoImages
 from stair_grasp.simulator.errors import SimulatorError
 
@@ -41,21 +42,6 @@ _Lock = AbstractContextManager[object]
 
 class SensorError(SimulatorError):
     """A camera cannot be built or asked to render."""
-
-
-def look_at(position: tuple[float, float, float], target: tuple[float, float, float]) -> np.ndarray:
-    """T_base_cam of an OpenCV camera at `position` looking at `target`, image rows level."""
-    p, t = np.asarray(position, float), np.asarray(target, float)
-    z = t - p
-    if np.linalg.norm(z) < 1e-9 or np.linalg.norm(np.cross(z, [0.0, 0.0, 1.0])) < 1e-9:
-        raise SensorError("a camera cannot look straight up or down, nor at its own position")
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    T = np.eye(4)
-    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-    T[:3, 3] = p
-    return T
 
 
 @dataclass(frozen=True)

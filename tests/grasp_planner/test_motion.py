@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from stair_grasp.common.imaging import look_at
 from stair_grasp.common.robot import model, params
 from stair_grasp.grasp_planner import kinematics, timing
 from stair_grasp.grasp_planner.arm_collision import (
@@ -283,7 +284,7 @@ def simulated_tabletop() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     world = scenes.build_spec(scene).compile()
     data = mujoco.MjData(world)
     mujoco.mj_forward(world, data)
-    T = sensors.look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT)
+    T = look_at(sensors.MAST_TOF_POSITION, sensors.LOOK_AT)
     camera = sensors.ToFCamera(world, T)
     try:
         z = camera.capture(data).depth.astype(float)

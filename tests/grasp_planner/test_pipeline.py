@@ -90,6 +90,17 @@ def test_hand_only_has_no_joints(planner: Planner) -> None:
     assert result.to_json()["grasps"][0]["joints"] is None
 
 
+def test_a_cloud_without_depth_images_is_seen_through_views_rendered_from_it(
+    planner: Planner,
+) -> None:
+    """Views rendered from the cloud's viewpoint hide the box's far side, so some candidates
+    reach into space no camera saw (without them, every hand_hidden would be 0)."""
+    result = planner.plan(box_scene(), "r2", hand_only=True, top_k=200)
+    hidden = np.array([g.features["hand_hidden"] for g in result.grasps])
+    assert len(hidden) > 10
+    assert 0.0 < hidden.max() < 1.0 and (hidden == 0.0).any()
+
+
 def test_same_seed_same_plan(planner: Planner) -> None:
     a, b = planner.plan(box_scene(), top_k=3), planner.plan(box_scene(), top_k=3)
     assert [g.to_json() for g in a.grasps] == [g.to_json() for g in b.grasps]

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from stair_grasp.common.imaging import register_depth
 from stair_grasp.perception import fusion
 from stair_grasp.perception.errors import PerceptionError
 from stair_grasp.perception.geometry import (
     backproject,
     backproject_image,
     drop_depth_edges,
-    register_depth,
     transform,
 )
 from stair_grasp.perception.settings import PerceptionSettings

@@ -12,10 +12,11 @@ import mujoco
 import numpy as np
 import pytest
 
+from stair_grasp.common.imaging import look_at
 from stair_grasp.simulator import physics, scenes, sensors, textures
 from stair_grasp.simulator.objects import make_object
 from stair_grasp.simulator.scenes import PlacedObject, Scene
-from stair_grasp.simulator.sensors import SensorError, StereoCamera, ToFCamera, look_at
+from stair_grasp.simulator.sensors import SensorError, StereoCamera, ToFCamera
 
 
 def _model(objects: tuple[PlacedObject, ...]) -> tuple[mujoco.MjModel, mujoco.MjData]:
@@ -57,17 +58,6 @@ def _ray_cast(model, data, K, T, h, w):
     mujoco.mj_multiRay(model, data, origin, dirs.ravel(), None, 1, -1, geom, dist, None, h * w, 9.0)
     depth = np.where(dist > 0, dist / norm, 0.0).reshape(h, w)
     return depth, np.where(dist > 0, geom, -1).reshape(h, w)
-
-
-def test_look_at_gives_an_opencv_frame() -> None:
-    T = look_at((0.0, 0.0, 1.0), (1.0, 0.0, 0.0))
-    R = T[:3, :3]
-    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
-    assert np.linalg.det(R) == pytest.approx(1.0)
-    np.testing.assert_allclose(R[:, 2], np.array([1.0, 0.0, -1.0]) / np.sqrt(2))
-    assert R[2, 1] < 0  # image +y (down) points down in the world
-    with pytest.raises(SensorError):
-        look_at((0.0, 0.0, 1.0), (0.0, 0.0, 0.0))
 
 
 def test_default_rig_sees_the_workspace_from_the_mast(box_world) -> None:
