@@ -7,6 +7,10 @@ planner's best grasp (the packaged classifier's, or --model's) is tried with the
 random-grasp baseline tries a uniformly random candidate of the same run: same candidates, no
 learning. Success rates carry Wilson 95 % intervals and sit beside the paper's numbers.
 
+`inputs` says what the planner is given of perception's scene: all of it ("bundle": the cloud,
+the camera views with their images and depth, the table plane), the cloud and the cameras'
+positions ("cloud"), or the points alone ("points", what a .pcd or .ply file holds).
+
 Like training, it drives the simulator and perception in-process (`lab.scenes`).
 """
 
@@ -15,7 +19,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +29,7 @@ from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.grasp_planner.motion import palm_matrix
 from stair_grasp.grasp_planner.pipeline import Planner
+from stair_grasp.grasp_planner.scene_input import SceneInput
 from stair_grasp.grasp_planner.settings import PlannerSettings
 from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
 from stair_grasp.simulator.lift import LiftTester
@@ -40,6 +45,8 @@ PAPER = {
     "clutter": {"STAIR (paper)": 0.75, "GPD (dense clutter)": 0.93},
 }
 Z95 = 1.959963984540054
+#: What the planner may be given of a perceived scene (see the module's docstring).
+INPUTS = ("bundle", "cloud", "points")
 
 
 @dataclass(frozen=True)
@@ -55,6 +62,7 @@ class EvalSettings:
     workers: int = 2
     model: str | None = None
     arm: bool = False  # candidates planned with the arm's IK and collision checks, as on the robot
+    inputs: str = "bundle"  # one of INPUTS
 
     def __post_init__(self) -> None:
         if self.single_scenes < 0 or self.clutter_scenes < 0 or self.trials < 1:
@@ -63,6 +71,8 @@ class EvalSettings:
             raise ValueError("nothing to evaluate: no scenes")
         if self.workers < 1:
             raise ValueError("workers must be >= 1")
+        if self.inputs not in INPUTS:
+            raise ValueError(f"inputs must be one of {INPUTS}, not {self.inputs!r}")
 
 
 @dataclass(frozen=True)
@@ -91,9 +101,20 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def given(scene: SceneInput, inputs: str) -> SceneInput:
+    """What the planner is given of a perceived scene (one of INPUTS)."""
+    if inputs == "cloud":
+        return replace(scene, views=())
+    if inputs == "points":
+        return replace(scene, views=(), viewpoints=np.zeros((0, 3)), table_plane=None)
+    return scene
+
+
 def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int,
-                   model: str | None, arm: bool = False) -> list[Trial]:  # fmt: skip
-    """All trials of one scene (arm: plan with the arm's IK and collision checks)."""
+                   model: str | None, arm: bool = False, inputs: str = "bundle",
+                   ) -> list[Trial]:  # fmt: skip
+    """All trials of one scene (arm: plan with the arm's IK and collision checks; inputs: what
+    the planner is given, one of INPUTS)."""
     scene = make_scene(seed, clutter, classes)
     names = tuple(p.obj.name for p in scene.objects)
     classes_of = tuple(p.obj.class_name for p in scene.objects)
@@ -107,7 +128,7 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
         try:
             grasps = (
                 Planner(settings, scorer=scorer)
-                .plan(cloud, hand_only=not arm, top_k=settings.max_candidates)
+                .plan(given(cloud, inputs), hand_only=not arm, top_k=settings.max_candidates)
                 .grasps
             )
         except (PlannerError, ValueError) as exc:  # a planner bug fails the trial, not the run
@@ -139,7 +160,9 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
     return out
 
 
-def _scene_job(job: tuple[int, bool, tuple[str, ...], int, str | None, bool]) -> list[Trial]:
+def _scene_job(
+    job: tuple[int, bool, tuple[str, ...], int, str | None, bool, str],
+) -> list[Trial]:
     logging.basicConfig(level=logging.WARNING)
     return evaluate_scene(*job)
 
@@ -195,7 +218,7 @@ def evaluate(settings: EvalSettings) -> dict[str, Any]:
         raise ValueError(f"evaluation classes must not be training classes {sorted(trained_on)}")
     jobs = [
         (EVAL_SEED_BASE + settings.seed * 1000 + k, k >= settings.single_scenes,
-         tuple(classes), settings.trials, model, settings.arm)
+         tuple(classes), settings.trials, model, settings.arm, settings.inputs)
         for k in range(settings.single_scenes + settings.clutter_scenes)
     ]  # fmt: skip
     trials = [t for scene in run_scenes(jobs, _scene_job, settings.workers) for t in scene]

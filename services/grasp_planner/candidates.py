@@ -30,8 +30,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
-from sklearn.linear_model import RANSACRegressor
 
+from stair_grasp.common import table_plane
 from stair_grasp.common.robot import model, params
 from stair_grasp.common.voxels import voxel_keys
 from stair_grasp.grasp_planner import kinematics
@@ -52,12 +52,11 @@ from stair_grasp.grasp_planner.settings import FingerParams, IKParams, PointPara
 
 log = logging.getLogger(__name__)
 
-#: RANSAC: a table plane holds at least this share of the cloud and is this close to level.
+#: A table plane is fitted to at least this many points, holds at least this share of the
+#: cloud and is this close to level.
+_TABLE_MIN_POINTS = 50
 _TABLE_MIN_SHARE = 0.2
 _TABLE_MIN_NZ = 0.95
-_RANSAC_THRESHOLD = 0.004
-_RANSAC_SAMPLE = 2000  # points the plane is fitted to
-_RANSAC_TRIALS = 50  # a plane of half the points is missed with odds (1 - 0.5**3)**50 < 0.002
 _PALM = 0  # the palm's index among the hand's boxes
 _NO_POINTS = np.zeros((0, 3))
 _REJECTIONS = ("hand_collision", "approach_blocked", "arm_collision")
@@ -68,27 +67,18 @@ _PRUNE_RADIUS = 0.02
 
 
 def estimate_table_plane(points: np.ndarray, rng: np.random.Generator) -> np.ndarray | None:
-    """The dominant near-level plane (a, b, c, d), normal up, or None if there is none."""
-    if len(points) < 50:
+    """The table plane (a, b, c, d), normal up, of a cloud that came without one, as perception
+    fits it (common.table_plane); None if the dominant plane is not level or too small a share
+    of the cloud to be the table."""
+    if len(points) < _TABLE_MIN_POINTS:
         return None
-    pick = rng.choice(len(points), size=min(len(points), _RANSAC_SAMPLE), replace=False)
-    ransac = RANSACRegressor(
-        residual_threshold=_RANSAC_THRESHOLD,
-        max_trials=_RANSAC_TRIALS,
-        random_state=int(rng.integers(2**31)),
-    )
-    sample = points[pick]
     try:
-        ransac.fit(sample[:, :2], sample[:, 2])
-    except ValueError:
+        plane, inliers = table_plane.fit_table_plane(points, seed=int(rng.integers(2**31)))
+    except table_plane.NoPlaneError:
         return None
-    a, b = ransac.estimator_.coef_
-    c0 = ransac.estimator_.intercept_
-    normal = np.array([-a, -b, 1.0])
-    norm = float(np.linalg.norm(normal))
-    if ransac.inlier_mask_.mean() < _TABLE_MIN_SHARE or 1.0 / norm < _TABLE_MIN_NZ:
+    if inliers.mean() < _TABLE_MIN_SHARE or plane[2] < _TABLE_MIN_NZ:
         return None
-    return np.array([*(normal / norm), -c0 / norm])
+    return plane
 
 
 def above_plane(points: np.ndarray, plane: np.ndarray | None, clearance: float) -> np.ndarray:

@@ -11,9 +11,9 @@ saw, and a hand collision-checked against the cloud alone can press into them.
 (hand_model.hand_corners), that lie in hidden space.
 
 A scene without depth images (a bare .pcd or .ply cloud, a bundle of points and viewpoints) gets
-views rendered from its own points (`rendered_views`): from each viewpoint, or when none is
-given from where most of its points are visible (`estimated_viewpoint`), the z-buffer of the
-cloud, which is what a camera there measured of the surfaces the cloud holds (docs/
+views rendered from its own points (`rendered_views`): from each viewpoint (the planner takes
+a bare cloud's from `estimated_viewpoint`, where most of its points are visible), the z-buffer
+of the cloud, which is what a camera there measured of the surfaces the cloud holds (docs/
 measurements.md, 2026-12-24, late morning, compares them with the real depth images).
 """
 
@@ -74,17 +74,14 @@ def depth_views(views: Sequence[CameraView]) -> list[DepthView]:
 
 
 def rendered_views(points: np.ndarray, viewpoints: np.ndarray) -> list[DepthView]:
-    """Depth views of the cloud (N, 3) rendered from each viewpoint (K, 3) in `base`, or with
-    none from its `estimated_viewpoint`, each looking at its median point; [] for fewer than two
-    points. See the module's docstring."""
+    """Depth views of the cloud (N, 3) rendered from each viewpoint (K, 3) in `base`, each
+    looking at its median point; [] for fewer than two points. See the module's docstring."""
     pts = np.asarray(points, dtype=float)
     if len(pts) < 2:
         return []
     centre = np.median(pts, axis=0)
     spacing = _spacing(pts)
     eyes = np.asarray(viewpoints, dtype=float).reshape(-1, 3)
-    if len(eyes) == 0:
-        eyes = estimated_viewpoint(pts)[None]
     views = [_render(pts, eye, centre, spacing) for eye in eyes]
     return [v for v in views if v is not None]
 

@@ -150,6 +150,8 @@ class Planner:
 
         # 2. orientations -> palm poses
         with clock.stage("orientations"):
+            if len(scene.viewpoints) == 0:  # a bare cloud: where its cameras most likely stood
+                scene = replace(scene, viewpoints=occlusion.estimated_viewpoint(scene.points)[None])
             above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
             voxels, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
             voxel_tree = _tree(voxels.reshape(-1, 3))  # the cloud above the table, thinned

@@ -11,7 +11,7 @@ import numpy as np
 from stair_grasp.common.bus import Bus, BusConfig
 from stair_grasp.common.health import HealthCounters
 from stair_grasp.common.scene_files import Bundle, BundleCamera
-from stair_grasp.perception import fusion
+from stair_grasp.common.table_plane import NoPlaneError, fit_table_plane
 from stair_grasp.perception.errors import PerceptionError
 from stair_grasp.perception.inputs import FrameStore
 from stair_grasp.perception.pipeline import Pipeline
@@ -38,10 +38,10 @@ def bundle_to_scene(
     """A Scene of a bundle or plain cloud as given (no crop), with its table plane fitted."""
     try:
         s = settings
-        plane, _ = fusion.fit_table_plane(
+        plane, _ = fit_table_plane(
             bundle.points.astype(np.float64), s.plane_threshold, s.plane_trials, s.plane_sample
         )
-    except PerceptionError:
+    except NoPlaneError:
         plane = None
     cameras = [
         CameraView(name=c.name, K=c.K, T_base_cam=c.T_base_cam, image=c.image, depth=c.depth)

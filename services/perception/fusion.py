@@ -1,12 +1,12 @@
-"""Cloud fusion steps: workspace crop, outlier removal, the table plane (voxels: common.voxels)."""
+"""Cloud fusion steps: workspace crop, outlier removal, the table plane tracked from frame to
+frame (its fit: common.table_plane; voxels: common.voxels)."""
 
 from __future__ import annotations
 
 import numpy as np
-import sklearn
 from scipy.spatial import cKDTree
-from sklearn.linear_model import RANSACRegressor
 
+from stair_grasp.common.table_plane import NoPlaneError, fit_table_plane, refine_plane
 from stair_grasp.perception.errors import PerceptionError
 
 
@@ -89,49 +89,6 @@ def _inliers(dist: np.ndarray, std_ratio: float) -> np.ndarray:
     return keep
 
 
-def fit_table_plane(
-    points: np.ndarray, threshold: float, trials: int, sample: int, seed: int = 0
-) -> tuple[np.ndarray, np.ndarray]:
-    """The dominant near-horizontal plane by RANSAC (scikit-learn), refined on its inliers.
-
-    Returns the plane (a, b, c, d), unit normal pointing up (+z of `base`), a x + b y + c z + d = 0,
-    and the inlier mask over `points`. Fits z = a' x + b' y + c' on a random subset of `sample`
-    points, so it suits a table seen from above, not a wall.
-    """
-    if len(points) < 3:
-        raise PerceptionError("too few points to fit a table plane")
-    rng = np.random.default_rng(seed)
-    subset = points[rng.choice(len(points), min(sample, len(points)), replace=False)]
-    ransac = RANSACRegressor(
-        residual_threshold=threshold, max_trials=trials, random_state=seed, min_samples=3
-    )
-    try:  # the inputs are checked finite already: skip scikit-learn's per-trial validation
-        with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
-            ransac.fit(subset[:, :2], subset[:, 2])
-    except ValueError as exc:  # no consensus set found
-        raise PerceptionError(f"no table plane found: {exc}") from exc
-    a, b = ransac.estimator_.coef_
-    c = ransac.estimator_.intercept_
-    normal = np.array([-a, -b, 1.0])
-    return refine_plane(points, np.append(normal, -c) / np.linalg.norm(normal), threshold)
-
-
-def refine_plane(
-    points: np.ndarray, plane: np.ndarray, threshold: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Least squares on the points within `threshold` of `plane` (the normal is their smallest
-    singular vector, kept pointing up); returns the plane and its inlier mask."""
-    inliers = np.abs(points @ plane[:3] + plane[3]) <= threshold
-    support = points[inliers]
-    if len(support) < 3:
-        return plane, inliers
-    centre = support.mean(axis=0)
-    normal = np.linalg.svd(support - centre, full_matrices=False)[2][2]
-    normal = normal if normal[2] > 0 else -normal
-    refined = np.append(normal, -normal @ centre)
-    return refined, np.abs(points @ refined[:3] + refined[3]) <= threshold
-
-
 class TableTracker:
     """The table plane from frame to frame: RANSAC once, then least squares from the last plane
     while it keeps its support (at least `keep` of the share of points it had when found)."""
@@ -150,8 +107,11 @@ class TableTracker:
             if inliers.mean() >= self.keep * self._support:
                 self._plane = plane
                 return plane
-        plane, inliers = fit_table_plane(
-            points, self.threshold, self.trials, self.sample, self.seed
-        )
+        try:
+            plane, inliers = fit_table_plane(
+                points, self.threshold, self.trials, self.sample, self.seed
+            )
+        except NoPlaneError as exc:
+            raise PerceptionError(str(exc)) from None
         self._plane, self._support = plane, float(inliers.mean())
         return plane

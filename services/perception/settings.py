@@ -11,6 +11,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
+from stair_grasp.common import table_plane
 from stair_grasp.common.settings import env_values, merged, read_toml
 from stair_grasp.perception.errors import SettingsError
 
@@ -62,9 +63,9 @@ class PerceptionSettings:
     y_max: float = 0.65
     z_min: float = -0.15
     z_max: float = 0.50
-    plane_threshold: float = 0.006
-    plane_trials: int = 50
-    plane_sample: int = 1000
+    plane_threshold: float = table_plane.THRESHOLD
+    plane_trials: int = table_plane.TRIALS
+    plane_sample: int = table_plane.SAMPLE
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -101,6 +101,15 @@ def test_a_cloud_without_depth_images_is_seen_through_views_rendered_from_it(
     assert 0.0 < hidden.max() < 1.0 and (hidden == 0.0).any()
 
 
+def test_a_bare_cloud_is_seen_from_where_its_camera_most_likely_stood(planner: Planner) -> None:
+    """No viewpoint, no table plane, no views: the planner estimates the viewpoint, so normals
+    face it and rendered views hide the box's far side."""
+    result = planner.plan(SceneInput(points=box_on_table()), "r3", hand_only=True, top_k=200)
+    hidden = np.array([g.features["hand_hidden"] for g in result.grasps])
+    assert len(hidden) > 10
+    assert 0.0 < hidden.max() < 1.0 and (hidden == 0.0).any()
+
+
 def test_same_seed_same_plan(planner: Planner) -> None:
     a, b = planner.plan(box_scene(), top_k=3), planner.plan(box_scene(), top_k=3)
     assert [g.to_json() for g in a.grasps] == [g.to_json() for g in b.grasps]

@@ -8,8 +8,10 @@ from sklearn.linear_model import LogisticRegression
 
 from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
+from stair_grasp.grasp_planner.scene_input import SceneInput
 from stair_grasp.lab import evaluation
 from stair_grasp.lab.evaluation import EvalSettings, Trial
+from stair_grasp.schemas import CameraView
 
 N_FEATURES = len(FEATURE_NAMES)
 
@@ -87,3 +89,21 @@ def test_a_planner_failure_fails_its_trial_not_the_run(monkeypatch: pytest.Monke
     monkeypatch.setattr(pipeline.Planner, "plan", broken)
     (t,) = evaluation.evaluate_scene(50_001, False, ("box",), trials=1, model=None)
     assert t.planner_reason == "planner_error" and not t.planner_success
+
+
+def test_the_planner_can_be_given_less_than_the_whole_bundle() -> None:
+    view = CameraView(name="tof", K=np.eye(3), T_base_cam=np.eye(4), depth=np.ones((2, 2)))
+    scene = SceneInput(
+        points=np.zeros((3, 3)),
+        viewpoints=np.ones((1, 3)),
+        views=(view,),
+        table_plane=np.array([0.0, 0.0, 1.0, 0.1]),
+    )
+    assert evaluation.given(scene, "bundle") is scene
+    cloud = evaluation.given(scene, "cloud")
+    assert cloud.views == () and len(cloud.viewpoints) == 1 and cloud.table_plane is not None
+    points = evaluation.given(scene, "points")
+    assert points.views == () and len(points.viewpoints) == 0 and points.table_plane is None
+    np.testing.assert_array_equal(points.points, scene.points)
+    with pytest.raises(ValueError, match="inputs must be one of"):
+        EvalSettings(inputs="ply")
