@@ -9,7 +9,7 @@ per second (1000 / the time of stages 2-6), the process's CPU time for the whole
 other work on the machine does not inflate) and the classifier's best and mean score of the
 survivors.
 
-    python bench/planner.py [--repeats 3] [--hand-only] [--profile 25]
+    python bench/planner.py [--repeats 3] [--hand-only] [--profile 25] [--no-table-plane|--bare]
 
 --profile N: after the table, the N functions with the most own time over the runs of the
 mixed sampler (cProfile), to see where a stage spends it.
@@ -115,7 +115,13 @@ def main() -> None:
     parser.add_argument(
         "--no-table-plane",
         action="store_true",
-        help="give no table plane (as a bare .pcd): stage 1 then estimates it (RANSAC)",
+        help="give no table plane (as a .npz of conventions.md): stage 1 then fits it",
+    )
+    parser.add_argument(
+        "--bare",
+        action="store_true",
+        help="give the points alone (as a .ply): the planner also estimates the viewpoint "
+        "(stage 2) and renders the depth view from the cloud (stage 5)",
     )
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -123,6 +129,8 @@ def main() -> None:
     cloud, eye = fused_cloud(), np.array([-0.15, 0.0, 0.62])
     view = depth_view(cloud, eye, np.array([0.6, 0.0, TABLE_Z]))
     scene = SceneInput(points=cloud, viewpoints=eye[None], views=(view,), table_plane=plane)
+    if args.bare:
+        scene = SceneInput(points=cloud)
     scorer, scorer_name = _scorer()
     print(
         f"cloud {len(scene.points)} points; scorer: {scorer_name}; "

@@ -92,7 +92,7 @@ def estimated_viewpoint(points: np.ndarray) -> np.ndarray:
     A camera sees every point it measured; from elsewhere, some of them lie behind the surfaces
     of others. Of eyes around the cloud (VIEW_DISTANCE from its median point, above it), the one
     that sees the largest share of a sample of its points unhidden, on a coarse grid of
-    directions and then a finer one about the best. On perceived scenes this falls within 6
+    directions and then a finer one about the best. On perceived scenes this falls within 9
     degrees of the mean direction of the two real cameras."""
     pts = np.asarray(points, dtype=float)
     rng = np.random.default_rng(0)
@@ -106,11 +106,17 @@ def estimated_viewpoint(points: np.ndarray) -> np.ndarray:
         return out
 
     def visible(direction: tuple[float, float]) -> float:
-        view = _render(sample, eye(*direction), centre, spacing)
-        if view is None:
+        """The share of the sample no nearer point of it hides, seen from that direction."""
+        cam = _in_camera(sample, eye(*direction), centre)
+        cam = cam[cam[:, 2] > spacing]
+        if len(cam) == 0:
             return 0.0
-        u, v, z, inside = project(sample, view.K, view.T_cam_base, view.depth.shape)
-        return float(np.mean(inside & (z < view.depth[v, u] + SEEN_MARGIN)))
+        K, shape = _pinhole(cam, spacing)
+        u, v, z, _ = project(cam, K, np.eye(4), shape)  # all inside, by _pinhole
+        pixel = v * shape[1] + u
+        nearest = np.full(shape[0] * shape[1], np.inf)
+        np.minimum.at(nearest, pixel, z)
+        return float(np.count_nonzero(z < nearest[pixel] + SEEN_MARGIN)) / len(sample)
 
     around = np.arange(0.0, 360.0, _AZIMUTH_STEP)
     coarse = [(e, a) for e in _ELEVATIONS for a in (around if e < 90.0 else around[:1])]
@@ -135,20 +141,34 @@ def _render(
     their median depth, holes filled from their neighbours; None if no point is in front."""
     if np.linalg.norm(eye - centre) < 1e-6:
         return None
-    T_base_cam = look_at(eye, centre)
-    T_cam_base = np.linalg.inv(T_base_cam)
-    cam = points @ T_cam_base[:3, :3].T + T_cam_base[:3, 3]
+    cam = _in_camera(points, eye, centre)
     cam = cam[cam[:, 2] > spacing]
     if len(cam) == 0:
         return None
+    K, shape = _pinhole(cam, spacing)
+    T_base_cam = look_at(eye, centre)
+    depth = register_depth(points, K, T_base_cam, shape, splat=0)
+    holes = depth == 0
+    nearest = cv2.erode(np.where(holes, np.float32(np.inf), depth), _NEIGHBOURS)
+    filled = np.where(holes & np.isfinite(nearest), nearest, depth)
+    return DepthView(filled, K, np.linalg.inv(T_base_cam))
+
+
+def _in_camera(points: np.ndarray, eye: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """The points (N, 3) in the frame of a camera at `eye` looking at `centre` (look_at)."""
+    T = np.linalg.inv(look_at(eye, centre))
+    out: np.ndarray = points @ T[:3, :3].T + T[:3, 3]
+    return out
+
+
+def _pinhole(cam: np.ndarray, spacing: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """Intrinsics K and image shape (H, W) of a view that holds every point (M, 3, camera
+    frame, in front), a pixel `spacing` wide at their median depth (at most _RENDER_MAX_SIDE
+    pixels a side)."""
     half = np.abs(cam[:, :2] / cam[:, 2:]).max(axis=0)  # tan of the half-angles (x, y)
     focal = min(float(np.median(cam[:, 2])) / spacing, _RENDER_MAX_SIDE / 2 / half.max())
     w, h = (2 * np.ceil(focal * half)).astype(int) + 3
-    K = np.array([[focal, 0.0, w / 2], [0.0, focal, h / 2], [0.0, 0.0, 1.0]])
-    depth = register_depth(points, K, T_base_cam, (h, w), splat=0)
-    holes = depth == 0
-    nearest = cv2.erode(np.where(holes, np.float32(np.inf), depth), _NEIGHBOURS)
-    return DepthView(np.where(holes & np.isfinite(nearest), nearest, depth), K, T_cam_base)
+    return np.array([[focal, 0.0, w / 2], [0.0, focal, h / 2], [0.0, 0.0, 1.0]]), (int(h), int(w))
 
 
 def seen_empty(points: np.ndarray, views: Sequence[DepthView]) -> np.ndarray:
