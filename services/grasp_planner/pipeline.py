@@ -35,7 +35,13 @@ from scipy.spatial.transform import Rotation
 from threadpoolctl import ThreadpoolController
 
 from stair_grasp.common.voxels import voxel_means
-from stair_grasp.grasp_planner import candidates, image_points, occlusion, orientations
+from stair_grasp.grasp_planner import (
+    candidates,
+    cloud_views,
+    image_points,
+    occlusion,
+    orientations,
+)
 from stair_grasp.grasp_planner.errors import ModelError
 from stair_grasp.grasp_planner.features import FEATURE_NAMES, compute_features
 from stair_grasp.grasp_planner.ranking import ranked
@@ -151,7 +157,8 @@ class Planner:
         # 2. orientations -> palm poses
         with clock.stage("orientations"):
             if len(scene.viewpoints) == 0:  # a bare cloud: where its cameras most likely stood
-                scene = replace(scene, viewpoints=occlusion.estimated_viewpoint(scene.points)[None])
+                eye = cloud_views.estimated_viewpoint(scene.points)
+                scene = replace(scene, viewpoints=eye[None])
             above = candidates.above_plane(scene.points, plane, s.fingers.tolerance)
             voxels, _ = voxel_means(scene.points[above], s.orientations.object_gap / 2)
             voxel_tree = _tree(voxels.reshape(-1, 3))  # the cloud above the table, thinned
@@ -211,7 +218,7 @@ class Planner:
 
         # 5. features
         with clock.stage("features"):
-            views = occlusion.depth_views(scene.views) or occlusion.rendered_views(
+            views = occlusion.depth_views(scene.views) or cloud_views.rendered_views(
                 scene.points, scene.viewpoints
             )
             features = compute_features(scene.points, poses, spread, preshape, plane, views)
