@@ -22,8 +22,11 @@ def register(subparsers: Any) -> None:
         help="rank grasps on a scene file (.npz bundle, .pcd or .ply, metres in `base`)",
         description=(
             "Rank grasps on a scene file: the paper's pipeline (grasp points, orientations, arm "
-            "IK, finger configuration and collision, features, classifier). Exit status 0 "
-            "with grasps, 1 when none was found (the reason on stderr), 2 on unusable input."
+            "IK, finger configuration and collision, features, classifier). What the file "
+            "does not carry the planner makes from the points: the table plane, where the "
+            "cameras stood, their depth views (for what they could not see), and grasp points "
+            "sampled from the cloud where no images come. Exit status 0 with grasps, 1 when "
+            "none was found (the reason on stderr), 2 on unusable input."
         ),
     )
     plan.add_argument("scene", type=Path, help="BUNDLE.npz, CLOUD.pcd or CLOUD.ply")
