@@ -32,6 +32,7 @@ from stair_grasp.grasp_planner.pipeline import Planner
 from stair_grasp.grasp_planner.scene_input import SceneInput
 from stair_grasp.grasp_planner.settings import PlannerSettings
 from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
+from stair_grasp.simulator.errors import SceneError
 from stair_grasp.simulator.lift import LiftTester
 from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
 
@@ -114,8 +115,12 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
                    model: str | None, arm: bool = False, inputs: str = "bundle",
                    ) -> list[Trial]:  # fmt: skip
     """All trials of one scene (arm: plan with the arm's IK and collision checks; inputs: what
-    the planner is given, one of INPUTS)."""
-    scene = make_scene(seed, clutter, classes)
+    the planner is given, one of INPUTS); none if the scene cannot be laid."""
+    try:
+        scene = make_scene(seed, clutter, classes)
+    except SceneError as exc:  # a scene that cannot be laid costs this scene, not the run
+        log.warning("scene %d: no scene, no trials: %s", seed, exc)
+        return []
     names = tuple(p.obj.name for p in scene.objects)
     classes_of = tuple(p.obj.class_name for p in scene.objects)
     kind = "clutter" if clutter else "single"
@@ -221,10 +226,12 @@ def evaluate(settings: EvalSettings) -> dict[str, Any]:
          tuple(classes), settings.trials, model, settings.arm, settings.inputs)
         for k in range(settings.single_scenes + settings.clutter_scenes)
     ]  # fmt: skip
-    trials = [t for scene in run_scenes(jobs, _scene_job, settings.workers) for t in scene]
+    per_scene = run_scenes(jobs, _scene_job, settings.workers)
+    trials = [t for scene in per_scene for t in scene]
     return {
         "summary": summarise(trials),
         "settings": {**asdict(settings), "classes": list(classes)},
+        "unlaid": [job[0] for job, scene in zip(jobs, per_scene, strict=True) if not scene],
         "trials": [asdict(t) for t in trials],
     }
 
@@ -245,6 +252,9 @@ def format_report(result: dict[str, Any]) -> str:
     if by_class:
         cells = (f"{c} {r['successes']}/{r['trials']}" for c, r in by_class.items())
         lines.append(f"single objects by class: {', '.join(cells)}")
+    if result.get("unlaid"):
+        seeds = ", ".join(map(str, result["unlaid"]))
+        lines.append(f"scenes that could not be laid, left out: {seeds}")
     return "\n".join(lines)
 
 
