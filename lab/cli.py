@@ -104,6 +104,7 @@ def register(subparsers: Any) -> None:
     ev.add_argument("--json", action="store_true", help="print the results as JSON")
     ev.add_argument("--arm", action="store_true",
                     help="plan the candidates with the arm's IK and collision checks")  # fmt: skip
+    # the choices are lab.evaluation.INPUTS, not imported here: it loads the simulator
     ev.add_argument("--input", dest="inputs", choices=("bundle", "cloud", "points"),
                     default="bundle", help="what the planner is given of each perceived scene: "
                     "all of it (bundle), the cloud and camera positions (cloud), or the points "

@@ -14,6 +14,7 @@ from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.training import LabelledSet
 from stair_grasp.lab import cli
+from stair_grasp.lab.evaluation import INPUTS
 
 N_FEATURES = len(FEATURE_NAMES)
 
@@ -25,6 +26,11 @@ def test_train_and_eval_are_registered_on_the_command_line() -> None:
     assert args.func is cli.cmd_train and args.scenes == 3
     args = parser.parse_args(["eval", "--trials", "2", "--json"])
     assert args.func is cli.cmd_eval and args.trials == 2 and args.json
+    assert args.inputs == "bundle"
+    for inputs in INPUTS:  # every input the evaluation knows
+        assert parser.parse_args(["eval", "--input", inputs]).inputs == inputs
+    with pytest.raises(SystemExit):
+        parser.parse_args(["eval", "--input", "ply"])
 
 
 def test_the_stair_grasp_command_has_them_from_the_lab_not_the_planner() -> None:
