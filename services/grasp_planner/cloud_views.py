@@ -23,8 +23,10 @@ from stair_grasp.grasp_planner.occlusion import SEEN_MARGIN, DepthView
 VIEW_DISTANCE = 1.0
 _ELEVATIONS = (30.0, 45.0, 60.0, 75.0, 90.0)
 _AZIMUTH_STEP = 30.0
-#: Points the viewpoint search renders (a random subset of the cloud).
+#: Points the viewpoint search renders, and at most the views rendered (random subsets of the
+#: cloud: a denser cloud than that only makes the pixels finer than its noise).
 _SEARCH_POINTS = 10_000
+_RENDER_POINTS = 100_000
 #: Points sampled to measure a cloud's spacing: a rendered view's pixel is that wide at the
 #: cloud's median depth, and a pixel no point fell on takes its nearest neighbour's depth.
 _SPACING_SAMPLE = 3000
@@ -36,7 +38,7 @@ _RENDER_MAX_SIDE = 1000
 def rendered_views(points: np.ndarray, viewpoints: np.ndarray) -> list[DepthView]:
     """Depth views of the cloud (N, 3) rendered from each viewpoint (K, 3) in `base`, each
     looking at its median point; [] for fewer than two points. See the module's docstring."""
-    pts = np.asarray(points, dtype=float)
+    pts = _subset(np.asarray(points, dtype=float), _RENDER_POINTS)
     if len(pts) < 2:
         return []
     centre = np.median(pts, axis=0)
@@ -55,8 +57,7 @@ def estimated_viewpoint(points: np.ndarray) -> np.ndarray:
     directions and then a finer one about the best. On perceived scenes this falls within 9
     degrees of the mean direction of the two real cameras."""
     pts = np.asarray(points, dtype=float)
-    rng = np.random.default_rng(0)
-    sample = pts[rng.choice(len(pts), min(len(pts), _SEARCH_POINTS), replace=False)]
+    sample = _subset(pts, _SEARCH_POINTS)
     centre, spacing = np.median(pts, axis=0), _spacing(sample)
 
     def eye(elevation: float, azimuth: float) -> np.ndarray:
@@ -86,10 +87,16 @@ def estimated_viewpoint(points: np.ndarray) -> np.ndarray:
     return eye(*max(fine, key=visible))
 
 
+def _subset(points: np.ndarray, n: int) -> np.ndarray:
+    """At most n of the points, drawn at random (the same draw for the same cloud)."""
+    if len(points) <= n:
+        return points
+    return points[np.random.default_rng(0).choice(len(points), n, replace=False)]
+
+
 def _spacing(points: np.ndarray) -> float:
     """The median distance (m) from a sample of the points to their nearest neighbours."""
-    rng = np.random.default_rng(0)
-    sample = points[rng.choice(len(points), min(len(points), _SPACING_SAMPLE), replace=False)]
+    sample = _subset(points, _SPACING_SAMPLE)
     distances = cKDTree(points).query(sample, k=2)[0][:, 1]
     return max(float(np.median(distances)), 1e-4)
 
