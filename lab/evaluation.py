@@ -32,7 +32,6 @@ from stair_grasp.grasp_planner.pipeline import Planner
 from stair_grasp.grasp_planner.scene_input import SceneInput
 from stair_grasp.grasp_planner.settings import PlannerSettings
 from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
-from stair_grasp.simulator.errors import SceneError
 from stair_grasp.simulator.lift import LiftTester
 from stair_grasp.simulator.objects import NOVEL_CLASSES, TRAIN_CLASSES
 
@@ -116,10 +115,8 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
                    ) -> list[Trial]:  # fmt: skip
     """All trials of one scene (arm: plan with the arm's IK and collision checks; inputs: what
     the planner is given, one of INPUTS); none if the scene cannot be laid."""
-    try:
-        scene = make_scene(seed, clutter, classes)
-    except SceneError as exc:  # a scene that cannot be laid costs this scene, not the run
-        log.warning("scene %d: no scene, no trials: %s", seed, exc)
+    scene = make_scene(seed, clutter, classes)
+    if scene is None:
         return []
     names = tuple(p.obj.name for p in scene.objects)
     classes_of = tuple(p.obj.class_name for p in scene.objects)

@@ -31,7 +31,6 @@ from scipy.stats import binom
 from stair_grasp.grasp_planner.motion import palm_matrix
 from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
 from stair_grasp.lab.training import DEFAULT_CLASSES, candidates_to_label, perturbed
-from stair_grasp.simulator.errors import SceneError
 from stair_grasp.simulator.lift import LiftTester
 from stair_grasp.simulator.objects import redraw_physics
 from stair_grasp.simulator.scenes import Scene
@@ -103,10 +102,8 @@ def lift_scene(
     and `physics_draws` worlds of re-drawn physics: the exact outcomes (G, W) and the shares
     (G, W) of `draws` jittered trials that lifted; empty if the scene cannot be laid."""
     worlds = 1 + physics_draws
-    try:
-        scene = make_scene(seed, clutter, DEFAULT_CLASSES)
-    except SceneError as exc:
-        log.warning("scene %d: no scene, not measured: %s", seed, exc)
+    scene = make_scene(seed, clutter, DEFAULT_CLASSES)
+    if scene is None:
         return np.zeros((0, worlds), dtype=bool), np.zeros((0, worlds))
     (cloud,) = perceive(scene, seed)
     _, chosen = candidates_to_label(cloud, seed, grasps, ranker=None)

@@ -22,17 +22,23 @@ from stair_grasp.perception.inputs import SensorFrame
 from stair_grasp.perception.pipeline import Pipeline as Perception
 from stair_grasp.perception.settings import PerceptionSettings
 from stair_grasp.simulator import scenes, sensors, textures
+from stair_grasp.simulator.errors import SceneError
 from stair_grasp.simulator.scenes import Scene
 from stair_grasp.simulator.world import World
 
 log = logging.getLogger(__name__)
 
 
-def make_scene(seed: int, clutter: bool, classes: Sequence[str]) -> Scene:
-    """A settled simulator scene (single object or clutter of six) of the given classes."""
-    if clutter:
-        return scenes.clutter_scene(seed, n_objects=6, classes=tuple(classes))
-    return scenes.single_object_scene(seed, classes=tuple(classes))
+def make_scene(seed: int, clutter: bool, classes: Sequence[str]) -> Scene | None:
+    """A settled simulator scene (single object or clutter of six) of the given classes; None
+    (logged) for a seed whose objects cannot be laid, which costs that scene, not the run."""
+    try:
+        if clutter:
+            return scenes.clutter_scene(seed, n_objects=6, classes=tuple(classes))
+        return scenes.single_object_scene(seed, classes=tuple(classes))
+    except SceneError as exc:
+        log.warning("scene %d cannot be laid, left out: %s", seed, exc)
+        return None
 
 
 def perceive(scene: Scene, seed: int, captures: int = 1) -> list[SceneInput]:

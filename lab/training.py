@@ -44,7 +44,6 @@ from stair_grasp.grasp_planner.settings import PlannerSettings
 from stair_grasp.grasp_planner.training import CLASSIFIERS, LabelledSet, learn
 from stair_grasp.lab.scenes import make_scene, perceive, run_scenes
 from stair_grasp.schemas import Grasp, GraspList
-from stair_grasp.simulator.errors import SceneError
 from stair_grasp.simulator.lift import LiftTester
 from stair_grasp.simulator.objects import TRAIN_CLASSES
 
@@ -190,10 +189,8 @@ def label_scene(
     majority of the outcomes."""
     clock = {"start": time.perf_counter()}
     kind = "clutter" if clutter else "single"
-    try:
-        scene = make_scene(seed, clutter, classes)
-    except SceneError as exc:  # a scene that cannot be laid costs this scene, not the run
-        log.warning("scene %d: no scene, no labels from it: %s", seed, exc)
+    scene = make_scene(seed, clutter, classes)
+    if scene is None:
         return SceneLabels(seed, kind, features_of([]), np.zeros(0, dtype=int), (), 0, {})
     (cloud,) = perceive(scene, seed)
     clock["perceived"] = time.perf_counter()

@@ -10,6 +10,7 @@ from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.scene_input import SceneInput
 from stair_grasp.lab import evaluation
+from stair_grasp.lab import scenes as lab_scenes
 from stair_grasp.lab.evaluation import EvalSettings, Trial
 from stair_grasp.schemas import CameraView
 from stair_grasp.simulator.errors import SceneError
@@ -111,10 +112,10 @@ def test_the_planner_can_be_given_less_than_the_whole_bundle() -> None:
 
 
 def test_a_scene_that_cannot_be_laid_is_left_out_and_said(monkeypatch: pytest.MonkeyPatch) -> None:
-    def unlaid(seed: int, clutter: bool, classes: tuple[str, ...]) -> None:
+    def unlaid(seed: int, **kwargs: object) -> None:
         raise SceneError(f"seed {seed}: no clutter of 6+ objects stayed in place")
 
-    monkeypatch.setattr(evaluation, "make_scene", unlaid)
+    monkeypatch.setattr(lab_scenes.scenes, "clutter_scene", unlaid)
     assert evaluation.evaluate_scene(50_001, True, ("box",), trials=1, model=None) == []
     result = evaluation.evaluate(
         EvalSettings(single_scenes=0, clutter_scenes=1, trials=1, classes=("box",), workers=1)

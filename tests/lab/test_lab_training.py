@@ -8,6 +8,7 @@ import pytest
 from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.training import LabelledSet
+from stair_grasp.lab import scenes as lab_scenes
 from stair_grasp.lab import training
 from stair_grasp.lab.training import DEFAULT_CLASSES, TrainingSettings
 from stair_grasp.simulator.errors import SceneError
@@ -147,11 +148,11 @@ def test_perturbed_labels_are_the_majority_of_the_trials(monkeypatch) -> None:
 
 
 def test_a_scene_that_cannot_be_laid_costs_that_scene_not_the_run(monkeypatch, caplog) -> None:
-    def no_scene(seed, clutter, classes):
+    def no_scene(seed, **kwargs):
         raise SceneError(f"scene {seed}: every object left the workspace as it settled")
 
-    monkeypatch.setattr(training, "make_scene", no_scene)
+    monkeypatch.setattr(lab_scenes.scenes, "clutter_scene", no_scene)
     labels = training.label_scene(10_004, clutter=True, classes=("block",), grasps=4)
     assert labels.features.shape == (0, N_FEATURES) and len(labels.labels) == 0
     assert labels.kind == "clutter" and labels.candidates == 0
-    assert "no labels from it" in caplog.text
+    assert "cannot be laid, left out" in caplog.text

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from stair_grasp.lab import cli, label_noise
+from stair_grasp.lab import scenes as lab_scenes
 from stair_grasp.lab.label_noise import (
     NoiseSettings,
     agreement,
@@ -97,10 +98,10 @@ def test_a_grasp_that_lifts_in_one_world_only_is_a_coin_toss() -> None:
 
 
 def test_a_scene_that_cannot_be_laid_costs_that_scene(monkeypatch, caplog) -> None:
-    def no_scene(*args: object) -> None:
+    def no_scene(*args: object, **kwargs: object) -> None:
         raise SceneError("the object rolled off")
 
-    monkeypatch.setattr(label_noise, "make_scene", no_scene)
+    monkeypatch.setattr(lab_scenes.scenes, "single_object_scene", no_scene)
     exact, share = label_noise.lift_scene(45_000, False, grasps=3, draws=2)
     assert len(exact) == len(share) == 0 and "rolled off" in caplog.text
 
