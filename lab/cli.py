@@ -30,7 +30,8 @@ def register(subparsers: Any) -> None:
             "of jittered trials), balance the set, compare classifiers by k-fold "
             "cross-validation (accuracy, ROC-AUC) and write the best as a model file "
             "(--mining-scenes: after adding the first fit's own top-ranked candidates on more "
-            "scenes, labelled the same way)."
+            "scenes, labelled the same way). --primitive pinch labels pinch candidates instead "
+            "(the palm moving on while the fingers close) and writes the pinch classifier."
         ),
     )
     train.add_argument("--output", type=Path, default=Path("grasp_model.skops"), metavar="PATH",
@@ -75,6 +76,10 @@ def register(subparsers: Any) -> None:
     train.add_argument("--from-data", type=Path, nargs="+", default=None, metavar="NPZ",
                        help="train on saved labelled sets (their rows together) instead of "
                        "simulating")  # fmt: skip
+    # the choices are grasp_planner.classifier.PRIMITIVES, not imported here: it loads skops
+    train.add_argument("--primitive", choices=("held", "pinch"), default="held",
+                       help="the grasps labelled: held palms (the contract's) or pinches "
+                       "(held)")  # fmt: skip
     train.add_argument("--json", action="store_true", help="print the training report as JSON")
     train.set_defaults(func=cmd_train)
 
@@ -109,6 +114,8 @@ def register(subparsers: Any) -> None:
                     default="bundle", help="what the planner is given of each perceived scene: "
                     "all of it (bundle), the cloud and camera positions (cloud), or the points "
                     "alone, as a .ply holds them (points)")  # fmt: skip
+    ev.add_argument("--pinches", action="store_true",
+                    help="the planner offers pinch grasps too (grasp JSON version 2)")  # fmt: skip
     ev.add_argument("--full-system", action="store_true",
                     help="grasp through the HTTP API of the running simulated system")  # fmt: skip
     ev.add_argument("--after", choices=("place", "hold"), default="hold",

@@ -9,7 +9,9 @@ learning. Success rates carry Wilson 95 % intervals and sit beside the paper's n
 
 `inputs` says what the planner is given of perception's scene: all of it ("bundle": the cloud,
 the camera views with their images and depth, the table plane), the cloud and the cameras'
-positions ("cloud"), or the points alone ("points", what a .pcd or .ply file holds).
+positions ("cloud"), or the points alone ("points", what a .pcd or .ply file holds). With
+`pinches`, the planner may offer pinch grasps too (grasp JSON version 2), which the lift tester
+tries as pinches.
 
 Like training, it drives the simulator and perception in-process (`lab.scenes`).
 """
@@ -63,6 +65,7 @@ class EvalSettings:
     model: str | None = None
     arm: bool = False  # candidates planned with the arm's IK and collision checks, as on the robot
     inputs: str = "bundle"  # one of INPUTS
+    pinches: bool = False  # the planner offers pinch grasps too
 
     def __post_init__(self) -> None:
         if self.single_scenes < 0 or self.clutter_scenes < 0 or self.trials < 1:
@@ -89,6 +92,7 @@ class Trial:
     random_success: bool
     random_reason: str
     object_classes: tuple[str, ...] = ()  # the classes of `objects`, in order
+    planner_pinch: bool = False  # the planner's grasp was a pinch
 
 
 def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -112,9 +116,10 @@ def given(scene: SceneInput, inputs: str) -> SceneInput:
 
 def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int,
                    model: str | None, arm: bool = False, inputs: str = "bundle",
-                   ) -> list[Trial]:  # fmt: skip
+                   pinches: bool = False) -> list[Trial]:  # fmt: skip
     """All trials of one scene (arm: plan with the arm's IK and collision checks; inputs: what
-    the planner is given, one of INPUTS); none if the scene cannot be laid."""
+    the planner is given, one of INPUTS; pinches: pinch grasps offered too); none if the scene
+    cannot be laid."""
     scene = make_scene(seed, clutter, classes)
     if scene is None:
         return []
@@ -130,7 +135,12 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
         try:
             grasps = (
                 Planner(settings, scorer=scorer)
-                .plan(given(cloud, inputs), hand_only=not arm, top_k=settings.max_candidates)
+                .plan(
+                    given(cloud, inputs),
+                    hand_only=not arm,
+                    top_k=settings.max_candidates,
+                    pinches=pinches,
+                )
                 .grasps
             )
         except (PlannerError, ValueError) as exc:  # a planner bug fails the trial, not the run
@@ -143,8 +153,8 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
                              classes_of))  # fmt: skip
             continue
         best, other = grasps[0], grasps[int(rng.integers(len(grasps)))]
-        mine = tester.trial(palm_matrix(best), best.spread, best.preshape)
-        rand = tester.trial(palm_matrix(other), other.spread, other.preshape)
+        mine = tester.trial(palm_matrix(best), best.spread, best.preshape, best.descent)
+        rand = tester.trial(palm_matrix(other), other.spread, other.preshape, other.descent)
         out.append(
             Trial(
                 seed,
@@ -157,13 +167,14 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
                 rand.success,
                 rand.reason,
                 classes_of,
+                best.descent > 0.0,
             )
         )
     return out
 
 
 def _scene_job(
-    job: tuple[int, bool, tuple[str, ...], int, str | None, bool, str],
+    job: tuple[int, bool, tuple[str, ...], int, str | None, bool, str, bool],
 ) -> list[Trial]:
     logging.basicConfig(level=logging.WARNING)
     return evaluate_scene(*job)
@@ -193,6 +204,9 @@ def summarise(trials: Sequence[Trial]) -> dict[str, Any]:
             "planner_outcomes": reasons,
             "paper": PAPER[kind],
         }
+        pinched = [t for t in rows if t.planner_pinch]
+        if pinched:
+            out[kind]["pinches"] = _rate(sum(t.planner_success for t in pinched), len(pinched))
         if kind == "single":
             out[kind]["by_class"] = _by_class(rows)
     return out
@@ -215,12 +229,15 @@ def evaluate(settings: EvalSettings) -> dict[str, Any]:
     model = None if settings.model is None else str(Path(settings.model))
     loaded = GraspClassifier.load(model)  # a missing or refused model fails here, not in workers
     trained_on = set(TRAIN_CLASSES) | set(loaded.report.get("settings", {}).get("classes", ()))
+    if settings.pinches:
+        pinch = GraspClassifier.load(None, primitive="pinch")
+        trained_on |= set(pinch.report.get("settings", {}).get("classes", ()))
     classes = settings.classes or tuple(c for c in NOVEL_CLASSES if c not in trained_on)
     if not classes or set(classes) & trained_on:
         raise ValueError(f"evaluation classes must not be training classes {sorted(trained_on)}")
     jobs = [
         (EVAL_SEED_BASE + settings.seed * 1000 + k, k >= settings.single_scenes,
-         tuple(classes), settings.trials, model, settings.arm, settings.inputs)
+         tuple(classes), settings.trials, model, settings.arm, settings.inputs, settings.pinches)
         for k in range(settings.single_scenes + settings.clutter_scenes)
     ]  # fmt: skip
     per_scene = run_scenes(jobs, _scene_job, settings.workers)
@@ -245,6 +262,11 @@ def format_report(result: dict[str, Any]) -> str:
     for kind, row in result["summary"].items():
         outcomes = ", ".join(f"{k} {v}" for k, v in sorted(row["planner_outcomes"].items()))
         lines.append(f"{kind} planner outcomes: {outcomes}")
+        if "pinches" in row:
+            p = row["pinches"]
+            lines.append(
+                f"{kind}: the planner chose {p['trials']} pinches, {p['successes']} lifted"
+            )
     by_class = result["summary"].get("single", {}).get("by_class", {})
     if by_class:
         cells = (f"{c} {r['successes']}/{r['trials']}" for c, r in by_class.items())

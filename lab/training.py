@@ -21,6 +21,10 @@
    to tell good grasps from bad ones; its own first choices teach it to order the best ones,
    the choice that selection makes (hard example mining, as Dex-Net and GPD retrain on their
    own mistakes).
+
+`primitive` "pinch" labels the planner's pinch candidates instead (grasp_planner/pinch.py: the
+palm moves on while the fingers close, and the lift tester does the same) and writes the pinch
+classifier; the model's report names its primitive, and the planner refuses one of the other.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stair_grasp.grasp_planner.classifier import GraspClassifier
+from stair_grasp.grasp_planner.classifier import PRIMITIVES, GraspClassifier
 from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.grasp_planner.features import FEATURE_NAMES
 from stair_grasp.grasp_planner.motion import palm_matrix
@@ -78,8 +82,13 @@ class TrainingSettings:
     seed: int = 0
     workers: int = 2
     classifiers: tuple[str, ...] = tuple(CLASSIFIERS)
+    primitive: str = "held"  # one of classifier.PRIMITIVES: the grasps labelled
 
     def __post_init__(self) -> None:
+        if self.primitive not in PRIMITIVES:
+            raise ValueError(f"primitive must be one of {PRIMITIVES}, not {self.primitive!r}")
+        if self.primitive == "pinch" and self.mining_scenes:
+            raise ValueError("hard-example mining ranks held grasps; pinches are not mined")
         if self.scenes < 1 or self.grasps_per_scene < 1 or self.folds < 2 or self.workers < 1:
             raise ValueError("scenes, grasps_per_scene, workers must be >= 1 and folds >= 2")
         if self.mining_scenes < 0 or self.mining_top < 1:
@@ -113,16 +122,23 @@ def features_of(grasps: Sequence[Grasp]) -> np.ndarray:
 
 
 def all_candidates(
-    scene_input: SceneInput, settings: PlannerSettings, hand_only: bool = True
+    scene_input: SceneInput,
+    settings: PlannerSettings,
+    hand_only: bool = True,
+    pinches: bool = False,
 ) -> GraspList:
-    """Every candidate the planner's pipeline keeps on the scene, unscored (score 0.5)."""
-    planner = Planner(settings, scorer=ConstantScorer())
-    return planner.plan(scene_input, hand_only=hand_only, top_k=settings.max_candidates)
+    """Every candidate the planner's pipeline keeps on the scene, unscored (score 0.5); with
+    pinches, its pinch candidates too."""
+    planner = Planner(settings, scorer=ConstantScorer(), pinch_scorer=ConstantScorer())
+    return planner.plan(
+        scene_input, hand_only=hand_only, top_k=settings.max_candidates, pinches=pinches
+    )
 
 
 def training_planner_settings(seed: int) -> PlannerSettings:
-    """The planner's defaults with more grasp points and orientations: more candidates to label
-    per scene (thin objects flat on the table leave few that do not touch it)."""
+    """The planner's defaults with more grasp points, orientations and pinch stations:
+    more candidates to label per scene (thin objects flat on the table leave few that do not
+    touch it)."""
     base = PlannerSettings()
     return replace(
         base,
@@ -130,6 +146,7 @@ def training_planner_settings(seed: int) -> PlannerSettings:
         max_candidates=3000,
         points=replace(base.points, count=100),
         orientations=replace(base.orientations, per_point=30),
+        pinch=replace(base.pinch, stations=5),
     )
 
 
@@ -158,14 +175,21 @@ def perturbed(palm: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def candidates_to_label(
-    cloud: SceneInput, seed: int, grasps: int, ranker: GraspClassifier | None
+    cloud: SceneInput,
+    seed: int,
+    grasps: int,
+    ranker: GraspClassifier | None,
+    primitive: str = "held",
 ) -> tuple[int, list[Grasp]]:
-    """How many candidates the planner kept, and the ones to label: `grasps` drawn at random
-    among all it keeps with the training settings (ranker None), or the `grasps` that `ranker`
-    ranks first with the product's settings (hard examples: the ones selection meets)."""
+    """How many candidates of the primitive the planner kept, and the ones to label: `grasps`
+    drawn at random among all it keeps with the training settings (ranker None), or the `grasps`
+    that `ranker` ranks first with the product's settings (hard examples: the ones selection
+    meets)."""
     try:
         if ranker is None:
-            found = all_candidates(cloud, training_planner_settings(seed)).grasps
+            pinches = primitive == "pinch"
+            every = all_candidates(cloud, training_planner_settings(seed), pinches=pinches)
+            found = [g for g in every.grasps if (g.descent > 0.0) == pinches]
             rng = np.random.default_rng(seed)
             return len(found), [found[i] for i in np.sort(rng.permutation(len(found))[:grasps])]
         planner = Planner(PlannerSettings(seed=seed), scorer=ranker)
@@ -183,6 +207,7 @@ def label_scene(
     grasps: int,
     perturbations: int = 0,
     ranker: GraspClassifier | None = None,
+    primitive: str = "held",
 ) -> SceneLabels:
     """Make, perceive and plan on one scene; lift-test up to `grasps` candidates
     (`candidates_to_label`), each at its pose and `perturbations` times near it; the label is the
@@ -194,7 +219,7 @@ def label_scene(
         return SceneLabels(seed, kind, features_of([]), np.zeros(0, dtype=int), (), 0, {})
     (cloud,) = perceive(scene, seed)
     clock["perceived"] = time.perf_counter()
-    found, chosen = candidates_to_label(cloud, seed, grasps, ranker)
+    found, chosen = candidates_to_label(cloud, seed, grasps, ranker, primitive)
     clock["planned"] = time.perf_counter()
     rng = np.random.default_rng(seed)
     tester = LiftTester(scene)
@@ -202,7 +227,7 @@ def label_scene(
     for g in chosen:
         palm = palm_matrix(g)
         poses = [palm] + [perturbed(palm, rng) for _ in range(perturbations)]
-        outcomes = [tester.trial(p, g.spread, g.preshape) for p in poses]
+        outcomes = [tester.trial(p, g.spread, g.preshape, g.descent) for p in poses]
         results.append(outcomes[0])
         labels.append(2 * sum(r.success for r in outcomes) > len(outcomes))
     clock["lifted"] = time.perf_counter()
@@ -220,7 +245,7 @@ def label_scene(
 
 
 def _label_job(
-    job: tuple[int, bool, tuple[str, ...], int, int, GraspClassifier | None],
+    job: tuple[int, bool, tuple[str, ...], int, int, GraspClassifier | None, str],
 ) -> SceneLabels:
     logging.basicConfig(level=logging.WARNING)
     return label_scene(*job)
@@ -245,6 +270,7 @@ def generate(
             grasps,
             settings.perturbations,
             ranker,
+            settings.primitive,
         )
         for k in range(count)
     ]

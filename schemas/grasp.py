@@ -1,4 +1,11 @@
-"""Grasps, plan requests and motion plans (the grasp JSON of conventions.md is `Grasp.to_json`)."""
+"""Grasps, plan requests and motion plans (the grasp JSON of conventions.md is `Grasp.to_json`).
+
+Grasp JSON version 1 (conventions.md) holds the palm still while the fingers close. Version 2
+adds each grasp's `descent`: metres the palm moves on along its approach (+z) while the fingers
+close, 0 for a held grasp, > 0 for a pinch (grasp_planner/pinch.py). A list is written as
+version 2, with `"version": 2` and every grasp's `descent`, only when the planner was asked for
+pinches; otherwise it is exactly version 1.
+"""
 
 from __future__ import annotations
 
@@ -13,6 +20,11 @@ from stair_grasp.schemas.perception import Scene
 from stair_grasp.schemas.types import F64, Joints, Quat, Vec3, struct
 
 PRESHAPE_MAX = 2.44
+#: The longest descent a grasp may ask for (m): the approach's own length.
+MAX_DESCENT = 0.05
+#: The motion plan's segment in which the palm moves on while the hand closes (a pinch), and
+#: its reverse, which backs the opened hand off to where the descent began.
+DESCENT_SEGMENT, ASCENT_SEGMENT = "descent", "ascent"
 
 
 @struct
@@ -44,8 +56,11 @@ class Grasp(Struct):
     preshape: float
     joints: Joints | None = None
     features: dict[str, float] = field(default_factory=dict)
+    descent: float = 0.0  # m the palm moves on along +z while the fingers close (a pinch)
 
     def _check(self) -> None:
+        if not 0.0 <= self.descent <= MAX_DESCENT:
+            raise ValueError(f"descent {self.descent} outside [0, {MAX_DESCENT}] m")
         if not 0.0 <= self.score <= 1.0:
             raise ValueError(f"score {self.score} outside [0, 1]")
         if not 0.0 <= self.spread <= np.pi + 1e-9:
@@ -55,9 +70,9 @@ class Grasp(Struct):
         if self.rank < 1:
             raise ValueError("rank starts at 1")
 
-    def to_json(self) -> dict[str, Any]:
-        """The grasp as conventions.md's JSON object."""
-        return {
+    def to_json(self, version: int = 1) -> dict[str, Any]:
+        """The grasp as conventions.md's JSON object (version 2: with its descent)."""
+        out = {
             "rank": self.rank,
             "score": float(self.score),
             "palm_pose": self.palm_pose.to_json(),
@@ -66,6 +81,9 @@ class Grasp(Struct):
             "joints": None if self.joints is None else [float(v) for v in self.joints],
             "features": {k: float(v) for k, v in self.features.items()},
         }
+        if version >= 2:
+            out["descent"] = float(self.descent)
+        return out
 
 
 @register
@@ -74,10 +92,12 @@ class PlanRequest(Message):
     """Ask the grasp planner for ranked grasps, on `scene` or (None) the latest perceived scene."""
 
     SCHEMA = "stair.PlanRequest"
+    VERSION = 2
     request_id: str
     hand_only: bool = False
     top_k: int = 10
     scene: Scene | None = None
+    pinch: bool = False  # also offer pinch grasps (grasp JSON version 2)
 
     def _check(self) -> None:
         if self.top_k < 1:
@@ -90,9 +110,11 @@ class GraspList(Message):
     """Ranked grasps, best first. Empty with a `reason` when none could be found.
 
     `counts` tells how many candidates each stage kept; `timings` the seconds each stage took.
+    `json_version` is the grasp JSON version `to_json` writes: 2 when pinches were asked for.
     """
 
     SCHEMA = "stair.GraspList"
+    VERSION = 2
     request_id: str
     stamp: float
     frame_id: str = "base"
@@ -100,9 +122,13 @@ class GraspList(Message):
     reason: str = ""
     timings: dict[str, float] = field(default_factory=dict)
     counts: dict[str, int] = field(default_factory=dict)
+    json_version: int = 1
 
     def to_json(self) -> dict[str, Any]:
-        return {"frame_id": self.frame_id, "grasps": [g.to_json() for g in self.grasps]}
+        grasps = [g.to_json(self.json_version) for g in self.grasps]
+        if self.json_version >= 2:
+            return {"version": self.json_version, "frame_id": self.frame_id, "grasps": grasps}
+        return {"frame_id": self.frame_id, "grasps": grasps}
 
 
 @register
@@ -117,6 +143,7 @@ class MotionRequest(Message):
     """
 
     SCHEMA = "stair.MotionRequest"
+    VERSION = 2
     request_id: str
     grasps: list[Grasp]
     start: Joints
@@ -156,6 +183,7 @@ class MotionPlan(Message):
     """
 
     SCHEMA = "stair.MotionPlan"
+    VERSION = 2
     request_id: str
     grasp: Grasp | None = None
     segments: list[TrajectorySegment] = field(default_factory=list)

@@ -37,6 +37,7 @@ class GraspJob(Message):
     """A grasp job as the executive sees it (the HTTP job resource, on the bus)."""
 
     SCHEMA = "stair.GraspJob"
+    VERSION = 2
     id: str
     status: str
     stage: str

@@ -21,7 +21,7 @@ import queue
 import threading
 import time
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import replace
 from typing import Any, TypeVar
@@ -42,6 +42,7 @@ from stair_grasp.api.presence import Presence
 from stair_grasp.api.retry import untried
 from stair_grasp.api.segments import (
     Segments,
+    descent_apart,
     index_after,
     off_plan,
     split,
@@ -87,6 +88,7 @@ def grasp_from_json(data: dict[str, Any]) -> Grasp:
         preshape=data["preshape"],
         joints=None if joints is None else np.array(joints),
         features=dict(data.get("features", {})),
+        descent=data.get("descent", 0.0),
     )
 
 
@@ -329,7 +331,7 @@ class Executive:
             grasps = self._call(
                 guard,
                 keys.PLANNER_PLAN,
-                PlanRequest(request_id=job.id, top_k=s.top_k, scene=scene),
+                PlanRequest(request_id=job.id, top_k=s.top_k, scene=scene, pinch=s.pinches),
                 GraspList,
                 s.plan_timeout,
                 "grasp planning",
@@ -368,8 +370,10 @@ class Executive:
                 raise JobAbortedError(
                     f"no reachable grasp among {len(candidates)}: {motion.reason or 'none'}{first}"
                 )
-            self._change(job.id, grasp=motion.grasp.to_json())
+            version = 2 if motion.grasp.descent > 0.0 else 1
+            self._change(job.id, grasp=motion.grasp.to_json(version))
             approach, lift, place, retreat = split(motion.segments)
+            approach, descent = descent_apart(approach)
         grasp = motion.grasp
         tried.append(grasp)
         self._arm.heartbeat(True)
@@ -385,9 +389,13 @@ class Executive:
             self._moves(guard, tag, approach[cut:], blocked_ok=True)
 
         try:
-            # 4. grasp: close until the fingers stall on the object
+            # 4. grasp: close until the fingers stall on the object (a pinch: while the palm
+            # moves on, the fingertips sliding in along the table)
             with self._stage(guard, job.id, "grasp"):
-                self._hand(guard, tag, "close")
+                if descent:
+                    self._close_descending(guard, tag, descent)
+                else:
+                    self._hand(guard, tag, "close")
                 hand = self._arm.current(guard, since=time.monotonic()).hand
                 if not verify.holds_object(hand, s.empty_hand_margin, s.lift_min_blocked):
                     raise GraspMissedError(_empty_hand(hand), lifted=False)
@@ -427,6 +435,18 @@ class Executive:
                         f"the object is set down and the hand open, but {exc}: the arm holds "
                         "there, and the next job plans from where it stands"
                     ) from None
+
+    def _close_descending(self, guard: JobGuard, tag: str, descent: Segments) -> None:
+        """Close the hand while the arm runs a pinch's descent (the driver runs the hand and the
+        arm at once); a descent the table holds short is done. An error of either ends the job
+        once both have ended."""
+        with ThreadPoolExecutor(1, thread_name_prefix="close") as pool:
+            closing = pool.submit(self._hand, guard, tag, "close")
+            try:
+                self._moves(guard, tag, descent, blocked_ok=True)
+            finally:
+                wait([closing])
+            closing.result()
 
     def _back_off(
         self, guard: JobGuard, tag: str, retreat: Segments, start_hand: np.ndarray

@@ -8,6 +8,7 @@ from stair_grasp.api.errors import JobAbortedError
 from stair_grasp.common.ramps import minimum_jerk, minimum_jerk_time
 from stair_grasp.common.robot import params
 from stair_grasp.schemas import TrajectorySegment
+from stair_grasp.schemas.grasp import DESCENT_SEGMENT
 
 Segments = list[TrajectorySegment]
 
@@ -32,6 +33,13 @@ def split(segments: Segments) -> tuple[Segments, Segments, Segments, Segments]:
         raise JobAbortedError(f"the motion plan has no place segment (segments: {names})")
     put = names.index("place", cut)
     return segments[:cut], segments[cut:put], segments[put : put + 1], segments[put + 1 :]
+
+
+def descent_apart(segments: Segments) -> tuple[Segments, Segments]:
+    """The segments to the grasp without a pinch's descent, and the descent (none for a held
+    grasp): the palm moves on while the hand closes, so the descent runs with the closing."""
+    descent = [seg for seg in segments if seg.name == DESCENT_SEGMENT]
+    return [seg for seg in segments if seg.name != DESCENT_SEGMENT], descent
 
 
 def index_after(segments: Segments, name: str) -> int:

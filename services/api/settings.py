@@ -39,6 +39,7 @@ class ExecutiveSettings:
     settle_timeout: float = 1.0  # for them to get there, before it starts anyway
     heartbeat_rate: float = 20.0  # Hz while the arm moves
     top_k: int = 10  # grasps asked of the planner
+    pinches: bool = True  # pinch grasps too: the palm moves on while the hand closes
     retry_distance: float = 0.02  # m: a new try drops grasps this near (and within
     retry_angle: float = 0.35  # rad of) one that missed
     lift_height: float = 0.20

@@ -59,7 +59,8 @@ _TABLE_MIN_SHARE = 0.2
 _TABLE_MIN_NZ = 0.95
 _PALM = 0  # the palm's index among the hand's boxes
 _NO_POINTS = np.zeros((0, 3))
-_REJECTIONS = ("hand_collision", "approach_blocked", "arm_collision")
+#: Why stage 4 rejects a candidate (FingerChoice.rejected).
+REJECTIONS = ("hand_collision", "approach_blocked", "arm_collision")
 #: Fewest points an object has; fewer are a speck of noise.
 _OBJECT_MIN_POINTS = 4
 #: Radius of the balls that test the palm's swept volume for cloud points (metres).
@@ -352,7 +353,7 @@ class FingerSelector:
             preshape[idx] = shape
             pending = pending[np.isnan(preshape[pending])]
         ok = ~np.isnan(preshape)
-        rejected = {k: int(np.sum(why[~ok] == k)) for k in _REJECTIONS}
+        rejected = {k: int(np.sum(why[~ok] == k)) for k in REJECTIONS}
         return FingerChoice(spread=spread, preshape=preshape, ok=ok, rejected=rejected)
 
 

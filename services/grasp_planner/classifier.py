@@ -4,7 +4,9 @@ A model file is skops' safe format (no pickle): a dict holding the file format a
 feature schema hash it was trained on, the feature names, the fitted scikit-learn estimator and
 the training report. Loading lists the file's types first and refuses any outside skops'
 defaults and TRUSTED_TYPES, so a file cannot run code; a file whose feature schema differs from
-this code's FEATURE_SCHEMA_HASH is refused too (retrain with `stair-grasp train`).
+this code's FEATURE_SCHEMA_HASH is refused too (retrain with `stair-grasp train`), and so is a
+model of the other grasp primitive: held grasps and pinches (`train --primitive`) share the
+features, not the meaning of a score.
 """
 
 from __future__ import annotations
@@ -26,6 +28,10 @@ MODEL_FORMAT = "stair.grasp_model"
 MODEL_VERSION = 1
 #: The model that ships in the package, written by `stair-grasp train`.
 PACKAGED_MODEL = Path(__file__).with_name("grasp_model.skops")
+#: The pinch classifier that ships, written by `stair-grasp train --primitive pinch`.
+PACKAGED_PINCH_MODEL = Path(__file__).with_name("pinch_model.skops")
+#: The grasp primitives a model scores: held palms (conventions.md) and pinches (pinch.py).
+PRIMITIVES = ("held", "pinch")
 #: Types a model file may hold beyond those skops trusts by default (scikit-learn's estimators,
 #: builtins, numpy arrays): the tree structures of the tree ensembles and the calibration of the
 #: SVM, all of them plain data (training.CLASSIFIERS' models need no more).
@@ -97,11 +103,19 @@ class GraspClassifier:
         sio.dump(doc, path)
         return path
 
+    @property
+    def primitive(self) -> str:
+        """The grasps the model was trained on (one of PRIMITIVES; "held" if its report says
+        nothing, as models from before pinches)."""
+        return str(self.report.get("settings", {}).get("primitive", "held"))
+
     @classmethod
-    def load(cls, path: str | Path | None = None) -> GraspClassifier:
-        """Read a model file (None: the packaged model); ModelError if missing, unsafe, or
-        trained on another feature schema."""
-        path = PACKAGED_MODEL if path is None else Path(path)
+    def load(cls, path: str | Path | None = None, primitive: str = "held") -> GraspClassifier:
+        """Read a model file (None: the packaged model of `primitive`); ModelError if missing,
+        unsafe, trained on another feature schema or on the other primitive."""
+        if path is None:
+            path = PACKAGED_PINCH_MODEL if primitive == "pinch" else PACKAGED_MODEL
+        path = Path(path)
         try:
             untrusted = set(sio.get_untrusted_types(file=path))
         except (OSError, zipfile.BadZipFile, ValueError, KeyError) as exc:
@@ -129,4 +143,10 @@ class GraspClassifier:
             report = json.loads(doc.get("report", "{}"))
         except (TypeError, json.JSONDecodeError):
             report = {}
-        return cls(estimator, report)
+        model = cls(estimator, report)
+        if model.primitive != primitive:
+            raise ModelError(
+                f"{path}: a model of {model.primitive} grasps, not of {primitive} grasps "
+                f"(train one with `stair-grasp train --primitive {primitive}`)"
+            )
+        return model

@@ -25,8 +25,10 @@ def register(subparsers: Any) -> None:
             "IK, finger configuration and collision, features, classifier). What the file "
             "does not carry the planner makes from the points: the table plane, where the "
             "cameras stood, their depth views (for what they could not see), and grasp points "
-            "sampled from the cloud where no images come. Exit status 0 with grasps, 1 when "
-            "none was found (the reason on stderr), 2 on unusable input."
+            "sampled from the cloud where no images come. --pinches also offers pinch grasps "
+            "of thin objects lying flat, whose palm moves on along its approach while the "
+            "fingers close (grasp JSON version 2: each grasp's `descent`). Exit status 0 with "
+            "grasps, 1 when none was found (the reason on stderr), 2 on unusable input."
         ),
     )
     plan.add_argument("scene", type=Path, help="BUNDLE.npz, CLOUD.pcd or CLOUD.ply")
@@ -35,6 +37,9 @@ def register(subparsers: Any) -> None:
         "--hand-only", action="store_true", help="no arm IK or arm collision (joints null)"
     )
     plan.add_argument("--top", type=int, default=10, metavar="K", help="grasps to print (10)")
+    plan.add_argument("--pinches", action="store_true",
+                      help="pinch grasps too, for a robot that executes them (grasp JSON "
+                      "version 2)")  # fmt: skip
     plan.add_argument(
         "--orientations",
         choices=("uniform", "informed", "mixed"),
@@ -72,7 +77,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
             )
         scene = load_scene_file(args.scene)
         result = Planner(settings).plan(
-            scene, request_id=str(args.scene), hand_only=args.hand_only, top_k=args.top
+            scene,
+            request_id=str(args.scene),
+            hand_only=args.hand_only,
+            top_k=args.top,
+            pinches=args.pinches,
         )
     except PlannerError as exc:
         print(f"stair-grasp plan: {exc}", file=sys.stderr)
@@ -94,7 +103,7 @@ def format_table(result: Any) -> str:
 
     lines = [
         f"{'rank':>4} {'score':>6}  {'position (m)':^22}  {'approach':^20} "
-        f"{'spread':>6} {'preshape':>8}  joints (rad)"
+        f"{'spread':>6} {'preshape':>8} {'descent':>7}  joints (rad)"
     ]
     for g in result.grasps:
         z = Rotation.from_quat(g.palm_pose.quaternion).as_matrix()[:, 2]
@@ -103,7 +112,7 @@ def format_table(result: Any) -> str:
         joints = "-" if g.joints is None else " ".join(f"{v:+.2f}" for v in np.asarray(g.joints))
         lines.append(
             f"{g.rank:>4} {g.score:>6.3f}  {pos:>22}  {app:>20} "
-            f"{g.spread:>6.2f} {g.preshape:>8.2f}  {joints}"
+            f"{g.spread:>6.2f} {g.preshape:>8.2f} {g.descent:>7.3f}  {joints}"
         )
     if not result.grasps:
         lines.append(f"(no grasp: {result.reason})")

@@ -16,15 +16,20 @@ start pose may leave no room for it (at WAM_HOME most hand shapes put F2 into th
    corridor and the grasped object (see `_near_checker`), so the object does not block its own
    grasp. The pre-grasp is a pose of this line at least APPROACH_DISTANCE back that is clear
    for the transit with both hand shapes (the hand changes shape there);
-3. the lift: straight up (base +z) by `lift_height`, checked the same way;
+3. a pinch's descent (grasp.descent > 0): the palm on along +z of the palm by the descent, slowly
+   (`descent_velocity_share` of the velocity limits), the executive closing the hand meanwhile;
+   its fingertips slide on the table by design, so it is not checked against the table; then
+   the lift from where the descent ends: straight up (base +z) by `lift_height`, checked the same
+   way;
 4. the transit, start -> pre-grasp, planned by PRM (its roadmap kept per scene and hand shape
    between queries; its goal the farthest clear pre-grasp, where the space is most open) or
    RRTConnect (any of several pre-grasps) against the whole cloud with the start's hand shape,
    then shortcut;
-5. segments: "pre_grasp" (the transit), "approach", "lift", then, for placing the object back,
-   "place" (the lift reversed), "retreat" (the approach reversed) and "return" (the transit
-   reversed, checked with the start's hand shape: the executive restores it before). Closing
-   and opening the hand are the driver's hand commands, not segments.
+5. segments: "pre_grasp" (the transit), "approach", a pinch's "descent", "lift", then, for
+   placing the object back, "place" (the lift reversed), a pinch's "ascent" (the descent
+   reversed), "retreat" (the approach reversed) and "return" (the transit reversed, checked with
+   the start's hand shape: the executive restores it before). Closing and opening the hand are
+   the driver's hand commands, not segments.
 `plan` tries the grasps best first and records why each one it drops was dropped.
 """
 
@@ -54,6 +59,7 @@ from stair_grasp.grasp_planner.arm_collision import (
 from stair_grasp.grasp_planner.errors import PlannerError
 from stair_grasp.grasp_planner.transit import PLANNERS, FreeSpace, QueryTime
 from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, TrajectorySegment
+from stair_grasp.schemas.grasp import ASCENT_SEGMENT, DESCENT_SEGMENT
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +78,7 @@ _LINE_J3_OFFSETS = np.linspace(-LINE_J3_SPAN, LINE_J3_SPAN, 25)
 LINE_J3_WEIGHT = 10.0
 #: The segments back from the lift, each the reverse of one there: lift, approach, pre_grasp.
 BACK_NAMES = ("place", "retreat", "return")
+
 #: How many query times `MotionPlanner.queries` keeps.
 QUERIES_KEPT = 1000
 
@@ -102,6 +109,7 @@ class MotionSettings:
     dt: float = timing.DEFAULT_DT
     max_velocity: tuple[float, ...] = tuple(params.WAM_MAX_VELOCITY)
     max_acceleration: tuple[float, ...] = tuple(params.WAM_MAX_ACCELERATION)
+    descent_velocity_share: float = 0.1  # a pinch's descent: this share of max_velocity
 
 
 @dataclass
@@ -385,11 +393,23 @@ class MotionPlanner:
             raise GraspRejectedError(f"pre-grasp {why}")
         ends = ends[:: cfg.goal_stride][: cfg.max_goals]
 
-        # The lift, straight up.
+        # A pinch's descent along the approach, then the lift from its end, straight up.
+        descent, lifted_from = np.asarray(q_grasp)[None], T
+        if grasp.descent > 0.0:
+            steps = max(2, int(np.ceil(grasp.descent / cfg.line_step)) + 1)
+            down = np.linspace(0.0, grasp.descent, steps)
+            descent, reached = self._follow(_shifted(T, down, T[:3, 2]), q_grasp)
+            if reached < steps:
+                raise GraspRejectedError(
+                    f"no IK for the descent beyond {down[reached - 1] * 100:.1f} cm"
+                )
+            lifted_from = _shifted(T, down[-1:], T[:3, 2])[0]
         lift_offsets = np.linspace(
             0.0, lift_height, max(2, int(np.ceil(lift_height / cfg.line_step)) + 1)
         )
-        lift, reached = self._follow(_shifted(T, lift_offsets, np.array([0.0, 0.0, 1.0])), q_grasp)
+        lift, reached = self._follow(
+            _shifted(lifted_from, lift_offsets, np.array([0.0, 0.0, 1.0])), descent[-1]
+        )
         if reached < len(lift_offsets):
             raise GraspRejectedError(
                 f"no IK for the lift beyond {lift_offsets[reached - 1] * 100:.0f} cm"
@@ -418,7 +438,12 @@ class MotionPlanner:
             timing.timed_segment(name, w, vmax, amax, cfg.dt)
             for name, w in (("pre_grasp", path), ("approach", approach), ("lift", lift))
         ]
-        pairs = zip(there[::-1], BACK_NAMES, strict=True)
+        back_names = list(BACK_NAMES)
+        if grasp.descent > 0.0:
+            slow = vmax * cfg.descent_velocity_share
+            there.insert(2, timing.timed_segment(DESCENT_SEGMENT, descent, slow, amax, cfg.dt))
+            back_names.insert(1, ASCENT_SEGMENT)
+        pairs = zip(there[::-1], back_names, strict=True)
         return there + [timing.reversed_segment(seg, name) for seg, name in pairs]
 
     @staticmethod

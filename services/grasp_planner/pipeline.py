@@ -6,15 +6,17 @@
                      palm poses they give, slid onto the centroid of the object around their
                      point, each with a sampled spread and preshape, backed off until the
                      closing fingers clear the table, less those whose palm would sweep into
-                     the scene (a cheap test whose every rejection stage 4 would make too)
+                     the scene (a cheap test whose every rejection stage 4 would make too);
+                     asked for pinches, also the pinch candidates of low objects (pinch.py)
     3. ik            arm inverse kinematics (skipped hand-only)
     4. fingers       a finger configuration with which neither hand nor arm collides and whose
                      approach is clear
     5. features      the paper's 19 features of each remaining candidate's local cloud, and
                      those of the hand's pose and what lies between its fingers
-    6. score         the grasp classifier's probability of success
+    6. score         the grasp classifier's probability of success (of a pinch: the pinch
+                     classifier's)
     7. rank          best first (`ranking`: the classifier's few best, the object deepest
-                     in the hand first), the top k as Grasps
+                     in the hand first, pinches by score among them), the top k as Grasps
 
 Each stage is delegated; `plan` returns a GraspList with per-stage timings and counts, and when
 it is empty, the reason.
@@ -41,6 +43,7 @@ from stair_grasp.grasp_planner import (
     image_points,
     occlusion,
     orientations,
+    pinch,
 )
 from stair_grasp.grasp_planner.errors import ModelError
 from stair_grasp.grasp_planner.features import FEATURE_NAMES, compute_features
@@ -82,7 +85,7 @@ class Planner:
 
     scorer defaults to the packaged grasp classifier, point_classifier to the packaged 2-D
     grasp-point model (without it, and for scenes without images, grasp points are sampled from
-    the cloud).
+    the cloud), pinch_scorer to the packaged pinch classifier (loaded when first asked for).
     """
 
     def __init__(
@@ -91,8 +94,10 @@ class Planner:
         *,
         scorer: Scorer | None = None,
         point_classifier: image_points.PointClassifier | None = None,
+        pinch_scorer: Scorer | None = None,
     ) -> None:
         self.settings = settings or PlannerSettings()
+        self._pinch_scorer = pinch_scorer
         self._threads = ThreadpoolController()
         if scorer is None:
             from stair_grasp.grasp_planner.classifier import GraspClassifier
@@ -108,10 +113,26 @@ class Planner:
             except ModelError as exc:
                 log.warning("no 2-D grasp-point model (%s): grasp points come from the cloud", exc)
 
+    @property
+    def pinch_scorer(self) -> Scorer:
+        """The pinch classifier (ModelError if its file is missing, refused or not a pinch's)."""
+        if self._pinch_scorer is None:
+            from stair_grasp.grasp_planner.classifier import GraspClassifier
+
+            path = self.settings.pinch_model or None
+            self._pinch_scorer = GraspClassifier.load(path, primitive="pinch")
+        return self._pinch_scorer
+
     def plan(
-        self, scene: SceneInput, request_id: str = "", hand_only: bool = False, top_k: int = 0
+        self,
+        scene: SceneInput,
+        request_id: str = "",
+        hand_only: bool = False,
+        top_k: int = 0,
+        pinches: bool = False,
     ) -> GraspList:
-        """Ranked grasps on the scene (raises SceneInputError on input no plan can come from).
+        """Ranked grasps on the scene (raises SceneInputError on input no plan can come from);
+        pinches: pinch candidates too, and the list's grasp JSON is version 2.
 
         BLAS and OpenMP run on one thread meanwhile: a plan's matrices are small, and BLAS's idle
         threads spin, doubling the plan's CPU time (bench/planner.py) for no gain in wall time.
@@ -119,9 +140,11 @@ class Planner:
         scoring stage to 165–550 ms in 7 of 19 plans of a whole-system run (median 26 ms).
         """
         with self._threads.limit(limits=1):
-            return self._plan(scene, request_id, hand_only, top_k)
+            return self._plan(scene, request_id, hand_only, top_k, pinches)
 
-    def _plan(self, scene: SceneInput, request_id: str, hand_only: bool, top_k: int) -> GraspList:
+    def _plan(
+        self, scene: SceneInput, request_id: str, hand_only: bool, top_k: int, pinches: bool
+    ) -> GraspList:
         s = self.settings
         top_k = top_k or s.top_k
         scene = checked(scene, s.scene_checks)
@@ -142,6 +165,7 @@ class Planner:
                 reason=reason,
                 timings=dict(clock.timings),
                 counts=counts,
+                json_version=2 if pinches else 1,
             )
 
         # 1. grasp points
@@ -187,6 +211,15 @@ class Planner:
                 poses[clear], objects, plane, s.fingers.tolerance
             )
             poses, spread, preshape = poses[~blocked], spread[~blocked], preshape[~blocked]
+            descent = np.zeros(len(poses))
+            if pinches and plane is not None:
+                gap = s.orientations.object_gap
+                pinch_poses = pinch.pinch_poses(voxel_tree.data, plane, gap, s.pinch)
+                counts["pinch_candidates"] = len(pinch_poses)
+                poses = np.concatenate([poses, pinch_poses])
+                spread = np.r_[spread, np.zeros(len(pinch_poses))]
+                preshape = np.r_[preshape, np.full(len(pinch_poses), s.pinch.preshape)]
+                descent = np.r_[descent, np.full(len(pinch_poses), s.pinch.descent)]
         counts["rejected_table"] = int((~clear).sum())
         counts["rejected_palm_sweep"] = int(blocked.sum()) - counts["rejected_table"]
 
@@ -196,6 +229,7 @@ class Planner:
             if not hand_only:
                 q, found = candidates.solve_ik(poses, s.ik)
                 poses, q, spread, preshape = poses[found], q[found], spread[found], preshape[found]
+                descent = descent[found]
         counts["ik"] = len(poses)
         if len(poses) == 0:
             if int(blocked.sum()) == counts["candidates"]:
@@ -204,13 +238,10 @@ class Planner:
 
         # 4. finger configuration, collision and approach
         with clock.stage("fingers"):
-            selector = candidates.FingerSelector(
-                scene.points, plane, s.fingers, with_arm=not hand_only
-            )
-            choice = selector.choose(poses, spread, preshape, q)
+            choice = _fingers(scene.points, plane, s, poses, spread, preshape, q, descent > 0.0)
             keep = choice.ok
             poses, spread, preshape = poses[keep], choice.spread[keep], choice.preshape[keep]
-            q = None if q is None else q[keep]
+            q, descent = None if q is None else q[keep], descent[keep]
         counts["collision_free"] = len(poses)
         counts.update({f"rejected_{k}": v for k, v in choice.rejected.items()})
         if len(poses) == 0:
@@ -225,11 +256,16 @@ class Planner:
 
         # 6. score
         with clock.stage("score"):
-            scores = np.clip(self.scorer.predict_proba(features), 0.0, 1.0)
+            pinched = descent > 0.0
+            scores = np.zeros(len(features))
+            scores[~pinched] = self.scorer.predict_proba(features[~pinched])
+            if pinched.any():
+                scores[pinched] = self.pinch_scorer.predict_proba(features[pinched])
+            scores = np.clip(scores, 0.0, 1.0)
 
         # 7. rank
         with clock.stage("rank"):
-            order = ranked(scores, features[:, _DEPTH], top_k, s.deep_first)
+            order = ranked(scores, features[:, _DEPTH], top_k, s.deep_first, pinched)
             quats = Rotation.from_matrix(poses[order, :3, :3]).as_quat().reshape(-1, 4)
             grasps = [
                 _grasp(
@@ -241,6 +277,7 @@ class Planner:
                     preshape[i],
                     None if q is None else q[i],
                     dict(zip(FEATURE_NAMES, features[i].tolist(), strict=True)),
+                    descent[i],
                 )
                 for r, (i, quat) in enumerate(zip(order, quats, strict=True))
             ]
@@ -273,6 +310,36 @@ class Planner:
         return np.concatenate([from_images, sampled]), len(from_images)
 
 
+def _fingers(
+    points: np.ndarray,
+    plane: np.ndarray | None,
+    s: PlannerSettings,
+    poses: np.ndarray,
+    spread: np.ndarray,
+    preshape: np.ndarray,
+    q: np.ndarray | None,
+    pinched: np.ndarray,
+) -> candidates.FingerChoice:
+    """Stage 4 for held grasps and pinches: a pinch keeps its preshape and is checked against
+    the objects standing on the table without the noise its fingertips slide through
+    (`pinch.standing_cloud`). Pinches come only with a table plane."""
+    held = candidates.FingerSelector(points, plane, s.fingers, with_arm=q is not None)
+    if plane is None or not pinched.any():
+        return held.choose(poses, spread, preshape, q)
+    fixed = replace(s.fingers, preshapes=(s.pinch.preshape,))
+    standing = pinch.standing_cloud(points, plane, s.pinch.floor, s.fingers.tolerance)
+    pinches = candidates.FingerSelector(standing, plane, fixed, with_arm=q is not None)
+    out_spread, out_preshape = spread.copy(), preshape.copy()
+    ok, rejected = np.zeros(len(poses), bool), dict.fromkeys(candidates.REJECTIONS, 0)
+    for mask, selector in ((~pinched, held), (pinched, pinches)):
+        part = selector.choose(
+            poses[mask], spread[mask], preshape[mask], None if q is None else q[mask]
+        )
+        out_spread[mask], out_preshape[mask], ok[mask] = part.spread, part.preshape, part.ok
+        rejected = {k: n + part.rejected[k] for k, n in rejected.items()}
+    return candidates.FingerChoice(out_spread, out_preshape, ok, rejected)
+
+
 def _tree(points: np.ndarray) -> cKDTree:
     """A k-d tree for one plan's few queries: unbalanced, it builds in about half the time of a
     balanced one (4.6 against 8.8 ms on 30k points) and answers them as fast."""
@@ -288,6 +355,7 @@ def _grasp(
     preshape: float,
     joints: np.ndarray | None,
     features: dict[str, float],
+    descent: float,
 ) -> Grasp:
     """One ranked Grasp; quat (x, y, z, w) is the pose's rotation (converted for all at once)."""
     return Grasp(
@@ -298,6 +366,7 @@ def _grasp(
         preshape=float(preshape),
         joints=None if joints is None else np.asarray(joints, float),
         features=features,
+        descent=float(descent),
     )
 
 

@@ -17,12 +17,33 @@ from __future__ import annotations
 import numpy as np
 
 
-def ranked(scores: np.ndarray, depths: np.ndarray, top_k: int, deep_first: int) -> np.ndarray:
+def ranked(
+    scores: np.ndarray,
+    depths: np.ndarray,
+    top_k: int,
+    deep_first: int,
+    pinches: np.ndarray | None = None,
+) -> np.ndarray:
     """Indices of the top_k grasps, best first: the `deep_first` best-scored ordered by depth
     (N,), ascending, those with depth 0 last among them; then the others by score.
-    deep_first 0 or 1 ranks by score alone. Ties keep the order of the input."""
-    by_score = np.argsort(-np.asarray(scores), kind="stable")
+    deep_first 0 or 1 ranks by score alone. Ties keep the order of the input.
+
+    pinches (N,) bool marks pinch grasps, which hold the object at the fingertips by design:
+    the order above is the held grasps'; each pinch goes in before the first held grasp from
+    which on it outscores every held grasp left.
+    """
+    scores = np.asarray(scores, float)
+    pinch = np.zeros(len(scores), bool) if pinches is None else np.asarray(pinches, bool)
+    held = np.flatnonzero(~pinch)
+    by_score = held[np.argsort(-scores[held], kind="stable")]
     head, tail = by_score[:deep_first], by_score[deep_first:]
     depth = np.asarray(depths)[head]
     head = head[np.argsort(np.where(depth > 0.0, depth, np.inf), kind="stable")]
-    return np.concatenate([head, tail])[:top_k]
+    order = np.concatenate([head, tail])
+    if pinch.any():
+        left = np.maximum.accumulate(scores[order][::-1])[::-1]  # best held score from k on
+        extra = np.flatnonzero(pinch)
+        extra = extra[np.argsort(-scores[extra], kind="stable")]
+        where = np.searchsorted(-left, -scores[extra], side="right")
+        order = np.insert(order, where, extra)
+    return order[:top_k]

@@ -109,7 +109,11 @@ class PlannerService:
         try:
             with self._plan_lock:
                 result = self.planner.plan(
-                    from_scene(scene, source), request.request_id, request.hand_only, request.top_k
+                    from_scene(scene, source),
+                    request.request_id,
+                    request.hand_only,
+                    request.top_k,
+                    request.pinch,
                 )
         except PlannerError as exc:
             health.count("plans_bad_input")

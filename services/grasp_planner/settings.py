@@ -101,6 +101,27 @@ class FingerParams:
 
 
 @dataclass(frozen=True)
+class PinchParams:
+    """Pinch candidates (pinch.py): top-down on low objects, the palm moving on as it closes."""
+
+    max_top: float = 0.035  # objects whose top is at most this above the table (m)
+    max_width: float = 0.08  # and whose footprint is at most this across their axis (m)
+    stations: int = 3  # places along the object's axis
+    tilts: tuple[float, ...] = (0.0, -0.35, 0.35)  # closing axis turned from across the object
+    preshape: float = 1.4
+    clearance: float = 0.003  # the open fingertips above the table (m)
+    descent: float = 0.025  # how far the palm moves on along its approach while closing (m)
+    floor: float = 0.01  # cloud points this near the table are its noise, not obstacles (m)
+
+    def __post_init__(self) -> None:
+        lo, hi = params.PRESHAPE_RANGE
+        if not lo <= self.preshape <= hi or self.stations < 1 or not self.tilts:
+            raise SettingsError(f"pinch preshape must be in [{lo}, {hi}], stations >= 1, tilts")
+        if self.descent <= 0.0 or self.clearance < 0.0 or self.max_top <= 0.0:
+            raise SettingsError("pinch descent and max_top must be > 0, clearance >= 0")
+
+
+@dataclass(frozen=True)
 class PlannerSettings:
     """Everything the planner is told."""
 
@@ -110,11 +131,13 @@ class PlannerSettings:
     deep_first: int = 5  # this many best-scored: the object deepest in the hand first (ranking)
     grasp_model: str = ""  # path of the grasp classifier; "" = the packaged one
     point_model: str = ""  # path of the 2-D grasp-point classifier; "" = the packaged one
+    pinch_model: str = ""  # path of the pinch classifier; "" = the packaged one
     scene_checks: SceneChecks = field(default_factory=SceneChecks)
     points: PointParams = field(default_factory=PointParams)
     orientations: OrientationParams = field(default_factory=OrientationParams)
     ik: IKParams = field(default_factory=IKParams)
     fingers: FingerParams = field(default_factory=FingerParams)
+    pinch: PinchParams = field(default_factory=PinchParams)
 
     def __post_init__(self) -> None:
         if self.top_k < 1 or self.max_candidates < 1 or self.deep_first < 0:

@@ -38,9 +38,7 @@ def register(subparsers: Any) -> None:
     snap.set_defaults(func=cmd_snapshot)
 
     ev = sub.add_parser("lift", help="lift-test a grasp JSON (plan --json) on a scene JSON")
-    ev.add_argument(
-        "args", nargs=argparse.REMAINDER, help="SCENE.json GRASPS.json [--json] [--descent M]"
-    )
+    ev.add_argument("args", nargs=argparse.REMAINDER, help="SCENE.json GRASPS.json [--json]")
     ev.set_defaults(func=cmd_lift)
 
     reset = sub.add_parser("reset", help="lay out a new scene in the running simulator")

@@ -1,8 +1,9 @@
 """Try a plan's grasps on a scene with the lift tester: `python -m stair_grasp.simulator.evaluate`.
 
 Takes a scene file (scenes.py JSON) and a grasp file in the form `plan` prints
-(conventions.md: {"frame_id": "base", "grasps": [{"palm_pose": {...}, "spread", "preshape"}]}),
-runs one lift trial per grasp and prints one line per grasp, or JSON with --json.
+(conventions.md: {"frame_id": "base", "grasps": [{"palm_pose": {...}, "spread", "preshape"}]};
+version 2's grasps also carry their `descent`), runs one lift trial per grasp and prints one line
+per grasp, or JSON with --json.
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ from stair_grasp.simulator import lift, scenes
 from stair_grasp.simulator.errors import SceneError, SimulatorError
 
 
-def read_grasps(path: str | Path) -> list[tuple[np.ndarray, float, float]]:
-    """(palm_pose (4, 4), spread, preshape) of every grasp in a grasp JSON file, in `base`."""
+def read_grasps(path: str | Path) -> list[tuple[np.ndarray, float, float, float]]:
+    """(palm_pose (4, 4), spread, preshape, descent) of every grasp in a grasp JSON file, in
+    `base`."""
     try:
         doc = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError) as exc:
@@ -33,12 +35,15 @@ def read_grasps(path: str | Path) -> list[tuple[np.ndarray, float, float]]:
         raise SceneError(f"{path}: bad grasp: {type(exc).__name__}: {exc}") from exc
 
 
-def _grasp(g: dict[str, Any]) -> tuple[np.ndarray, float, float]:
+def _grasp(g: dict[str, Any]) -> tuple[np.ndarray, float, float, float]:
+    """One grasp of the JSON: its palm matrix, spread, preshape and descent (version 2; 0 in
+    version 1, whose palm is held still)."""
     pose = g["palm_pose"]
     q = np.asarray(pose["quaternion"], dtype=float)
     if q.shape != (4,) or abs(np.linalg.norm(q) - 1.0) > 1e-3:
         raise ValueError(f"quaternion {pose['quaternion']} is not a unit [x, y, z, w]")
-    return lift.pose_matrix(pose["position"], q), float(g["spread"]), float(g["preshape"])
+    T = lift.pose_matrix(pose["position"], q)
+    return T, float(g["spread"]), float(g["preshape"]), float(g.get("descent", 0.0))
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -47,19 +52,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("scene", type=Path, help="scene JSON (scenes.save_scene)")
     parser.add_argument("grasps", type=Path, help="grasp JSON (the `plan` output)")
     parser.add_argument("--workers", type=int, default=1, help="processes to spread trials over")
-    parser.add_argument(
-        "--descent",
-        type=float,
-        default=0.0,
-        help="m the palm moves on along its approach while the fingers close (0: held still, "
-        "the contract's grasp; more: a pinch, a what-if)",
-    )
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     args = parser.parse_args(argv)
     try:
         scene = scenes.load_scene(args.scene)
-        settings = lift.LiftSettings(close_descent=args.descent)
-        results = lift.lift_trials(scene, read_grasps(args.grasps), settings, args.workers)
+        results = lift.lift_trials(scene, read_grasps(args.grasps), workers=args.workers)
     except SimulatorError as exc:
         print(f"error: {exc}")
         return 2

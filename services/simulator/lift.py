@@ -8,9 +8,9 @@ object the hand touched most hangs more than success_clearance above the table a
 the hand at the end.
 A hand that, open at the pose or at the start of the approach, presses more than
 collision_tolerance into the table or an object fails at once.
-With `close_descent` > 0 (not the contract's grasp, which holds the palm still: a what-if for a
-pinch primitive) the palm moves on along +z while the fingers close, at close_descent_speed, by
-at most close_descent, and the lift starts where it stopped.
+A pinch (a trial's `descent` > 0, grasp JSON version 2; version 1's grasps hold the palm still)
+moves the palm on along +z while the fingers close, at descent_speed, by at most `descent`, and
+the lift starts where it stopped.
 
 The hand's root `bh_palm` (the palm frame itself) is a free body welded to a mocap target that
 moves along the trial's path; gravity is compensated on the hand, so the weld carries only what
@@ -58,8 +58,7 @@ class LiftSettings:
     approach_speed: float = 0.25
     close_speed: float = 2.0  # rad/s of each finger motor
     close_target: float = params.PROXIMAL_RANGE[1] + params.DISTAL_RANGE[1]
-    close_descent: float = 0.0  # m the palm moves on along its approach while closing
-    close_descent_speed: float = 0.1
+    descent_speed: float = 0.1  # m/s of a pinch's palm while the fingers close
     stall_time: float = 0.05
     stall_progress: float = 0.002  # rad: less than this in stall_time is a stall
     max_close_time: float = 2.0
@@ -70,8 +69,8 @@ class LiftSettings:
     collision_tolerance: float = params.COLLISION_TOLERANCE
 
     def __post_init__(self) -> None:
-        if not (self.close_descent >= 0.0 and self.close_descent_speed > 0.0):
-            raise CommandError("close_descent must be >= 0 m and close_descent_speed > 0 m/s")
+        if not self.descent_speed > 0.0:
+            raise CommandError("descent_speed must be > 0 m/s")
 
 
 @dataclass(frozen=True)
@@ -134,8 +133,11 @@ class LiftTester:
 
     # --- one trial ----------------------------------------------------------------------------
 
-    def trial(self, palm_pose: np.ndarray, spread: float, preshape: float) -> LiftResult:
-        """Try one grasp: palm_pose (4, 4) in `base`, spread in [0, pi], preshape in [0, 2.44]."""
+    def trial(
+        self, palm_pose: np.ndarray, spread: float, preshape: float, descent: float = 0.0
+    ) -> LiftResult:
+        """Try one grasp: palm_pose (4, 4) in `base`, spread in [0, pi], preshape in [0, 2.44],
+        descent (m, >= 0) the palm moves on while the fingers close."""
         t0 = time.perf_counter()
         T = np.asarray(palm_pose, dtype=float)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
@@ -143,6 +145,8 @@ class LiftTester:
         R = T[:3, :3]
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise CommandError("palm_pose's rotation is not orthonormal and right-handed")
+        if not 0.0 <= descent <= 2 * self.settings.approach_distance:
+            raise CommandError(f"descent must be in [0, {2 * self.settings.approach_distance}] m")
         if not (params.SPREAD_RANGE[0] <= spread <= params.SPREAD_RANGE[1]):
             return self._result(False, "invalid_grasp", t0, extra={"spread": spread})
         if not (params.PRESHAPE_RANGE[0] <= preshape <= params.PRESHAPE_RANGE[1]):
@@ -166,7 +170,7 @@ class LiftTester:
         for k in range(1, n + 1):
             self._control_step(start + (T[:3, 3] - start) * minimum_jerk(k / n))
         # close until every finger stalls
-        closed = self._close(T[:3, 3], R[:, 2])
+        closed = self._close(T[:3, 3], R[:, 2] * descent)
         touched = self._touch_counts()
         if touched.max(initial=0) == 0:
             return self._result(False, "nothing_grasped", t0)
@@ -212,18 +216,19 @@ class LiftTester:
         self.drive.update(self._dt)
         mujoco.mj_step(self.model, self.data)
 
-    def _close(self, palm_pos: np.ndarray, approach: np.ndarray) -> np.ndarray:
-        """Close the fingers until each stalls, the palm at palm_pos or moving on along
-        `approach` (close_descent); where the palm ended."""
+    def _close(self, palm_pos: np.ndarray, descent: np.ndarray) -> np.ndarray:
+        """Close the fingers until each stalls, the palm moving on from palm_pos by at most the
+        vector `descent` (zero: held still); where the palm ended."""
         s, drive = self.settings, self.drive
         targets = np.array([s.close_target] * 3 + [drive.setpoint[3]])
         speeds = np.array([s.close_speed] * 3 + [0.0])
         drive.command(targets, speeds)
         window = max(1, round(s.stall_time / self._dt))
         history = [drive.motor_positions()[:3]]
-        pos = palm_pos
+        pos, length = palm_pos, float(np.linalg.norm(descent))
         for k in range(1, round(s.max_close_time / self._dt) + 1):
-            pos = palm_pos + approach * min(s.close_descent, s.close_descent_speed * k * self._dt)
+            if length > 0.0:
+                pos = palm_pos + descent * min(1.0, s.descent_speed * k * self._dt / length)
             self._control_step(pos)
             history.append(drive.motor_positions()[:3])
             if len(history) > window:
@@ -321,20 +326,21 @@ def lift_trial(
 
 def lift_trials(
     scene_or_objects: Scene | Sequence[PlacedObject],
-    grasps: Sequence[tuple[np.ndarray, float, float]],
+    grasps: Sequence[tuple[np.ndarray, float, float, float]],
     settings: LiftSettings | None = None,
     workers: int = 1,
 ) -> list[LiftResult]:
-    """Many trials on one scene, each (palm_pose, spread, preshape), from the same initial state.
+    """Many trials on one scene, each (palm_pose, spread, preshape, descent), from the same
+    initial state.
 
     With workers > 1 the grasps are split over that many spawned processes (each compiles the
     scene once); the results are the same as in one process, in the order of `grasps`.
     """
     scene = _scene_of(scene_or_objects)
-    jobs = [(np.asarray(T, dtype=float), float(s), float(p)) for T, s, p in grasps]
+    jobs = [(np.asarray(T, dtype=float), float(s), float(p), float(d)) for T, s, p, d in grasps]
     if workers <= 1 or len(jobs) < 2:
         tester = LiftTester(scene, settings)
-        return [tester.trial(T, s, p) for T, s, p in jobs]
+        return [tester.trial(*job) for job in jobs]
     n = min(workers, len(jobs))
     chunks = [jobs[i::n] for i in range(n)]
     context = multiprocessing.get_context("spawn")
@@ -347,7 +353,9 @@ def lift_trials(
 
 
 def _run_chunk(
-    scene: Scene, settings: LiftSettings | None, jobs: list[tuple[np.ndarray, float, float]]
+    scene: Scene,
+    settings: LiftSettings | None,
+    jobs: list[tuple[np.ndarray, float, float, float]],
 ) -> list[LiftResult]:
     tester = LiftTester(scene, settings)
-    return [tester.trial(T, s, p) for T, s, p in jobs]
+    return [tester.trial(*job) for job in jobs]

@@ -29,3 +29,20 @@ def test_deep_first_zero_or_one_ranks_by_score_alone() -> None:
 def test_all_empty_keeps_the_score_order_and_no_candidates_give_none() -> None:
     assert ranked(SCORES, np.zeros(6), top_k=3, deep_first=6).tolist() == [1, 2, 3]
     assert ranked(np.zeros(0), np.zeros(0), top_k=3, deep_first=5).tolist() == []
+
+
+def test_a_pinch_goes_before_the_held_grasps_it_outscores_from_there_on() -> None:
+    pinches = np.array([False, True, False, False, False, False])  # 1 (0.9) is a pinch
+    order = ranked(SCORES, DEPTHS, top_k=6, deep_first=3, pinches=pinches)
+    # held: the three best 2, 3, 4 by depth (3, with nothing between its fingers, last), then
+    # 5, 0; the pinch outscores them all
+    assert order.tolist() == [1, 4, 2, 3, 5, 0]
+    pinches = np.array([False, False, False, False, False, True])  # 5 (0.5) is a pinch
+    order = ranked(SCORES, DEPTHS, top_k=6, deep_first=3, pinches=pinches)
+    # held: 1, 2, 3 by depth -> 2, 1, 3; then 4 (0.6), 0 (0.2): the pinch goes in before 0
+    assert order.tolist() == [2, 1, 3, 4, 5, 0]
+
+
+def test_pinches_alone_rank_by_score() -> None:
+    order = ranked(SCORES, DEPTHS, top_k=3, deep_first=3, pinches=np.ones(6, bool))
+    assert order.tolist() == [1, 2, 3]

@@ -135,7 +135,7 @@ def test_perturbed_labels_are_the_majority_of_the_trials(monkeypatch) -> None:
         def __init__(self, scene) -> None:
             pass
 
-        def trial(self, palm, spread, preshape):
+        def trial(self, palm, spread, preshape, descent=0.0):
             ok = next(outcomes)
             return LiftResult(ok, "lifted" if ok else "dropped")
 

@@ -113,6 +113,8 @@ FIELD_STRATEGIES: dict[str, st.SearchStrategy[typing.Any]] = {
     "score": st.floats(0, 1),
     "spread": st.floats(0, 3.14),
     "preshape": st.floats(0, 2.44),
+    "descent": st.floats(0, 0.05),
+    "json_version": st.sampled_from((1, 2)),
     "rank": st.integers(1, 100),
     "width": st.integers(1, 2000),
     "height": st.integers(1, 2000),
@@ -285,6 +287,20 @@ def test_encoding_string_and_grasp_json() -> None:
             }
         ],
     }
+
+
+def test_grasp_json_version_2_says_so_and_carries_each_grasp_s_descent() -> None:
+    pose = schemas.Pose(position=np.array([0.6, 0.0, 0.02]), quaternion=np.array([0, 1.0, 0, 0]))
+    pinch = schemas.Grasp(rank=1, score=0.8, palm_pose=pose, spread=0.0, preshape=1.4,
+                          descent=0.025)  # fmt: skip
+    held = schemas.Grasp(rank=2, score=0.7, palm_pose=pose, spread=0.0, preshape=0.6)
+    out = schemas.GraspList(request_id="r", stamp=0.0, grasps=[pinch, held], json_version=2)
+    doc = out.to_json()
+    assert doc["version"] == 2
+    assert [g["descent"] for g in doc["grasps"]] == [0.025, 0.0]
+    far = schemas.Grasp(rank=1, score=0.5, palm_pose=pose, spread=0.0, preshape=1.4, descent=0.2)
+    with pytest.raises(schemas.EncodeError, match="descent"):
+        schemas.encode(schemas.GraspList(request_id="r", stamp=0.0, grasps=[far]))
 
 
 def test_encode_refuses_invalid_messages() -> None:

@@ -36,12 +36,13 @@ def test_grasps_of_a_plan_are_tried_on_the_scene(tmp_path, capsys) -> None:
     assert rows[0]["object"] == "block"
 
 
-def test_a_descent_while_closing_is_taken_and_a_negative_one_refused(tmp_path, capsys) -> None:
-    scene, grasps = _files(tmp_path, [_grasp(0.55)])
-    assert evaluate.main([scene, grasps, "--descent", "0.01", "--json"]) == 0
+def test_a_version_2_grasp_s_descent_is_taken_and_a_negative_one_refused(tmp_path, capsys) -> None:
+    scene, grasps = _files(tmp_path, [{**_grasp(0.55), "descent": 0.01}])
+    assert evaluate.main([scene, grasps, "--json"]) == 0
     assert len(json.loads(capsys.readouterr().out)["results"]) == 1
-    assert evaluate.main([scene, grasps, "--descent", "-0.01"]) == 2
-    assert "close_descent must be >= 0" in capsys.readouterr().out
+    scene, grasps = _files(tmp_path, [{**_grasp(0.55), "descent": -0.01}])
+    assert evaluate.main([scene, grasps]) == 2
+    assert "descent must be in" in capsys.readouterr().out
 
 
 def test_bad_grasp_files_are_refused(tmp_path, capsys) -> None:

@@ -73,8 +73,8 @@ def test_a_blocked_approach_is_a_collision(tester: lift.LiftTester, block_scene:
 
 
 def test_trials_are_deterministic_and_the_batch_matches(block_scene: Scene) -> None:
-    good = (_palm(0.55, 0.0, _top(block_scene) + 0.03), 0.0, 0.6)
-    bad = (_palm(0.60, 0.0, _top(block_scene) + 0.03), 0.0, 0.6)
+    good = (_palm(0.55, 0.0, _top(block_scene) + 0.03), 0.0, 0.6, 0.0)
+    bad = (_palm(0.60, 0.0, _top(block_scene) + 0.03), 0.0, 0.6, 0.0)
     a, b, c = lift.lift_trials(block_scene, [good, bad, good])
     assert (a.success, b.success, c.success) == (True, False, True)
     assert a.rise == c.rise and a.finger_positions == c.finger_positions
@@ -98,8 +98,8 @@ def test_malformed_poses_are_typed_errors(tester: lift.LiftTester) -> None:
 
 @pytest.mark.integration
 def test_a_batch_over_worker_processes_gives_the_same_results(block_scene: Scene) -> None:
-    good = (_palm(0.55, 0.0, _top(block_scene) + 0.03), 0.0, 0.6)
-    bad = (_palm(0.60, 0.0, _top(block_scene) + 0.03), 0.0, 0.6)
+    good = (_palm(0.55, 0.0, _top(block_scene) + 0.03), 0.0, 0.6, 0.0)
+    bad = (_palm(0.60, 0.0, _top(block_scene) + 0.03), 0.0, 0.6, 0.0)
     grasps = [good, bad, bad, good, good]
     serial = lift.lift_trials(block_scene, grasps)
     parallel = lift.lift_trials(block_scene, grasps, workers=2)
@@ -121,12 +121,13 @@ def test_a_pinch_lowering_the_palm_lifts_a_marker_lying_flat() -> None:
         float(np.abs(half[k]) @ np.abs(poses[k, 2, :3]) + poses[k, 2, 3]) for k in range(1, 7)
     )
     palm = _palm(0.55, 0.0, physics.TABLE_TOP_Z + 0.003 + reach)  # fingertips 3 mm up
-    held = lift.LiftTester(scene).trial(palm, 0.0, preshape)
-    pinch = lift.LiftTester(scene, lift.LiftSettings(close_descent=0.025)).trial(
-        palm, 0.0, preshape
-    )
+    tester = lift.LiftTester(scene)
+    held = tester.trial(palm, 0.0, preshape)
+    pinch = tester.trial(palm, 0.0, preshape, descent=0.025)
     assert not held.success
     assert pinch.success, pinch
+    with pytest.raises(CommandError):
+        tester.trial(palm, 0.0, preshape, descent=-0.01)
 
 
 def test_pose_matrix_reads_a_grasp_pose() -> None:

@@ -1,0 +1,125 @@
+"""Pinch candidates: top-down grasps of thin objects lying flat, whose palm moves on while the
+fingers close.
+
+A held palm cannot close on an object lower than its fingertips can meet at: the fingertips
+sweep up and in as they close, so over a marker lying flat they meet above it (docs/
+measurements.md, 2026-12-24 morning: 6 of 3025 held candidates lifted markers). A pinch places
+the open fingertips `clearance` above the table and moves the palm on along its approach by
+`descent` while the fingers close, so the tips slide in along the table and under the object's
+sides, as a person picks a pen off a desk (a surface-constrained grasp).
+
+Each low object gets candidates at `stations` points along its principal axis, each closing
+across the axis and at `tilts` from it. The objects are the connected components
+(`candidates.object_labels`) of the cloud higher than `floor` above the table: lower, the
+sensors' noise around an object joins it to the table's. A station is kept where the object is
+low and narrow: its part there (within 1 cm along the axis) at most `max_top` high and
+`max_width` across, e.g. a spatula's handle but not its blade, a hammer's handle but not its
+head. They are grasps of their own kind (`descent` > 0 in the grasp
+JSON, version 2) and are scored by a model trained on pinch lift tests (`train --primitive
+pinch`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from stair_grasp.grasp_planner.candidates import object_labels
+from stair_grasp.grasp_planner.hand_model import fingertip_reach
+from stair_grasp.grasp_planner.settings import PinchParams
+
+#: Fewest voxels of an object that gets pinch candidates; fewer are a speck or a sliver.
+_MIN_VOXELS = 10
+#: An object whose top is lower than this above the table (m) is the table's noise (the fused
+#: cloud's table points reach 1 cm above its plane).
+_MIN_TOP = 0.012
+#: A station's axis is that of the object's voxels within this distance of it (m).
+_STATION_RADIUS = 0.03
+#: Along the axis, a station's footprint is the object's voxels within this distance (m).
+_STATION_HALF_WIDTH = 0.01
+
+
+def pinch_poses(
+    voxels: np.ndarray, plane: np.ndarray, gap: float, params: PinchParams
+) -> np.ndarray:
+    """Palm poses (M, 4, 4) of pinch candidates on the low objects among the voxel means (V, 3)
+    of the cloud; plane (a, b, c, d); points closer than `gap` in a chain are one object."""
+    normal, offset = np.asarray(plane[:3], float), float(plane[3])
+    voxels = voxels[voxels @ normal + offset > params.floor]
+    labels = object_labels(cKDTree(voxels), gap)
+    lift = fingertip_reach(params.preshape) + params.clearance
+    poses = []
+    for label in np.unique(labels[labels >= 0]):
+        own = voxels[labels == label]
+        height = own @ normal + offset
+        if len(own) < _MIN_VOXELS or height.max() < _MIN_TOP:
+            continue
+        foot = own - height[:, None] * normal  # the object's voxels dropped onto the table
+        for centre, axis in _stations(foot, height, normal, params):
+            for tilt in params.tilts:
+                poses.append(_palm(centre + lift * normal, axis, normal, tilt))
+    return np.array(poses).reshape(-1, 4, 4)
+
+
+def standing_cloud(
+    points: np.ndarray, plane: np.ndarray, floor: float, tolerance: float
+) -> np.ndarray:
+    """The cloud a pinch's hand is checked against: the points higher than `floor` above the
+    table (lower ones are the sensors' noise, which the fingertips slide through), and copies
+    of them dropped to between `tolerance` and `floor` above it, the objects' sides standing on
+    the table where the noise hides them."""
+    normal, offset = np.asarray(plane[:3], float), float(plane[3])
+    height = points @ normal + offset
+    high = points[height > floor]
+    drop = high - (height[height > floor, None] * normal)
+    copies = [drop + h * normal for h in np.linspace(tolerance, floor, 4)[1:-1]]
+    return np.concatenate([high, *copies])
+
+
+def _stations(
+    foot: np.ndarray, height: np.ndarray, normal: np.ndarray, params: PinchParams
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Points on the table, with the object's axis there, where the fingers close across an
+    object whose voxels dropped onto the table are `foot` (V, 3), `height` above it.
+
+    `stations` evenly along the object's principal axis; at each, the object's axis is that of
+    its part within _STATION_RADIUS (a bent object turns), and the station moves to the middle
+    of the part within _STATION_HALF_WIDTH along that axis, if that part is low and narrow
+    enough (max_top, max_width)."""
+    axis = _axis(foot, normal)
+    along = (foot - foot.mean(axis=0)) @ axis
+    out = []
+    for t in np.linspace(along.min(), along.max(), params.stations + 2)[1:-1]:
+        point = foot.mean(axis=0) + t * axis
+        near = np.linalg.norm(foot - point, axis=1) <= _STATION_RADIUS
+        if near.sum() < _MIN_VOXELS // 2:
+            continue
+        local = _axis(foot[near], normal)
+        across = np.cross(normal, local)
+        centre = foot[near].mean(axis=0)
+        part = np.abs((foot[near] - centre) @ local) <= _STATION_HALF_WIDTH
+        side = (foot[near][part] - centre) @ across
+        if not part.any() or height[near][part].max() > params.max_top:
+            continue
+        if np.ptp(side) > params.max_width:
+            continue
+        out.append((centre + (side.max() + side.min()) / 2 * across, local))
+    return out
+
+
+def _axis(foot: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """The unit principal axis of points on the table, in the table's plane."""
+    _, _, vt = np.linalg.svd(foot - foot.mean(axis=0), full_matrices=False)
+    axis = vt[0] - (vt[0] @ normal) * normal
+    return np.asarray(axis / np.linalg.norm(axis))
+
+
+def _palm(position: np.ndarray, axis: np.ndarray, normal: np.ndarray, tilt: float) -> np.ndarray:
+    """The palm pose at `position`, approaching against `normal` (down onto the table), its
+    closing axis (y) across `axis` turned by `tilt` radians about the approach."""
+    z = -normal
+    closing = np.cross(normal, axis)
+    y = np.cos(tilt) * closing + np.sin(tilt) * axis
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = np.cross(y, z), y, z, position
+    return T
