@@ -122,6 +122,7 @@ class Outcome:
     rejections: tuple[str, ...] = ()
     tries: int = 1  # the job's tries: the one it reports and those that missed before it
     rises: tuple[float, ...] = ()  # m the highest-risen object stood up at each verify, in turn
+    pinches: tuple[bool, ...] = ()  # per try, in turn: its grasp was a pinch (none if unplanned)
 
     @property
     def rise(self) -> float | None:
@@ -256,7 +257,17 @@ def outcome(run: DemoRun, kind: str, rises: Sequence[float]) -> Outcome:
         rejections=tuple(job.get("rejections") or ()),
         tries=1 + len(job.get("attempts") or ()),
         rises=tuple(rises),
+        pinches=_pinches(job),
     )
+
+
+def _pinches(job: dict[str, Any]) -> tuple[bool, ...]:
+    """Whether each try's grasp was a pinch: the missed tries', then the last one's if it chose
+    a grasp."""
+    tries = [bool(a.get("pinch", False)) for a in job.get("attempts") or ()]
+    if job.get("grasp"):
+        tries.append(float(job["grasp"].get("descent", 0.0)) > 0.0)
+    return tuple(tries)
 
 
 def _times(values: Sequence[float | None]) -> dict[str, Any]:

@@ -284,12 +284,14 @@ class Executive:
     def _missed(
         self, job_id: str, grasp: Grasp, miss: GraspMissedError, before: dict[str, float]
     ) -> None:
-        """Record a missed try in the job: its grasp's rank, stage, reason, and timings (the
-        job's minus `before`, those at the try's start); the job has no chosen grasp again."""
+        """Record a missed try in the job: its grasp's rank, whether it was a pinch, stage,
+        reason, and timings (the job's minus `before`, those at the try's start); the job has no
+        chosen grasp again."""
         stored = self._store.get(job_id)
         timings = {k: round(v - before.get(k, 0.0), 4) for k, v in stored.timings.items()}
         stage = "verify" if miss.lifted else "grasp"
-        missed = {"rank": grasp.rank, "stage": stage, "reason": str(miss), "timings": timings}
+        missed = {"rank": grasp.rank, "pinch": grasp.descent > 0.0, "stage": stage,
+                  "reason": str(miss), "timings": timings}  # fmt: skip
         self._change(job_id, attempts=[*stored.attempts, missed], grasp=None)
 
     def _attempt(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 from stair_grasp.api.store import JobRow
 
@@ -55,7 +55,8 @@ class PoseOut(BaseModel):
 
 
 class GraspOut(BaseModel):
-    """A grasp as conventions.md's JSON, in the job's `frame_id`."""
+    """A grasp as conventions.md's JSON, in the job's `frame_id` (version 2 for a pinch: with
+    its `descent`)."""
 
     rank: int
     score: float
@@ -64,12 +65,26 @@ class GraspOut(BaseModel):
     preshape: float
     joints: list[float] | None
     features: dict[str, float]
+    descent: float | None = Field(
+        None,
+        description="m the palm moves on along its approach while the fingers close "
+        "(grasp JSON version 2: a pinch); absent for the contract's held grasp",
+    )
+
+    @model_serializer(mode="wrap")
+    def _without_absent_descent(self, handler: SerializerFunctionWrapHandler) -> dict[str, Any]:
+        """A held grasp is written as version 1's JSON, without `descent`."""
+        out: dict[str, Any] = handler(self)
+        if out.get("descent") is None:
+            out.pop("descent", None)
+        return out
 
 
 class AttemptOut(BaseModel):
     """A try of the job that missed, before the one the job reports."""
 
     rank: int = Field(description="the grasp's rank in that try's plan")
+    pinch: bool = Field(False, description="the grasp was a pinch (its palm moved on as it closed)")
     stage: Stage = Field(description="where it missed: grasp or verify")
     reason: str
     timings: dict[str, float] = Field(description="seconds spent in each stage of that try")

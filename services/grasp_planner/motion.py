@@ -16,11 +16,12 @@ start pose may leave no room for it (at WAM_HOME most hand shapes put F2 into th
    corridor and the grasped object (see `_near_checker`), so the object does not block its own
    grasp. The pre-grasp is a pose of this line at least APPROACH_DISTANCE back that is clear
    for the transit with both hand shapes (the hand changes shape there);
-3. a pinch's descent (grasp.descent > 0): the palm on along +z of the palm by the descent, slowly
-   (`descent_velocity_share` of the velocity limits), the executive closing the hand meanwhile;
+3. a pinch's descent (grasp.descent > 0): the palm on along +z of the palm by the descent, on a
+   minimum-jerk ramp at `descent_speed` on average, the executive closing the hand meanwhile;
    its fingertips slide on the table by design, so it is not checked against the table; then
    the lift from where the descent ends: straight up (base +z) by `lift_height`, checked the same
-   way;
+   way (a pinch's from where it is back at the grasp's height: below it, the hand is closed on
+   the object, not open as the checker holds it);
 4. the transit, start -> pre-grasp, planned by PRM (its roadmap kept per scene and hand shape
    between queries; its goal the farthest clear pre-grasp, where the space is most open) or
    RRTConnect (any of several pre-grasps) against the whole cloud with the start's hand shape,
@@ -45,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from stair_grasp.common.ramps import minimum_jerk
 from stair_grasp.common.robot import model, params
 from stair_grasp.grasp_planner import hand_model, kinematics, timing
 from stair_grasp.grasp_planner.arm_collision import (
@@ -109,7 +111,9 @@ class MotionSettings:
     dt: float = timing.DEFAULT_DT
     max_velocity: tuple[float, ...] = tuple(params.WAM_MAX_VELOCITY)
     max_acceleration: tuple[float, ...] = tuple(params.WAM_MAX_ACCELERATION)
-    descent_velocity_share: float = 0.1  # a pinch's descent: this share of max_velocity
+    #: A pinch's mean speed (m/s) while the hand closes (its fingers at 1.23 rad/s, MV 100), as
+    #: the lift tester's pinches that the pinch classifier learnt from.
+    descent_speed: float = 0.06
 
 
 @dataclass
@@ -395,9 +399,10 @@ class MotionPlanner:
 
         # A pinch's descent along the approach, then the lift from its end, straight up.
         descent, lifted_from = np.asarray(q_grasp)[None], T
+        duration = grasp.descent / cfg.descent_speed
         if grasp.descent > 0.0:
-            steps = max(2, int(np.ceil(grasp.descent / cfg.line_step)) + 1)
-            down = np.linspace(0.0, grasp.descent, steps)
+            steps = max(2, int(np.ceil(duration / cfg.dt)) + 1)
+            down = grasp.descent * minimum_jerk(np.linspace(0.0, 1.0, steps))
             descent, reached = self._follow(_shifted(T, down, T[:3, 2]), q_grasp)
             if reached < steps:
                 raise GraspRejectedError(
@@ -414,7 +419,10 @@ class MotionPlanner:
             raise GraspRejectedError(
                 f"no IK for the lift beyond {lift_offsets[reached - 1] * 100:.0f} cm"
             )
-        self._check_line(near, lift, "lift")
+        # A pinch's hand is closed on the object below the grasp's height, not open as the
+        # checker holds it (its open fingertips would be in the table): checked from there up.
+        below = grasp.descent * max(0.0, -float(T[2, 2]))
+        self._check_line(near, lift[int(np.searchsorted(lift_offsets, below - 1e-9)) :], "lift")
 
         # The transit. OMPL's PRM adds every goal after the first from a thread of its own,
         # which cannot call a Python checker while the planner holds the interpreter: it gets
@@ -440,8 +448,8 @@ class MotionPlanner:
         ]
         back_names = list(BACK_NAMES)
         if grasp.descent > 0.0:
-            slow = vmax * cfg.descent_velocity_share
-            there.insert(2, timing.timed_segment(DESCENT_SEGMENT, descent, slow, amax, cfg.dt))
+            times = np.linspace(0.0, duration, len(descent))
+            there.insert(2, TrajectorySegment(name=DESCENT_SEGMENT, times=times, positions=descent))
             back_names.insert(1, ASCENT_SEGMENT)
         pairs = zip(there[::-1], back_names, strict=True)
         return there + [timing.reversed_segment(seg, name) for seg, name in pairs]

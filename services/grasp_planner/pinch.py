@@ -84,8 +84,8 @@ def _stations(
 
     `stations` evenly along the object's principal axis; at each, the object's axis is that of
     its part within _STATION_RADIUS (a bent object turns), and the station moves to the middle
-    of the part within _STATION_HALF_WIDTH along that axis, if that part is low and narrow
-    enough (max_top, max_width)."""
+    of the object's strip across that axis (_STATION_HALF_WIDTH wide), if that strip is low and
+    narrow enough (max_top, max_width)."""
     axis = _axis(foot, normal)
     along = (foot - foot.mean(axis=0)) @ axis
     out = []
@@ -97,9 +97,9 @@ def _stations(
         local = _axis(foot[near], normal)
         across = np.cross(normal, local)
         centre = foot[near].mean(axis=0)
-        part = np.abs((foot[near] - centre) @ local) <= _STATION_HALF_WIDTH
-        side = (foot[near][part] - centre) @ across
-        if not part.any() or height[near][part].max() > params.max_top:
+        part = np.abs((foot - centre) @ local) <= _STATION_HALF_WIDTH  # a strip across it
+        side = (foot[part] - centre) @ across
+        if not part.any() or height[part].max() > params.max_top:
             continue
         if np.ptp(side) > params.max_width:
             continue

@@ -108,7 +108,7 @@ class PinchParams:
     max_width: float = 0.08  # and whose footprint is at most this across their axis (m)
     stations: int = 3  # places along the object's axis
     tilts: tuple[float, ...] = (0.0, -0.35, 0.35)  # closing axis turned from across the object
-    preshape: float = 1.4
+    preshape: float = 1.2  # the fingers' tips sweep in along the table under a compliant arm
     clearance: float = 0.003  # the open fingertips above the table (m)
     descent: float = 0.025  # how far the palm moves on along its approach while closing (m)
     floor: float = 0.01  # cloud points this near the table are its noise, not obstacles (m)

@@ -9,8 +9,8 @@ the hand at the end.
 A hand that, open at the pose or at the start of the approach, presses more than
 collision_tolerance into the table or an object fails at once.
 A pinch (a trial's `descent` > 0, grasp JSON version 2; version 1's grasps hold the palm still)
-moves the palm on along +z while the fingers close, at descent_speed, by at most `descent`, and
-the lift starts where it stopped.
+moves the palm on along +z while the fingers close, on a minimum-jerk ramp at descent_speed on
+average, by at most `descent`, and the lift starts where it stopped.
 
 The hand's root `bh_palm` (the palm frame itself) is a free body welded to a mocap target that
 moves along the trial's path; gravity is compensated on the hand, so the weld carries only what
@@ -37,6 +37,7 @@ from stair_grasp.common.robot import params
 from stair_grasp.common.robot.urdf import hand_urdf
 from stair_grasp.simulator import hand, physics
 from stair_grasp.simulator.errors import CommandError, SceneError
+from stair_grasp.simulator.pucks_hand import FINGER_SPEED
 from stair_grasp.simulator.scenes import PlacedObject, Scene
 from stair_grasp.simulator.shapes import Point
 
@@ -46,8 +47,13 @@ HAND_FREE_JOINT = "bh_float"
 LOST_CHECK_EVERY = 25
 LOST_CHECKS = 3
 HAND_TARGET_BODY = "bh_target"
-#: The weld between the hand and its target: stiff, critically damped.
-WELD_SOLREF = (0.004, 1.0)
+#: The weld between the hand and its target, critically damped, as compliant as the arm that
+#: carries the hand: a weld of time constant tau on the hand's 1.25 kg is a spring of about
+#: m / tau^2, 1 mm/N at 0.035 s, as the WAM's palm yields sideways (J Kp^-1 J^T at a grasp over
+#: the table, libbarrett's gains: 0.8-1.0 mm/N sideways, 0.2 mm/N up). A stiff weld (0.004 s)
+#: let pinches press the fingertips into the table as no arm would: 19 of 23 marker and spatula
+#: pinches lifted in the tester and none through the whole system (docs/measurements.md).
+WELD_SOLREF = (0.035, 1.0)
 
 
 @dataclass(frozen=True)
@@ -56,9 +62,9 @@ class LiftSettings:
 
     approach_distance: float = params.APPROACH_DISTANCE
     approach_speed: float = 0.25
-    close_speed: float = 2.0  # rad/s of each finger motor
+    close_speed: float = FINGER_SPEED  # rad/s of each finger motor, as the hand's pucks close
     close_target: float = params.PROXIMAL_RANGE[1] + params.DISTAL_RANGE[1]
-    descent_speed: float = 0.1  # m/s of a pinch's palm while the fingers close
+    descent_speed: float = 0.06  # m/s of a pinch's palm while the fingers close (motion.py's)
     stall_time: float = 0.05
     stall_progress: float = 0.002  # rad: less than this in stall_time is a stall
     max_close_time: float = 2.0
@@ -228,7 +234,8 @@ class LiftTester:
         pos, length = palm_pos, float(np.linalg.norm(descent))
         for k in range(1, round(s.max_close_time / self._dt) + 1):
             if length > 0.0:
-                pos = palm_pos + descent * min(1.0, s.descent_speed * k * self._dt / length)
+                u = min(1.0, s.descent_speed * k * self._dt / length)
+                pos = palm_pos + descent * minimum_jerk(u)  # as the arm runs motion.py's
             self._control_step(pos)
             history.append(drive.motor_positions()[:3])
             if len(history) > window:

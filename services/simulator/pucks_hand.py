@@ -21,6 +21,8 @@ from stair_grasp.common.robot import params
 
 _HAND_CT = (195_000, 195_000, 195_000, 36_000)  # close targets, counts
 _HAND_MV = (100, 100, 100, 30)  # counts per ms
+#: How fast a finger closes (rad/s of its motor) at its default MV.
+FINGER_SPEED = _HAND_MV[0] * 1000.0 / params.FINGER_COUNTS_PER_RAD
 _ARRIVED_RAD = 0.01
 _PROGRESS_RAD = 0.002
 SPREAD = 3  # index of the spread motor

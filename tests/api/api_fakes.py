@@ -54,6 +54,9 @@ from stair_grasp.schemas import (
 
 CLOSED = float(params.PROXIMAL_RANGE[1])
 SEGMENTS = ("pre_grasp", "approach", "lift", "place", "retreat", "return")
+#: A pinch's: the descent while the hand closes, and its reverse.
+PINCH_SEGMENTS = ("pre_grasp", "approach", "descent", "lift", "place", "ascent", "retreat",
+                  "return")  # fmt: skip
 STEP = np.array([0.02, 0.0, 0.0, 0.02, 0.0, 0.0, 0.0])  # rad, each segment's motion
 
 
@@ -61,13 +64,13 @@ STEP = np.array([0.02, 0.0, 0.0, 0.02, 0.0, 0.0, 0.0])  # rad, each segment's mo
 REACHING = np.array([0.0, 1.2, 0.0, 1.5, 0.0, 0.4, 0.0])
 
 
-def the_grasp(rank: int = 1) -> Grasp:
+def the_grasp(rank: int = 1, descent: float = 0.0) -> Grasp:
     """The planner double's grasp of `rank`; each next one 3 cm further along y."""
     y = 0.03 * (rank - 1)
     pose = Pose(position=np.array([0.6, y, 0.12]), quaternion=np.array([1.0, 0.0, 0.0, 0.0]))
     return Grasp(
         rank=rank, score=1.0 - 0.1 * rank, palm_pose=pose, spread=0.0, preshape=0.6,
-        joints=np.zeros(7),
+        joints=np.zeros(7), descent=descent,
     )  # fmt: skip
 
 
@@ -124,6 +127,10 @@ class FakeCell:
         self.segment_time: dict[str, float] = {}  # seconds per segment, default 0.05
         self.no_grasps = False  # the planner finds none
         self.grasps_per_plan = 1  # the planner's answer: the_grasp(1), the_grasp(2), ...
+        self.descent = 0.0  # the planner's grasps' descent (> 0: pinches)
+        self.pinches_asked: bool | None = None  # PlanRequest.pinch of the last plan
+        self.close_time = 0.02  # seconds the hand takes to close
+        self.arrivals: dict[str, float] = {}  # monotonic arrival of each command, by its name
         self.unreachable = False  # the motion planner rejects every grasp
         self.abort_segment = ""  # the driver aborts this segment (a lost CAN link)
         self.abort_reason = "lost CAN link: no position replies from pucks 1-7"
@@ -200,7 +207,8 @@ class FakeCell:
     def _plan(self, req: PlanRequest) -> GraspList:
         if self.no_grasps:
             return GraspList(request_id=req.request_id, stamp=time.time(), reason="no candidates")
-        grasps = [the_grasp(k) for k in range(1, self.grasps_per_plan + 1)]
+        self.pinches_asked = req.pinch
+        grasps = [the_grasp(k, self.descent) for k in range(1, self.grasps_per_plan + 1)]
         return GraspList(request_id=req.request_id, stamp=time.time(), grasps=grasps)
 
     def _motion(self, req: MotionRequest) -> MotionPlan:
@@ -212,7 +220,9 @@ class FakeCell:
         self.start = np.asarray(req.start, dtype=float)
         self.start_hand = req.start_hand
         segments, q = [], self.start
-        for name, sign in zip(SEGMENTS, (1, 1, 1, -1, -1, -1), strict=True):
+        names = PINCH_SEGMENTS if req.grasps[0].descent > 0.0 else SEGMENTS
+        for name, sign in zip(names, (1,) * (len(names) // 2) + (-1,) * (len(names) // 2),
+                              strict=True):  # fmt: skip
             end = q + sign * STEP  # small chained motions out and back
             times = np.array([0.0, self.segment_time.get(name, 0.05)])
             segments.append(TrajectorySegment(name=name, times=times, positions=np.stack([q, end])))
@@ -278,6 +288,7 @@ class FakeCell:
     def _trajectory(self, msg: JointTrajectory) -> CommandStatus:
         self.commands.append(msg.id)
         name = msg.id.rsplit("-", 1)[-1]
+        self.arrivals[name] = time.monotonic()
         self.trajectories[name] = np.asarray(msg.positions, dtype=float)
         reason = self.abort_reason if name == self.abort_segment else ""
         then = "lifted" if name == "lift" else ""
@@ -290,7 +301,8 @@ class FakeCell:
         if msg.action == "move":
             self.hand_moves.append((msg.id.rsplit("-", 1)[-1], msg.spread, msg.fingers))
         then = {"close": "closed", "open": "opened"}.get(msg.action, "")
-        self._run(msg.id, 0.02, then)
+        self.arrivals[f"hand-{msg.action}"] = time.monotonic()
+        self._run(msg.id, self.close_time if msg.action == "close" else 0.02, then)
         return self._status(msg.id, "accepted")
 
     def _cancel(self, msg: Cancel) -> None:

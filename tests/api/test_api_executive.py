@@ -79,6 +79,25 @@ def test_a_job_runs_every_stage_then_places_the_object(rig: Rig) -> None:
     assert [m.stamp for m in mine] == sorted(m.stamp for m in mine)
 
 
+def test_a_pinch_closes_the_hand_while_the_palm_descends_and_backs_off_through_the_ascent(
+    rig: Rig,
+) -> None:
+    rig.cell.descent, rig.cell.close_time = 0.025, 0.3
+    rig.cell.segment_time = {"descent": 0.3}
+    job = rig.finish(rig.submit())
+    assert job.status == "succeeded", job.reason
+    assert rig.cell.pinches_asked is True
+    steps = _steps(rig, job.id)
+    assert steps[:3] == ["pre_grasp", "hand-preshape", "approach"]
+    assert set(steps[3:5]) == {"hand-close", "descent"}  # both sent at once
+    assert steps[5:] == ["lift", "place", "hand-open", "ascent", "retreat", "hand-restore",
+                         "return"]  # fmt: skip
+    arrived = rig.cell.arrivals
+    assert abs(arrived["hand-close"] - arrived["descent"]) < 0.2  # neither waited for the other
+    assert arrived["lift"] > arrived["descent"] + 0.3  # the lift after both
+    assert job.grasp is not None and job.grasp["descent"] == 0.025  # version 2's grasp
+
+
 def test_hold_keeps_the_object_after_the_lift(rig: Rig) -> None:
     job_id = rig.submit(after="hold")
     job = rig.finish(job_id)

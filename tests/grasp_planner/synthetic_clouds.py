@@ -31,3 +31,18 @@ def box(centre: np.ndarray, half: np.ndarray, step: float = 0.005) -> np.ndarray
 def box_on_table(x: float = 0.6) -> np.ndarray:
     """The table with a 6 x 6 x 10 cm box standing on it at (x, 0)."""
     return np.r_[table(), box(np.array([x, 0.0, BOX_CENTRE[2]]), BOX_HALF)]
+
+
+def rod(centre: tuple[float, float], direction: tuple[float, float], length: float = 0.14,
+         radius: float = 0.008) -> np.ndarray:  # fmt: skip
+    """The upper half of a cylinder lying on the table, as cameras above see it."""
+    d = np.array([*direction, 0.0]) / np.linalg.norm(direction)
+    across = np.cross([0.0, 0.0, 1.0], d)
+    t, a = np.meshgrid(np.arange(-length / 2, length / 2, 0.004), np.linspace(0, np.pi, 9))
+    t, a = t.ravel(), a.ravel()
+    return (
+        np.array([*centre, TABLE_Z + radius])
+        + t[:, None] * d
+        + (radius * np.cos(a))[:, None] * across
+        + (radius * np.sin(a))[:, None] * np.array([0.0, 0.0, 1.0])
+    )

@@ -127,3 +127,13 @@ def test_every_classifier_training_compares_saves_and_loads(tmp_path: Path) -> N
         model = GraspClassifier(pipeline.fit(X, y))
         loaded = GraspClassifier.load(model.save(tmp_path / f"{name}.skops"))
         np.testing.assert_allclose(loaded.predict_proba(X), model.predict_proba(X))
+
+
+def test_a_model_of_the_other_primitive_is_refused() -> None:
+    held = GraspClassifier.load()
+    pinch = GraspClassifier.load(primitive="pinch")
+    assert (held.primitive, pinch.primitive) == ("held", "pinch")
+    with pytest.raises(ModelError, match="a model of held grasps, not of pinch grasps"):
+        GraspClassifier.load(classifier.PACKAGED_MODEL, primitive="pinch")
+    with pytest.raises(ModelError, match="train --primitive held"):
+        GraspClassifier.load(classifier.PACKAGED_PINCH_MODEL)

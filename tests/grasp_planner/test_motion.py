@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 from dataclasses import replace
 
@@ -16,7 +17,7 @@ from stair_grasp.grasp_planner.arm_collision import (
     points_above_table,
     table_slab,
 )
-from stair_grasp.grasp_planner.motion import MotionError, MotionPlanner, palm_matrix
+from stair_grasp.grasp_planner.motion import MotionError, MotionPlanner, MotionSettings, palm_matrix
 from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, Pose
 
 TABLE = np.array([0.0, 0.0, 1.0, 0.10])  # top at z = -0.10
@@ -113,6 +114,31 @@ def test_a_top_grasp_gets_every_segment(planner: MotionPlanner, which: str) -> N
     for s in plan.segments:
         v = np.diff(s.positions, axis=0) / np.diff(s.times)[:, None]
         assert np.all(np.abs(v) <= params.WAM_MAX_VELOCITY * (1 + 1e-6)), s.name
+
+
+def test_a_pinch_descends_along_its_approach_slowly_and_lifts_from_there(
+    planner: MotionPlanner,
+) -> None:
+    grasp = replace(top_grasp(height=0.03), descent=0.025)
+    plan = planner.plan(request(grasp))
+    assert plan.reason == "" and plan.grasp == grasp
+    names = [s.name for s in plan.segments]
+    assert names == ["pre_grasp", "approach", "descent", "lift", "place", "ascent", "retreat",
+                     "return"]  # fmt: skip
+    seg = {s.name: s for s in plan.segments}
+    chain = ["pre_grasp", "approach", "descent", "lift", "place", "ascent", "retreat"]
+    for a, b in itertools.pairwise(chain):
+        np.testing.assert_allclose(seg[a].positions[-1], seg[b].positions[0], atol=1e-9)
+    T = palm_matrix(grasp)
+    bottom = palm(seg["descent"].positions[-1])
+    np.testing.assert_allclose(bottom[:3, 3], T[:3, 3] + 0.025 * T[:3, 2], atol=1e-6)
+    np.testing.assert_allclose(palm(seg["lift"].positions[-1])[:3, 3], bottom[:3, 3] + [0, 0, 0.2],
+                               atol=1e-6)  # fmt: skip
+    d = seg["descent"]  # 2.5 cm at 6 cm/s on average, starting and ending at rest
+    assert d.times[-1] == pytest.approx(0.025 / MotionSettings().descent_speed)
+    depth = [(palm(q)[:3, 3] - T[:3, 3]) @ T[:3, 2] for q in d.positions]
+    assert np.all(np.diff(depth) >= -1e-9)
+    assert depth[1] - depth[0] < 0.2 * (depth[len(depth) // 2 + 1] - depth[len(depth) // 2])
 
 
 def _slowest_joint_time(positions: np.ndarray) -> float:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from planner_fakes import FittedScorer
 from scipy.spatial.transform import Rotation
-from synthetic_clouds import TABLE_Z, box_on_table, table
+from synthetic_clouds import TABLE_Z, box_on_table, rod, table
 
 from stair_grasp.common.robot import model
 from stair_grasp.grasp_planner import image_points
@@ -193,3 +193,43 @@ def test_image_grasp_points_come_first(planner: Planner) -> None:
     assert result.grasps
     other = replace(scene, views=(replace(view, name="stereo"),))  # not the trained camera
     assert with_images.plan(other, top_k=1).counts["points_from_images"] == 0
+
+
+class _Constant:
+    """A pinch scorer that rates every pinch alike."""
+
+    def __init__(self, p: float) -> None:
+        self.p = p
+
+    def predict_proba(self, features: np.ndarray) -> np.ndarray:
+        return np.full(len(features), self.p)
+
+
+def test_pinches_are_offered_when_asked_checked_and_ranked_by_their_own_scorer() -> None:
+    s = small()
+    scene = SceneInput(points=np.r_[table(), rod((0.6, 0.0), (1.0, 0.3))], viewpoints=VIEW)
+    likely = Planner(s, scorer=FittedScorer(), point_classifier=None, pinch_scorer=_Constant(1.0))
+    held_only = likely.plan(scene, "r", top_k=200)
+    assert held_only.to_json().get("version") is None
+    assert held_only.grasps and all(g.descent == 0.0 for g in held_only.grasps)
+
+    result = likely.plan(scene, "r", top_k=200, pinches=True)
+    pinches = [g for g in result.grasps if g.descent > 0.0]
+    assert result.counts["pinch_candidates"] > 0 and pinches
+    first = next(k for k, g in enumerate(result.grasps) if g.descent > 0.0)
+    assert all(g.score == 1.0 for g in result.grasps[:first])  # scored 1.0, only ties go first
+    assert result.to_json()["version"] == 2
+    # checked against the rod standing on the exact table, its lower sides included
+    rod_points = scene.points[scene.points[:, 2] > TABLE_Z + 0.001]
+    hand = HandCollisionChecker(rod_points, np.array([[0.0, 0.0, 1.0, TABLE_Z]]))
+    for g in pinches:
+        assert (g.spread, g.preshape, g.score) == (0.0, s.pinch.preshape, 1.0)
+        assert g.joints is not None  # arm IK solved, as for any grasp
+        T = model.fk_palm(model.arm_model(), np.asarray(g.joints)).homogeneous
+        np.testing.assert_allclose(T[:3, 3], g.palm_pose.position, atol=1e-6)
+        assert not hand.collides(T, g.spread, g.preshape)
+        assert hand.approach_clear(T, g.spread, g.preshape)
+
+    unlikely = Planner(s, scorer=FittedScorer(), point_classifier=None, pinch_scorer=_Constant(0.0))
+    ranked = unlikely.plan(scene, "r", top_k=200, pinches=True).grasps
+    assert ranked[0].descent == 0.0 and ranked[-1].descent > 0.0

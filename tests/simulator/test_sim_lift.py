@@ -115,7 +115,7 @@ def test_a_pinch_lowering_the_palm_lifts_a_marker_lying_flat() -> None:
     marker = objects.ObjectSpec("marker", "marker", (rod,), 0.025, 0.45, (0.1, 0.2, 0.8, 1))
     placed = PlacedObject(marker, (0.55, 0.0, physics.TABLE_TOP_Z + radius + 0.001), (0, 0, 0, 1))
     scene = scenes.settle_scene(Scene((placed,)))
-    preshape = 1.4
+    preshape = 1.2  # the planner's pinch preshape
     poses, half = model.hand_boxes(0.0, preshape)
     reach = max(
         float(np.abs(half[k]) @ np.abs(poses[k, 2, :3]) + poses[k, 2, 3]) for k in range(1, 7)

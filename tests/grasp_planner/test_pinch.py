@@ -1,0 +1,82 @@
+"""Pinch candidates: where they are made, how they stand, and what their hand is checked against."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from synthetic_clouds import TABLE_Z, box, rod, table
+
+from stair_grasp.common.voxels import voxel_means
+from stair_grasp.grasp_planner import pinch
+from stair_grasp.grasp_planner.hand_model import fingertip_reach
+from stair_grasp.grasp_planner.settings import PinchParams, SettingsError
+
+PLANE = np.array([0.0, 0.0, 1.0, -TABLE_Z])
+PARAMS = PinchParams()
+GAP = 0.015
+
+
+def _poses(points: np.ndarray, params: PinchParams = PARAMS) -> np.ndarray:
+    voxels, _ = voxel_means(points, GAP / 2)
+    return pinch.pinch_poses(voxels.reshape(-1, 3), PLANE, GAP, params)
+
+
+def test_a_rod_lying_flat_gets_top_down_pinches_closing_across_it() -> None:
+    poses = _poses(np.r_[table(), rod((0.6, 0.05), (1.0, 1.0))])
+    assert len(poses) == PARAMS.stations * len(PARAMS.tilts)
+    approach, closing = poses[:, :3, 2], poses[:, :3, 1]
+    np.testing.assert_allclose(approach, np.tile([0.0, 0.0, -1.0], (len(poses), 1)), atol=1e-9)
+    axis = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
+    untilted = np.abs(closing @ axis) < 0.05  # tilt 0: across the rod
+    assert untilted.sum() == PARAMS.stations
+    # the open fingertips `clearance` above the table, every station on the rod's axis
+    tips = poses[:, 2, 3] - fingertip_reach(PARAMS.preshape)
+    np.testing.assert_allclose(tips, TABLE_Z + PARAMS.clearance, atol=1e-9)
+    off_axis = np.cross(poses[:, :2, 3] - [0.6, 0.05], axis[:2])
+    assert np.abs(off_axis).max() < 0.006
+    for R in poses[:, :3, :3]:
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+def test_tall_wide_and_no_objects_get_none() -> None:
+    tall = box(np.array([0.6, 0.0, TABLE_Z + 0.05]), np.array([0.01, 0.06, 0.05]))
+    wide = box(np.array([0.6, 0.0, TABLE_Z + 0.01]), np.array([0.08, 0.08, 0.01]))
+    assert len(_poses(np.r_[table(), tall])) == 0
+    assert len(_poses(np.r_[table(), wide])) == 0
+    noisy = table() + np.r_[0.0, 0.0, 0.0] + np.random.default_rng(0).normal(0, 0.003, (1, 3))
+    assert len(_poses(noisy)) == 0
+
+
+def test_a_bent_object_is_pinched_across_its_own_part_at_each_station() -> None:
+    """An L of two rods: each station closes across the rod it stands on, not the L's axis."""
+    ell = np.r_[rod((0.60, 0.0), (1.0, 0.0), 0.12), rod((0.66, 0.06), (0.0, 1.0), 0.12)]
+    poses = _poses(np.r_[table(), ell], PinchParams(tilts=(0.0,), stations=4))
+    assert len(poses) >= 2
+    for T in poses:
+        on_first = abs(T[1, 3]) < 0.012 and T[0, 3] < 0.65
+        on_second = abs(T[0, 3] - 0.66) < 0.012 and T[1, 3] > 0.01
+        assert on_first or on_second
+        rod_axis = np.array([1.0, 0.0, 0.0]) if on_first else np.array([0.0, 1.0, 0.0])
+        assert abs(T[:3, 1] @ rod_axis) < 0.3  # closing across that rod
+
+
+def test_the_standing_cloud_drops_the_table_noise_and_stands_the_objects_on_the_table() -> None:
+    lying = rod((0.6, 0.0), (1.0, 0.0))
+    noise = np.c_[np.full(5, 0.5), np.zeros(5), np.full(5, TABLE_Z + 0.007)]
+    cloud = pinch.standing_cloud(np.r_[lying, noise], PLANE, PARAMS.floor, 0.004)
+    height = cloud[:, 2] - TABLE_Z
+    assert not np.any(np.isclose(cloud[:, 0], 0.5) & (height < PARAMS.floor))  # noise gone
+    high = lying[lying[:, 2] - TABLE_Z > PARAMS.floor]
+    assert len(cloud) == 3 * len(high)  # each high point, and two copies lower down
+    low = cloud[height < PARAMS.floor]
+    assert low[:, 2].min() - TABLE_Z > 0.004  # above the tolerance: obstacles to the hand
+
+
+def test_pinch_settings_are_checked() -> None:
+    with pytest.raises(SettingsError):
+        PinchParams(descent=0.0)
+    with pytest.raises(SettingsError):
+        PinchParams(preshape=3.0)
+    with pytest.raises(SettingsError):
+        PinchParams(tilts=())
