@@ -10,6 +10,10 @@ other work on the machine does not inflate) and the classifier's best and mean s
 survivors.
 
     python bench/planner.py [--repeats 3] [--hand-only] [--profile 25] [--no-table-plane|--bare]
+                            [--pinches]
+
+--pinches: the planner offers pinches too (as the executive asks), and a marker lies flat on the
+table among the objects (its 1000 points from the table's share), so that there are some.
 
 --profile N: after the table, the N functions with the most own time over the runs of the
 mixed sampler (cProfile), to see where a stage spends it.
@@ -69,11 +73,20 @@ def _ball(rng: np.random.Generator, centre: ArrayLike, radius: float, n: int) ->
     return np.asarray(centre + radius * v / np.linalg.norm(v, axis=1, keepdims=True))
 
 
-def fused_cloud(seed: int = 0) -> np.ndarray:
-    """30,000 points: a table top and five objects on it, in `base`."""
+def _lying_rod(rng: np.random.Generator, centre: ArrayLike, radius: float, length: float,
+               n: int) -> np.ndarray:  # fmt: skip
+    """n points on the upper half of a rod lying on the table along x (a marker)."""
+    t, a = rng.uniform(-length / 2, length / 2, n), rng.uniform(0, np.pi, n)
+    return np.asarray(centre + np.c_[t, radius * np.cos(a), radius * (1 + np.sin(a))])
+
+
+def fused_cloud(seed: int = 0, marker: bool = False) -> np.ndarray:
+    """30,000 points: a table top and five objects on it (six with a marker lying flat), in
+    `base`."""
     rng = np.random.default_rng(seed)
     z = TABLE_Z
     objects = [
+        *([_lying_rod(rng, [0.75, -0.08, z], 0.009, 0.14, 1000)] if marker else []),
         _box(rng, [0.55, -0.15, z + 0.05], [0.03, 0.03, 0.05], 2000),
         _box(rng, [0.70, 0.10, z + 0.02], [0.10, 0.07, 0.02], 2500),
         _box(rng, [0.45, 0.20, z + 0.04], [0.02, 0.08, 0.04], 1500),
@@ -118,6 +131,9 @@ def main() -> None:
         help="give no table plane (as a .npz of conventions.md): stage 1 then fits it",
     )
     parser.add_argument(
+        "--pinches", action="store_true", help="pinches too, with a marker lying flat to pinch"
+    )
+    parser.add_argument(
         "--bare",
         action="store_true",
         help="give the points alone (as a .ply): the planner also estimates the viewpoint "
@@ -126,7 +142,7 @@ def main() -> None:
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     plane = None if args.no_table_plane else np.array([0.0, 0.0, 1.0, -TABLE_Z])
-    cloud, eye = fused_cloud(), np.array([-0.15, 0.0, 0.62])
+    cloud, eye = fused_cloud(marker=args.pinches), np.array([-0.15, 0.0, 0.62])
     view = depth_view(cloud, eye, np.array([0.6, 0.0, TABLE_Z]))
     scene = SceneInput(points=cloud, viewpoints=eye[None], views=(view,), table_plane=plane)
     if args.bare:
@@ -134,7 +150,8 @@ def main() -> None:
     scorer, scorer_name = _scorer()
     print(
         f"cloud {len(scene.points)} points; scorer: {scorer_name}; "
-        f"{'hand only' if args.hand_only else 'with arm IK'}; median of {args.repeats}"
+        f"{'hand only' if args.hand_only else 'with arm IK'}"
+        f"{'; pinches' if args.pinches else ''}; median of {args.repeats}"
     )
     header = f"{'sampler':>9} " + " ".join(f"{s:>12}" for s in STAGES) + f" {'2-6 total':>10}"
     header += f" {'cand/s':>8} {'cpu':>8} {'ik':>5} {'free':>5} {'best':>5} {'mean':>5}"
@@ -155,7 +172,7 @@ def main() -> None:
             t0 = time.process_time()
             if profile is not None:
                 profile.enable()
-            result = planner.plan(scene, hand_only=args.hand_only, top_k=1000)
+            result = planner.plan(scene, hand_only=args.hand_only, top_k=1000, pinches=args.pinches)
             if profile is not None:
                 profile.disable()
             runs.append((result, time.process_time() - t0))
@@ -170,6 +187,9 @@ def main() -> None:
         row += f" {last.counts['ik']:>5}"
         row += f" {last.counts['collision_free']:>5} {max(scores):>5.2f} {np.mean(scores):>5.2f}"
         print(row)
+        if args.pinches:
+            pinches = sum(g.descent > 0.0 for g in last.grasps)
+            print(f"{'':>9} pinch candidates {last.counts['pinch_candidates']}, kept {pinches}")
     if profile is not None:
         print(f"\nmixed sampler, {args.repeats} plans under cProfile (times inflated by it):")
         pstats.Stats(profile).sort_stats(args.sort).print_stats(args.profile)

@@ -11,12 +11,13 @@ sides, as a person picks a pen off a desk (a surface-constrained grasp).
 Each low object gets candidates at `stations` points along its principal axis, each closing
 across the axis and at `tilts` from it. The objects are the connected components
 (`candidates.object_labels`) of the cloud higher than `floor` above the table: lower, the
-sensors' noise around an object joins it to the table's. A station is kept where the object is
-low and narrow: its part there (within 1 cm along the axis) at most `max_top` high and
-`max_width` across, e.g. a spatula's handle but not its blade, a hammer's handle but not its
-head. They are grasps of their own kind (`descent` > 0 in the grasp
-JSON, version 2) and are scored by a model trained on pinch lift tests (`train --primitive
-pinch`).
+sensors' noise around an object joins it to the table's. A low object lies flat: no part of it
+is higher than `max_top` above the table (a hammer's head is; a pinch at its handle, the head
+hanging from the fingertips, lifted 5 of 48 hammers where held grasps lifted 20). A station is
+kept where the object is narrow: its strip across the axis there (1 cm wide) at most
+`max_width` across, e.g. a spatula's handle but not its blade. Pinches are grasps of their own
+kind (`descent` > 0 in the grasp JSON, version 2), scored by a model trained on pinch lift
+tests (`train --primitive pinch`).
 """
 
 from __future__ import annotations
@@ -52,10 +53,10 @@ def pinch_poses(
     for label in np.unique(labels[labels >= 0]):
         own = voxels[labels == label]
         height = own @ normal + offset
-        if len(own) < _MIN_VOXELS or height.max() < _MIN_TOP:
-            continue
+        if len(own) < _MIN_VOXELS or not _MIN_TOP <= height.max() <= params.max_top:
+            continue  # a speck, or not lying flat: a tall part is for a held grasp
         foot = own - height[:, None] * normal  # the object's voxels dropped onto the table
-        for centre, axis in _stations(foot, height, normal, params):
+        for centre, axis in _stations(foot, normal, params):
             for tilt in params.tilts:
                 poses.append(_palm(centre + lift * normal, axis, normal, tilt))
     return np.array(poses).reshape(-1, 4, 4)
@@ -77,15 +78,15 @@ def standing_cloud(
 
 
 def _stations(
-    foot: np.ndarray, height: np.ndarray, normal: np.ndarray, params: PinchParams
+    foot: np.ndarray, normal: np.ndarray, params: PinchParams
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Points on the table, with the object's axis there, where the fingers close across an
-    object whose voxels dropped onto the table are `foot` (V, 3), `height` above it.
+    object whose voxels dropped onto the table are `foot` (V, 3).
 
     `stations` evenly along the object's principal axis; at each, the object's axis is that of
     its part within _STATION_RADIUS (a bent object turns), and the station moves to the middle
-    of the object's strip across that axis (_STATION_HALF_WIDTH wide), if that strip is low and
-    narrow enough (max_top, max_width)."""
+    of the object's strip across that axis (_STATION_HALF_WIDTH wide), if that strip is narrow
+    enough (max_width)."""
     axis = _axis(foot, normal)
     along = (foot - foot.mean(axis=0)) @ axis
     out = []
@@ -99,9 +100,7 @@ def _stations(
         centre = foot[near].mean(axis=0)
         part = np.abs((foot - centre) @ local) <= _STATION_HALF_WIDTH  # a strip across it
         side = (foot[part] - centre) @ across
-        if not part.any() or height[part].max() > params.max_top:
-            continue
-        if np.ptp(side) > params.max_width:
+        if not part.any() or np.ptp(side) > params.max_width:
             continue
         out.append((centre + (side.max() + side.min()) / 2 * across, local))
     return out

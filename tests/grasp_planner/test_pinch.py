@@ -32,7 +32,8 @@ def test_a_rod_lying_flat_gets_top_down_pinches_closing_across_it() -> None:
     # the open fingertips `clearance` above the table, every station on the rod's axis
     tips = poses[:, 2, 3] - fingertip_reach(PARAMS.preshape)
     np.testing.assert_allclose(tips, TABLE_Z + PARAMS.clearance, atol=1e-9)
-    off_axis = np.cross(poses[:, :2, 3] - [0.6, 0.05], axis[:2])
+    offset = poses[:, :2, 3] - [0.6, 0.05]
+    off_axis = offset[:, 0] * axis[1] - offset[:, 1] * axis[0]
     assert np.abs(off_axis).max() < 0.006
     for R in poses[:, :3, :3]:
         np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-9)
