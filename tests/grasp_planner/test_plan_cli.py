@@ -13,7 +13,7 @@ import pytest
 from planner_fakes import FittedScorer
 from plyfile import PlyData, PlyElement
 from pypcd4 import PointCloud as PcdCloud
-from synthetic_clouds import TABLE_Z, box_on_table
+from synthetic_clouds import TABLE_Z, box_on_table, rod, table
 
 from stair_grasp.grasp_planner import cli, pipeline
 from stair_grasp.grasp_planner.errors import SceneInputError, SettingsError
@@ -68,6 +68,23 @@ def test_bundle_json_is_the_conventions(capsys, tmp_path: Path) -> None:
         assert abs(np.linalg.norm(g["palm_pose"]["quaternion"]) - 1) < 1e-6
         assert 0.0 <= g["spread"] <= np.pi and 0.0 <= g["preshape"] <= 2.44
         assert len(g["joints"]) == 7 and set(g["features"]) == set(FEATURE_NAMES)
+
+
+def test_pinches_are_printed_as_grasp_json_version_2_only_when_asked(capsys, tmp_path) -> None:
+    path = tmp_path / "marker.npz"
+    points = np.r_[table(), rod((0.6, 0.0), (1.0, 0.2))].astype(np.float32)
+    np.savez(path, points=points, viewpoints=np.array([[-0.15, 0.0, 0.62]]))
+    code, out, _ = run(capsys, tmp_path, str(path), "--json", "--hand-only", "--top", "200")
+    assert code == cli.EXIT_OK
+    held = json.loads(out)
+    assert "version" not in held and all("descent" not in g for g in held["grasps"])
+    args = (str(path), "--json", "--hand-only", "--top", "200", "--pinches")
+    code, out, _ = run(capsys, tmp_path, *args)
+    doc = json.loads(out)
+    assert code == cli.EXIT_OK and doc["version"] == 2
+    assert any(g["descent"] > 0.0 for g in doc["grasps"])  # scored by the packaged pinch model
+    code, out, _ = run(capsys, tmp_path, str(path), "--hand-only", "--pinches")
+    assert code == cli.EXIT_OK and "descent" in out.splitlines()[0]
 
 
 def test_hand_only_prints_null_joints(capsys, tmp_path: Path) -> None:
