@@ -141,6 +141,9 @@ FLANGE_TO_PALM = 0.084 + 0.036
 
 #: Approach stand-off: the hand comes in along +z from at least this far back.
 APPROACH_DISTANCE = 0.05
+#: A pinch's mean speed (m/s) as the palm moves on while the fingers close at their default
+#: 1.23 rad/s (MV 100): the arm's descent (motion planner) and the lift tester's are the same.
+PINCH_DESCENT_SPEED = 0.06
 #: Penetration that counts as a collision for a grasp (conventions.md: ~4 mm).
 COLLISION_TOLERANCE = 0.004
 

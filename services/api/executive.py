@@ -21,7 +21,7 @@ import queue
 import threading
 import time
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor, wait
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import replace
 from typing import Any, TypeVar
@@ -442,12 +442,9 @@ class Executive:
         """Close the hand while the arm runs a pinch's descent (the driver runs the hand and the
         arm at once); a descent the table holds short is done. An error of either ends the job
         once both have ended."""
-        with ThreadPoolExecutor(1, thread_name_prefix="close") as pool:
+        with ThreadPoolExecutor(1, thread_name_prefix="close") as pool:  # leaving waits for it
             closing = pool.submit(self._hand, guard, tag, "close")
-            try:
-                self._moves(guard, tag, descent, blocked_ok=True)
-            finally:
-                wait([closing])
+            self._moves(guard, tag, descent, blocked_ok=True)
             closing.result()
 
     def _back_off(

@@ -111,9 +111,9 @@ class MotionSettings:
     dt: float = timing.DEFAULT_DT
     max_velocity: tuple[float, ...] = tuple(params.WAM_MAX_VELOCITY)
     max_acceleration: tuple[float, ...] = tuple(params.WAM_MAX_ACCELERATION)
-    #: A pinch's mean speed (m/s) while the hand closes (its fingers at 1.23 rad/s, MV 100), as
-    #: the lift tester's pinches that the pinch classifier learnt from.
-    descent_speed: float = 0.06
+    #: A pinch's mean speed (m/s) while the hand closes, as in the lift tester's pinches that the
+    #: pinch classifier learnt from.
+    descent_speed: float = params.PINCH_DESCENT_SPEED
 
 
 @dataclass

@@ -35,6 +35,7 @@ from scipy.spatial.transform import Rotation
 from stair_grasp.common.ramps import minimum_jerk
 from stair_grasp.common.robot import params
 from stair_grasp.common.robot.urdf import hand_urdf
+from stair_grasp.schemas.grasp import MAX_DESCENT
 from stair_grasp.simulator import hand, physics
 from stair_grasp.simulator.errors import CommandError, SceneError
 from stair_grasp.simulator.pucks_hand import FINGER_SPEED
@@ -64,7 +65,7 @@ class LiftSettings:
     approach_speed: float = 0.25
     close_speed: float = FINGER_SPEED  # rad/s of each finger motor, as the hand's pucks close
     close_target: float = params.PROXIMAL_RANGE[1] + params.DISTAL_RANGE[1]
-    descent_speed: float = 0.06  # m/s of a pinch's palm while the fingers close (motion.py's)
+    descent_speed: float = params.PINCH_DESCENT_SPEED  # m/s of a pinch's palm while closing
     stall_time: float = 0.05
     stall_progress: float = 0.002  # rad: less than this in stall_time is a stall
     max_close_time: float = 2.0
@@ -151,8 +152,8 @@ class LiftTester:
         R = T[:3, :3]
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise CommandError("palm_pose's rotation is not orthonormal and right-handed")
-        if not 0.0 <= descent <= 2 * self.settings.approach_distance:
-            raise CommandError(f"descent must be in [0, {2 * self.settings.approach_distance}] m")
+        if not 0.0 <= descent <= MAX_DESCENT:
+            raise CommandError(f"descent must be in [0, {MAX_DESCENT}] m (grasp JSON version 2)")
         if not (params.SPREAD_RANGE[0] <= spread <= params.SPREAD_RANGE[1]):
             return self._result(False, "invalid_grasp", t0, extra={"spread": spread})
         if not (params.PRESHAPE_RANGE[0] <= preshape <= params.PRESHAPE_RANGE[1]):
