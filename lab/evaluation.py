@@ -93,6 +93,7 @@ class Trial:
     random_reason: str
     object_classes: tuple[str, ...] = ()  # the classes of `objects`, in order
     planner_pinch: bool = False  # the planner's grasp was a pinch
+    planner_object: str | None = None  # the object the planner's grasp touched most, if any
 
 
 def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -168,6 +169,7 @@ def evaluate_scene(seed: int, clutter: bool, classes: Sequence[str], trials: int
                 rand.reason,
                 classes_of,
                 best.descent > 0.0,
+                mine.object_name,
             )
         )
     return out

@@ -8,8 +8,8 @@ the open fingertips `clearance` above the table and moves the palm on along its 
 `descent` while the fingers close, so the tips slide in along the table and under the object's
 sides, as a person picks a pen off a desk (a surface-constrained grasp).
 
-Each low object gets candidates at `stations` points along its principal axis, each closing
-across the axis and at `tilts` from it. The objects are the connected components
+Each low object gets candidates at `stations` points along its principal axis about its
+balance point, each closing across the axis and at `tilts` from it. The objects are the connected components
 (`candidates.object_labels`) of the cloud higher than `floor` above the table: lower, the
 sensors' noise around an object joins it to the table's. A low object lies flat: no part of it
 is higher than `max_top` above the table (a hammer's head is; a pinch at its handle, the head
@@ -56,7 +56,7 @@ def pinch_poses(
         if len(own) < _MIN_VOXELS or not _MIN_TOP <= height.max() <= params.max_top:
             continue  # a speck, or not lying flat: a tall part is for a held grasp
         foot = own - height[:, None] * normal  # the object's voxels dropped onto the table
-        for centre, axis in _stations(foot, normal, params):
+        for centre, axis in _stations(foot, height, normal, params):
             for tilt in params.tilts:
                 poses.append(_palm(centre + lift * normal, axis, normal, tilt))
     return np.array(poses).reshape(-1, 4, 4)
@@ -78,20 +78,25 @@ def standing_cloud(
 
 
 def _stations(
-    foot: np.ndarray, normal: np.ndarray, params: PinchParams
+    foot: np.ndarray, height: np.ndarray, normal: np.ndarray, params: PinchParams
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Points on the table, with the object's axis there, where the fingers close across an
-    object whose voxels dropped onto the table are `foot` (V, 3).
+    object whose voxels dropped onto the table are `foot` (V, 3), `height` (V,) above it.
 
-    `stations` evenly along the object's principal axis; at each, the object's axis is that of
-    its part within _STATION_RADIUS (a bent object turns), and the station moves to the middle
-    of the object's strip across that axis (_STATION_HALF_WIDTH wide), if that strip is narrow
-    enough (max_width)."""
+    A pinch holds the object at its fingertips and resists little torque, so the stations sit
+    about the object's balance point: its voxels' centroid weighted by their height (the
+    volume under its seen top, uniform density assumed), and every `station_spacing` either
+    side of it along the object's principal axis, `stations` in all, within the object. At
+    each, the object's axis is that of its part within _STATION_RADIUS (a bent object turns),
+    and the station moves to the middle of the object's strip across that axis
+    (_STATION_HALF_WIDTH wide), if that strip is narrow enough (max_width)."""
     axis = _axis(foot, normal)
-    along = (foot - foot.mean(axis=0)) @ axis
+    balance = np.average(foot, axis=0, weights=height)
+    along = (foot - balance) @ axis
+    offsets = (np.arange(params.stations) - (params.stations - 1) / 2) * params.station_spacing
     out = []
-    for t in np.linspace(along.min(), along.max(), params.stations + 2)[1:-1]:
-        point = foot.mean(axis=0) + t * axis
+    for t in np.unique(np.clip(offsets, along.min(), along.max())):
+        point = balance + t * axis
         near = np.linalg.norm(foot - point, axis=1) <= _STATION_RADIUS
         if near.sum() < _MIN_VOXELS // 2:
             continue

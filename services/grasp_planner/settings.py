@@ -106,7 +106,8 @@ class PinchParams:
 
     max_top: float = 0.035  # objects whose top is at most this above the table (m)
     max_width: float = 0.08  # and whose footprint is at most this across their axis (m)
-    stations: int = 3  # places along the object's axis
+    stations: int = 3  # places along the object's axis, about its balance point
+    station_spacing: float = 0.025  # between them (m)
     tilts: tuple[float, ...] = (0.0, -0.35, 0.35)  # closing axis turned from across the object
     preshape: float = 1.2  # the fingers' tips sweep in along the table under a compliant arm
     clearance: float = 0.003  # the open fingertips above the table (m)
@@ -117,6 +118,8 @@ class PinchParams:
         lo, hi = params.PRESHAPE_RANGE
         if not lo <= self.preshape <= hi or self.stations < 1 or not self.tilts:
             raise SettingsError(f"pinch preshape must be in [{lo}, {hi}], stations >= 1, tilts")
+        if self.station_spacing <= 0.0:
+            raise SettingsError("pinch station_spacing must be > 0")
         if self.descent <= 0.0 or self.clearance < 0.0 or self.max_top <= 0.0:
             raise SettingsError("pinch descent and max_top must be > 0, clearance >= 0")
 

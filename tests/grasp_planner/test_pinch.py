@@ -40,6 +40,18 @@ def test_a_rod_lying_flat_gets_top_down_pinches_closing_across_it() -> None:
         assert np.linalg.det(R) == pytest.approx(1.0)
 
 
+def test_the_stations_stand_about_the_balance_point_toward_the_bulkier_end() -> None:
+    """A thin rod (20 cm) ending in a thick one (6 cm): the volume, and the balance point, lie
+    toward the thick end, and the stations stand there, `station_spacing` apart."""
+    thin = rod((0.60, 0.0), (1.0, 0.0), 0.20, 0.008)
+    thick = rod((0.73, 0.0), (1.0, 0.0), 0.06, 0.015)
+    poses = _poses(np.r_[table(), thin, thick], PinchParams(tilts=(0.0,)))
+    x = np.sort(poses[:, 0, 3])
+    assert len(x) == PARAMS.stations
+    assert x[1] > 0.66  # the rods' middle is at 0.63
+    np.testing.assert_allclose(np.diff(x), PARAMS.station_spacing, atol=0.006)
+
+
 def test_tall_wide_and_no_objects_get_none() -> None:
     tall = box(np.array([0.6, 0.0, TABLE_Z + 0.05]), np.array([0.01, 0.06, 0.05]))
     wide = box(np.array([0.6, 0.0, TABLE_Z + 0.01]), np.array([0.08, 0.08, 0.01]))
@@ -81,3 +93,5 @@ def test_pinch_settings_are_checked() -> None:
         PinchParams(preshape=3.0)
     with pytest.raises(SettingsError):
         PinchParams(tilts=())
+    with pytest.raises(SettingsError):
+        PinchParams(station_spacing=0.0)
