@@ -8,16 +8,16 @@ the open fingertips `clearance` above the table and moves the palm on along its 
 `descent` while the fingers close, so the tips slide in along the table and under the object's
 sides, as a person picks a pen off a desk (a surface-constrained grasp).
 
-Each low object gets candidates at `stations` points along its principal axis about its
-balance point, each closing across the axis and at `tilts` from it. The objects are the connected components
-(`candidates.object_labels`) of the cloud higher than `floor` above the table: lower, the
-sensors' noise around an object joins it to the table's. A low object lies flat: no part of it
-is higher than `max_top` above the table (a hammer's head is; a pinch at its handle, the head
+Each low object gets candidates at `stations` points along its principal axis about its balance
+point, each closing across the axis and at `tilts` from it. The objects are the connected
+components (`candidates.object_labels`) of the cloud higher than `floor` above the table: lower,
+the sensors' noise around an object joins it to the table's. A low object lies flat: no part of
+it is higher than `max_top` above the table (a hammer's head is; a pinch at its handle, the head
 hanging from the fingertips, lifted 5 of 48 hammers where held grasps lifted 20). A station is
-kept where the object is narrow: its strip across the axis there (1 cm wide) at most
-`max_width` across, e.g. a spatula's handle but not its blade. Pinches are grasps of their own
-kind (`descent` > 0 in the grasp JSON, version 2), scored by a model trained on pinch lift
-tests (`train --primitive pinch`).
+kept where the object is narrow: its strip across the axis there (1 cm wide) at most `max_width`
+across, e.g. a spatula's handle but not its blade. Pinches are grasps of their own kind
+(`descent` > 0 in the grasp JSON, version 2), scored by a model trained on pinch lift tests
+(`train --primitive pinch`).
 """
 
 from __future__ import annotations
