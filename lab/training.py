@@ -138,7 +138,8 @@ def all_candidates(
 def training_planner_settings(seed: int) -> PlannerSettings:
     """The planner's defaults with more grasp points, orientations and pinch stations:
     more candidates to label per scene (thin objects flat on the table leave few that do not
-    touch it)."""
+    touch it), and pinches up to 12 cm from an object's balance point, so that the pinch
+    classifier learns what the distance costs (object_features.balance_offset)."""
     base = PlannerSettings()
     return replace(
         base,
@@ -146,7 +147,7 @@ def training_planner_settings(seed: int) -> PlannerSettings:
         max_candidates=3000,
         points=replace(base.points, count=100),
         orientations=replace(base.orientations, per_point=30),
-        pinch=replace(base.pinch, stations=5),
+        pinch=replace(base.pinch, stations=9, station_spacing=0.03),
     )
 
 

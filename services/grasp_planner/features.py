@@ -50,6 +50,7 @@ from stair_grasp.grasp_planner.grasp_geometry import (
     geometry_features,
     table_frame,
 )
+from stair_grasp.grasp_planner.object_features import OBJECT_FEATURE_NAMES, object_features
 
 FEATURES_VERSION = 3
 LOCAL_RADIUS = 0.10
@@ -74,10 +75,13 @@ PAPER_FEATURE_NAMES: tuple[str, ...] = (
     *(f"stability_{r}_{c}" for r in _REGIONS for c in ("all", "outside")),
     *(f"force_{r}_{k}{i}" for r in _REGIONS for k in ("s", "d") for i in (1, 2, 3)),
 )
-#: Every feature the classifier sees: the paper's, then grasp_geometry's, then occlusion's.
-FEATURE_NAMES: tuple[str, ...] = (
+#: The features of the cloud about the hand: the paper's, then grasp_geometry's, then occlusion's.
+HAND_FEATURE_NAMES: tuple[str, ...] = (
     PAPER_FEATURE_NAMES + GEOMETRY_FEATURE_NAMES + occlusion.OCCLUSION_FEATURE_NAMES
 )
+#: Every feature computed for a candidate: the hand's, then those of the object it holds
+#: (object_features). A model is trained on all or some of them (classifier.py).
+FEATURE_NAMES: tuple[str, ...] = HAND_FEATURE_NAMES + OBJECT_FEATURE_NAMES
 
 
 def compute_features(
@@ -148,7 +152,8 @@ def compute_features(
     pairs = (cand, idx, loc, w, grasp)
     hand = geometry_features(T, spread, preshape, reach, table, pairs, heights, area)
     hidden = occlusion.hand_hidden(T, spread, preshape, views)
-    return np.concatenate([out, hand, hidden[:, None]], axis=1)
+    held = object_features(pts, origin + HAND_CENTRE_DEPTH * R[:, :, 2], table)
+    return np.concatenate([out, hand, hidden[:, None], held], axis=1)
 
 
 def _in_palm_frames(d: np.ndarray, R: np.ndarray, cand: np.ndarray) -> np.ndarray:

@@ -11,10 +11,10 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from stair_grasp.grasp_planner import classifier, features
+from stair_grasp.grasp_planner import classifier, features, object_features
 from stair_grasp.grasp_planner.classifier import GraspClassifier
 from stair_grasp.grasp_planner.errors import ModelError
-from stair_grasp.grasp_planner.features import FEATURE_NAMES
+from stair_grasp.grasp_planner.features import FEATURE_NAMES, HAND_FEATURE_NAMES
 
 N_FEATURES = len(FEATURE_NAMES)
 
@@ -60,15 +60,43 @@ def test_a_model_of_another_feature_schema_is_refused(
     fitted: GraspClassifier, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     path = fitted.save(tmp_path / "m.skops")
-    monkeypatch.setattr(classifier, "FEATURE_SCHEMA_HASH", "0123456789abcdef")
+    monkeypatch.setattr(features, "LOCAL_RADIUS", features.LOCAL_RADIUS * 2)
     with pytest.raises(ModelError, match="feature schema"):
         GraspClassifier.load(path)
 
 
-def test_the_schema_hash_follows_the_feature_names(monkeypatch: pytest.MonkeyPatch) -> None:
-    before = classifier._schema_hash()
-    monkeypatch.setattr(features, "FEATURE_NAMES", (*features.FEATURE_NAMES[:-1], "other"))
-    assert classifier._schema_hash() != before
+def test_the_schema_hash_follows_the_feature_names_and_their_constants(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    every, hand = classifier.schema_hash(FEATURE_NAMES), classifier.schema_hash(HAND_FEATURE_NAMES)
+    assert classifier.schema_hash((*FEATURE_NAMES[:-1], "other")) != every != hand
+    monkeypatch.setattr(object_features, "OBJECT_CELL", 0.02)
+    assert classifier.schema_hash(FEATURE_NAMES) != every  # the object features changed
+    assert classifier.schema_hash(HAND_FEATURE_NAMES) == hand  # a model of the hand's alone not
+
+
+def test_a_model_of_some_features_scores_from_all_of_them(tmp_path: Path) -> None:
+    X, y = _data()
+    hand = [FEATURE_NAMES.index(n) for n in HAND_FEATURE_NAMES]
+    estimator = make_pipeline(StandardScaler(), LogisticRegression()).fit(X[:, hand], y)
+    model = GraspClassifier(estimator, {}, HAND_FEATURE_NAMES)
+    loaded = GraspClassifier.load(model.save(tmp_path / "hand.skops"))
+    assert loaded.names == HAND_FEATURE_NAMES
+    np.testing.assert_allclose(loaded.predict_proba(X), estimator.predict_proba(X[:, hand])[:, 1])
+
+
+def test_a_model_of_features_the_planner_does_not_compute_is_refused(tmp_path: Path) -> None:
+    X, y = _data()
+    estimator = LogisticRegression().fit(X[:, :2], y)
+    with pytest.raises(ModelError, match="not among"):
+        GraspClassifier(estimator, {}, ("contact_local", "colour"))
+    path = tmp_path / "foreign.skops"
+    model = GraspClassifier(estimator, {}, FEATURE_NAMES[:2])
+    model.names = ("contact_local", "colour")  # as a file from another planner would say
+    model.schema_hash = classifier.schema_hash(model.names)
+    model.save(path)
+    with pytest.raises(ModelError, match="not among"):
+        GraspClassifier.load(path)
 
 
 class Gadget:
@@ -107,7 +135,7 @@ def test_a_skops_file_that_is_not_a_grasp_model_is_refused(tmp_path: Path) -> No
 
 def test_the_packaged_model_loads_and_matches_these_features() -> None:
     model = GraspClassifier.load()
-    assert model.report["feature_schema_hash"] == classifier.FEATURE_SCHEMA_HASH
+    assert model.report["feature_schema_hash"] == model.schema_hash
     p = model.predict_proba(np.zeros((4, len(features.FEATURE_NAMES))))
     assert p.shape == (4,) and np.all((p >= 0) & (p <= 1))
 

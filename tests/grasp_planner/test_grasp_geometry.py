@@ -13,6 +13,7 @@ from stair_grasp.grasp_planner.grasp_geometry import (
     PALM_FRONT_DEPTH,
     table_frame,
 )
+from stair_grasp.grasp_planner.object_features import OBJECT_FEATURE_NAMES
 
 IDX = {name: k for k, name in enumerate(ft.FEATURE_NAMES)}
 #: The table: z = 0 in `base`.
@@ -34,10 +35,11 @@ def grid(xs, ys, zs) -> np.ndarray:
     return np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
 
 
-def test_the_classifier_sees_the_papers_19_then_the_geometry_then_occlusion() -> None:
-    assert ft.FEATURE_NAMES == (
+def test_the_features_are_the_papers_19_then_geometry_occlusion_and_the_object() -> None:
+    assert ft.HAND_FEATURE_NAMES == (
         ft.PAPER_FEATURE_NAMES + GEOMETRY_FEATURE_NAMES + occlusion.OCCLUSION_FEATURE_NAMES
     )
+    assert ft.FEATURE_NAMES == ft.HAND_FEATURE_NAMES + OBJECT_FEATURE_NAMES
     assert len(ft.PAPER_FEATURE_NAMES) == 19
     assert len(set(ft.FEATURE_NAMES)) == len(ft.FEATURE_NAMES)
 

@@ -86,13 +86,14 @@ def test_without_depth_views_nothing_is_hidden() -> None:
     assert out.tolist() == [0.0]
 
 
-def test_the_last_feature_is_hand_hidden() -> None:
-    assert features.FEATURE_NAMES[-1] == "hand_hidden"
+def test_the_last_hand_feature_is_hand_hidden() -> None:
+    assert features.HAND_FEATURE_NAMES[-1] == "hand_hidden"
+    at = len(features.HAND_FEATURE_NAMES) - 1
     rng = np.random.default_rng(0)
     cloud = np.column_stack([rng.uniform(-0.05, 0.05, (300, 2)), rng.uniform(0.0, 0.06, 300)])
     row = features.compute_features(cloud, DOWN[None], [0.0], [0.7], None, [floor_view()])[0]
-    assert row[-1] == 0.0
+    assert row[at] == 0.0
     below = DOWN.copy()
     below[2, 3] = -0.30
     row = features.compute_features(cloud, below[None], [0.0], [0.7], None, [floor_view()])[0]
-    assert row[-1] == 1.0
+    assert row[at] == 1.0
