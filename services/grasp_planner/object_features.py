@@ -44,7 +44,7 @@ def object_features(
     high = points[points @ normal + offset > OBJECT_FLOOR]
     if len(high) == 0 or len(centres) == 0:
         return out
-    cells, heights = _columns(high, normal, offset)
+    cells, heights = columns(high, normal, offset)
     tree = cKDTree(cells)
     labels = object_labels(tree, OBJECT_GAP)
     distance, nearest = tree.query(centres, k=1)
@@ -64,7 +64,14 @@ def object_features(
     return out
 
 
-def _columns(high: np.ndarray, normal: np.ndarray, offset: float) -> tuple[np.ndarray, np.ndarray]:
+def balance_of(points: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """The balance point, on the table, of one object's points (N, 3) above the table (normal,
+    offset): the centroid of the volume under its seen top, uniform density assumed."""
+    cells, tops = columns(points, normal, offset)
+    return np.asarray(np.average(cells, axis=0, weights=tops))
+
+
+def columns(high: np.ndarray, normal: np.ndarray, offset: float) -> tuple[np.ndarray, np.ndarray]:
     """The centres (K, 3) on the table of the grid cells under the points `high`, and each
     cell's highest point above the table (K,)."""
     height = high @ normal + offset

@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 
 from stair_grasp.grasp_planner.candidates import object_labels
 from stair_grasp.grasp_planner.hand_model import fingertip_reach
+from stair_grasp.grasp_planner.object_features import balance_of
 from stair_grasp.grasp_planner.settings import PinchParams
 
 #: Fewest voxels of an object that gets pinch candidates; fewer are a speck or a sliver.
@@ -56,7 +57,7 @@ def pinch_poses(
         if len(own) < _MIN_VOXELS or not _MIN_TOP <= height.max() <= params.max_top:
             continue  # a speck, or not lying flat: a tall part is for a held grasp
         foot = own - height[:, None] * normal  # the object's voxels dropped onto the table
-        for centre, axis in _stations(foot, height, normal, params):
+        for centre, axis in _stations(foot, balance_of(own, normal, offset), normal, gap, params):
             for tilt in params.tilts:
                 poses.append(_palm(centre + lift * normal, axis, normal, tilt))
     return np.array(poses).reshape(-1, 4, 4)
@@ -78,20 +79,20 @@ def standing_cloud(
 
 
 def _stations(
-    foot: np.ndarray, height: np.ndarray, normal: np.ndarray, params: PinchParams
+    foot: np.ndarray, balance: np.ndarray, normal: np.ndarray, gap: float, params: PinchParams
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Points on the table, with the object's axis there, where the fingers close across an
-    object whose voxels dropped onto the table are `foot` (V, 3), `height` (V,) above it.
+    object whose voxels dropped onto the table are `foot` (V, 3) and whose balance point is
+    `balance` (object_features.balance_of).
 
     A pinch holds the object at its fingertips and resists little torque, so the stations sit
-    about the object's balance point: its voxels' centroid weighted by their height (the
-    volume under its seen top, uniform density assumed), and every `station_spacing` either
-    side of it along the object's principal axis, `stations` in all, within the object. At
-    each, the object's axis is that of its part within _STATION_RADIUS (a bent object turns),
-    and the station moves to the middle of the object's strip across that axis
-    (_STATION_HALF_WIDTH wide), if that strip is narrow enough (max_width)."""
+    about the balance point, every `station_spacing` either side of it along the object's
+    principal axis, `stations` in all, within the object. At each, the object's axis is that
+    of its part within _STATION_RADIUS (a bent object turns), and the station moves to the
+    middle of the object's part that the strip across that axis (_STATION_HALF_WIDTH wide)
+    crosses there (the strip's voxels no farther than `gap` apart: a ring's near side, not
+    its far one), if that part is narrow enough (max_width)."""
     axis = _axis(foot, normal)
-    balance = np.average(foot, axis=0, weights=height)
     along = (foot - balance) @ axis
     offsets = (np.arange(params.stations) - (params.stations - 1) / 2) * params.station_spacing
     out = []
@@ -104,11 +105,20 @@ def _stations(
         across = np.cross(normal, local)
         centre = foot[near].mean(axis=0)
         part = np.abs((foot - centre) @ local) <= _STATION_HALF_WIDTH  # a strip across it
-        side = (foot[part] - centre) @ across
-        if not part.any() or np.ptp(side) > params.max_width:
+        side = _run_about_zero(np.sort((foot[part] - centre) @ across), gap)
+        if len(side) == 0 or side[-1] - side[0] > params.max_width:
             continue
-        out.append((centre + (side.max() + side.min()) / 2 * across, local))
+        out.append((centre + (side[-1] + side[0]) / 2 * across, local))
     return out
+
+
+def _run_about_zero(values: np.ndarray, gap: float) -> np.ndarray:
+    """Of sorted `values`, the run (no two neighbours farther than `gap` apart) that holds 0 or,
+    if none does, the one nearest it; empty if there are no values."""
+    if len(values) == 0:
+        return values
+    runs = np.split(values, np.flatnonzero(np.diff(values) > gap) + 1)
+    return min(runs, key=lambda r: max(r[0], -r[-1], 0.0))
 
 
 def _axis(foot: np.ndarray, normal: np.ndarray) -> np.ndarray:

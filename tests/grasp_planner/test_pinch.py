@@ -41,15 +41,36 @@ def test_a_rod_lying_flat_gets_top_down_pinches_closing_across_it() -> None:
 
 
 def test_the_stations_stand_about_the_balance_point_toward_the_bulkier_end() -> None:
-    """A thin rod (20 cm) ending in a thick one (6 cm): the volume, and the balance point, lie
-    toward the thick end, and the stations stand there, `station_spacing` apart."""
+    """A thin rod (20 cm) alone, and ending in a thick one (6 cm): with the thick end the
+    volume, and the balance point, lie toward it, and so do the stations."""
     thin = rod((0.60, 0.0), (1.0, 0.0), 0.20, 0.008)
     thick = rod((0.73, 0.0), (1.0, 0.0), 0.06, 0.015)
-    poses = _poses(np.r_[table(), thin, thick], PinchParams(tilts=(0.0,)))
-    x = np.sort(poses[:, 0, 3])
-    assert len(x) == PARAMS.stations
-    assert x[1] > 0.66  # the rods' middle is at 0.63
-    np.testing.assert_allclose(np.diff(x), PARAMS.station_spacing, atol=0.006)
+    alone, bulky = (
+        np.sort(_poses(np.r_[table(), *rods], PinchParams(tilts=(0.0,)))[:, 0, 3])
+        for rods in ((thin,), (thin, thick))
+    )
+    assert len(alone) == len(bulky) == PARAMS.stations
+    assert alone[1] == pytest.approx(0.60, abs=0.01)
+    assert bulky[1] > alone[1] + 0.05
+    assert np.all(np.abs(np.diff(alone) - PARAMS.station_spacing) < 0.006)
+
+
+def test_a_ring_is_pinched_across_its_near_side_not_across_the_hole() -> None:
+    """A ring (5 cm about its centre, a 1.2 cm tube) lying flat: the strip across it crosses
+    both sides and the hole, 12 cm in all; each station closes across one side's tube."""
+    around, a = np.meshgrid(np.linspace(0, 2 * np.pi, 80, endpoint=False), np.linspace(0, np.pi, 9))
+    radial = 0.05 + 0.012 * np.cos(a.ravel())
+    ring = np.c_[
+        0.6 + radial * np.cos(around.ravel()),
+        radial * np.sin(around.ravel()),
+        TABLE_Z + 0.012 + 0.012 * np.sin(a.ravel()),
+    ]
+    poses = _poses(np.r_[table(), ring], PinchParams(tilts=(0.0,)))
+    assert len(poses) >= 2
+    for T in poses:
+        out = T[:2, 3] - [0.6, 0.0]
+        assert np.linalg.norm(out) == pytest.approx(0.05, abs=0.01)  # on the tube
+        assert abs(T[:2, 1] @ out / np.linalg.norm(out)) > 0.9  # closing across it
 
 
 def test_tall_wide_and_no_objects_get_none() -> None:
