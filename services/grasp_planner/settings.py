@@ -132,6 +132,7 @@ class PlannerSettings:
     top_k: int = 10
     max_candidates: int = 1000  # points x orientations are cut to this many before IK
     deep_first: int = 5  # this many best-scored: the object deepest in the hand first (ranking)
+    max_hidden: float = 0.1  # held grasps whose hand_hidden is above this are dropped
     grasp_model: str = ""  # path of the grasp classifier; "" = the packaged one
     point_model: str = ""  # path of the 2-D grasp-point classifier; "" = the packaged one
     pinch_model: str = ""  # path of the pinch classifier; "" = the packaged one
@@ -145,6 +146,8 @@ class PlannerSettings:
     def __post_init__(self) -> None:
         if self.top_k < 1 or self.max_candidates < 1 or self.deep_first < 0:
             raise SettingsError("top_k and max_candidates must be >= 1, deep_first >= 0")
+        if not 0.0 <= self.max_hidden <= 1.0:
+            raise SettingsError("max_hidden is a share of the hand: in [0, 1]")
 
     @classmethod
     def load(cls, env: Mapping[str, str] | None = None) -> PlannerSettings:

@@ -101,6 +101,22 @@ def test_a_cloud_without_depth_images_is_seen_through_views_rendered_from_it(
     assert 0.0 < hidden.max() < 1.0 and (hidden == 0.0).any()
 
 
+def test_hands_more_hidden_than_max_hidden_are_dropped() -> None:
+    """The same box: with max_hidden 0.1 (the default) no held grasp returned reaches farther
+    into unseen space, and the rest are counted; with 0, none at all does."""
+    every = Planner(
+        replace(small(), max_hidden=1.0), scorer=FittedScorer(), point_classifier=None
+    ).plan(box_scene(), "r4", hand_only=True, top_k=200)
+    for limit in (0.1, 0.0):
+        settings = replace(small(), max_hidden=limit)
+        result = Planner(settings, scorer=FittedScorer(), point_classifier=None).plan(
+            box_scene(), "r5", hand_only=True, top_k=200
+        )
+        hidden = np.array([g.features["hand_hidden"] for g in result.grasps])
+        assert len(hidden) and hidden.max() <= limit
+        assert result.counts["rejected_hidden"] == len(every.grasps) - len(result.grasps) > 0
+
+
 def test_a_bare_cloud_is_seen_from_where_its_camera_most_likely_stood(planner: Planner) -> None:
     """No viewpoint, no table plane, no views: the planner estimates the viewpoint, so normals
     face it and rendered views hide the box's far side."""
