@@ -1,8 +1,8 @@
 """Features of the whole object a grasp holds, which the local features (LOCAL_RADIUS about the
 hand) cannot see: how much of it there is, how long it is, and how far the grasp is from its
 balance point. A long, heavy object held far from its balance point twists out of the fingers
-(docs/measurements.md, 2026-12-24 afternoon: pinches of hammers lifted only within 5 cm of the
-centre of mass).
+(docs/measurements.md, 2026-12-24 afternoon: pinches of hammers lifted only within about 6 cm
+of the centre of mass).
 
 OBJECT_FEATURE_NAMES, in order, each of the object nearest the hand centre c (the connected
 component of the cloud above the table, `candidates.object_labels`, with OBJECT_GAP):
@@ -53,7 +53,7 @@ def object_features(
     for label in np.unique(labels[nearest[held]]):
         own = labels == label
         foot, h = cells[own], heights[own]
-        balance = np.average(foot, axis=0, weights=h)
+        balance = balance_point(foot, h)
         _, _, vt = np.linalg.svd(foot - balance, full_matrices=False)
         axis = vt[0] - (vt[0] @ normal) * normal
         axis /= np.linalg.norm(axis)
@@ -64,10 +64,9 @@ def object_features(
     return out
 
 
-def balance_of(points: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
-    """The balance point, on the table, of one object's points (N, 3) above the table (normal,
-    offset): the centroid of the volume under its seen top, uniform density assumed."""
-    cells, tops = columns(points, normal, offset)
+def balance_point(cells: np.ndarray, tops: np.ndarray) -> np.ndarray:
+    """The balance point, on the table, of one object's `columns`: the centroid of the volume
+    under its seen top, uniform density assumed."""
     return np.asarray(np.average(cells, axis=0, weights=tops))
 
 

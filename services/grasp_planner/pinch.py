@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 
 from stair_grasp.grasp_planner.candidates import object_labels
 from stair_grasp.grasp_planner.hand_model import fingertip_reach
-from stair_grasp.grasp_planner.object_features import balance_of
+from stair_grasp.grasp_planner.object_features import balance_point, columns
 from stair_grasp.grasp_planner.settings import PinchParams
 
 #: Fewest voxels of an object that gets pinch candidates; fewer are a speck or a sliver.
@@ -57,7 +57,8 @@ def pinch_poses(
         if len(own) < _MIN_VOXELS or not _MIN_TOP <= height.max() <= params.max_top:
             continue  # a speck, or not lying flat: a tall part is for a held grasp
         foot = own - height[:, None] * normal  # the object's voxels dropped onto the table
-        for centre, axis in _stations(foot, balance_of(own, normal, offset), normal, gap, params):
+        balance = balance_point(*columns(own, normal, offset))
+        for centre, axis in _stations(foot, balance, normal, gap, params):
             for tilt in params.tilts:
                 poses.append(_palm(centre + lift * normal, axis, normal, tilt))
     return np.array(poses).reshape(-1, 4, 4)
@@ -83,7 +84,7 @@ def _stations(
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Points on the table, with the object's axis there, where the fingers close across an
     object whose voxels dropped onto the table are `foot` (V, 3) and whose balance point is
-    `balance` (object_features.balance_of).
+    `balance` (object_features.balance_point).
 
     A pinch holds the object at its fingertips and resists little torque, so the stations sit
     about the balance point, every `station_spacing` either side of it along the object's
