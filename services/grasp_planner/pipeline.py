@@ -17,8 +17,9 @@
                      where no camera saw empty space are dropped (the cloud cannot clear them)
     6. score         the grasp classifier's probability of success (of a pinch: the pinch
                      classifier's)
-    7. rank          best first (`ranking`: the classifier's few best, the object deepest
-                     in the hand first, pinches by score among them), the top k as Grasps
+    7. rank          best first (`ranking`: the held grasps of standing objects before those
+                     of objects lying flat; in each, the classifier's few best, the object
+                     deepest in the hand first, pinches by score among them), the top k
 
 Each stage is delegated; `plan` returns a GraspList with per-stage timings and counts, and when
 it is empty, the reason.
@@ -60,6 +61,7 @@ STAGES = ("points", "orientations", "ik", "fingers", "features", "score", "rank"
 #: The feature column that ranking orders the best-scored grasps by.
 _DEPTH = FEATURE_NAMES.index("grasp_depth")
 _HIDDEN = FEATURE_NAMES.index("hand_hidden")
+_TOP = FEATURE_NAMES.index("grasp_top")
 
 
 class Scorer(Protocol):
@@ -275,7 +277,8 @@ class Planner:
 
         # 7. rank
         with clock.stage("rank"):
-            order = ranked(scores, features[:, _DEPTH], top_k, s.deep_first, pinched)
+            standing = features[:, _TOP] > s.pinch.max_top if s.standing_first else None
+            order = ranked(scores, features[:, _DEPTH], top_k, s.deep_first, pinched, standing)
             quats = Rotation.from_matrix(poses[order, :3, :3]).as_quat().reshape(-1, 4)
             grasps = [
                 _grasp(

@@ -10,6 +10,15 @@ between the fingers from the palm), the shallowest first; the rest follow by sco
 nothing between its fingers (grasp_depth 0) is not deep: it keeps its place behind them.
 Measured in docs/measurements.md (2026-12-24): the lab eval's first choices lifted 3 (single
 objects) and 8 (clutter) points more often.
+
+Where a scene offers a choice, the held grasps of standing objects come first, before every
+grasp of an object lying flat (held or pinched): a held palm closes on a flat object at its
+fingertips or above it, a pinch holds it at the fingertips, and either resists little of the
+torque of an object's unseen mass (in clutter, the planner's first choices had lifted hammers,
+rings and spatulas 15 times of 41, the rest 296 of 355). A grasp is of a standing
+object when the highest point between its fingers (grasp_top) is above what a pinch takes for
+lying flat (PinchParams.max_top). Measured in docs/measurements.md (2026-12-24, evening): over
+ten seeds of the lab eval, clutter 315 against 311 of 396, single objects 912 against 911.
 """
 
 from __future__ import annotations
@@ -23,6 +32,7 @@ def ranked(
     top_k: int,
     deep_first: int,
     pinches: np.ndarray | None = None,
+    standing: np.ndarray | None = None,
 ) -> np.ndarray:
     """Indices of the top_k grasps, best first: the `deep_first` best-scored ordered by depth
     (N,), ascending, those with depth 0 last among them; then the others by score.
@@ -31,11 +41,29 @@ def ranked(
     pinches (N,) bool marks pinch grasps, which hold the object at the fingertips by design:
     the order above is the held grasps'; each pinch goes in before the first held grasp from
     which on it outscores every held grasp left.
+
+    standing (N,) bool marks grasps of standing objects: its held grasps, in the order above,
+    come before all the others, which follow in that order among themselves.
     """
     scores = np.asarray(scores, float)
     pinch = np.zeros(len(scores), bool) if pinches is None else np.asarray(pinches, bool)
-    held = np.flatnonzero(~pinch)
-    by_score = held[np.argsort(-scores[held], kind="stable")]
+    first = np.zeros(len(scores), bool) if standing is None else np.asarray(standing, bool)
+    first = first & ~pinch
+    order = np.concatenate(
+        [
+            _merged(scores, depths, deep_first, first, np.zeros(len(scores), bool)),
+            _merged(scores, depths, deep_first, ~first & ~pinch, pinch),
+        ]
+    )
+    return order[:top_k]
+
+
+def _merged(
+    scores: np.ndarray, depths: np.ndarray, deep_first: int, held: np.ndarray, pinch: np.ndarray
+) -> np.ndarray:
+    """The held grasps (mask) in ranked's order, the pinches (mask) put in among them."""
+    held_index = np.flatnonzero(held)
+    by_score = held_index[np.argsort(-scores[held_index], kind="stable")]
     head, tail = by_score[:deep_first], by_score[deep_first:]
     depth = np.asarray(depths)[head]
     head = head[np.argsort(np.where(depth > 0.0, depth, np.inf), kind="stable")]
@@ -46,4 +74,4 @@ def ranked(
         extra = extra[np.argsort(-scores[extra], kind="stable")]
         where = np.searchsorted(-left, -scores[extra], side="right")
         order = np.insert(order, where, extra)
-    return order[:top_k]
+    return order

@@ -133,6 +133,7 @@ class PlannerSettings:
     max_candidates: int = 1000  # points x orientations are cut to this many before IK
     deep_first: int = 5  # this many best-scored: the object deepest in the hand first (ranking)
     max_hidden: float = 0.1  # held grasps whose hand_hidden is above this are dropped
+    standing_first: bool = True  # held grasps whose grasp_top > pinch.max_top rank first
     grasp_model: str = ""  # path of the grasp classifier; "" = the packaged one
     point_model: str = ""  # path of the 2-D grasp-point classifier; "" = the packaged one
     pinch_model: str = ""  # path of the pinch classifier; "" = the packaged one

@@ -28,6 +28,13 @@ def box_scene(x: float = 0.6) -> SceneInput:
     return SceneInput(points=box_on_table(x), viewpoints=VIEW)
 
 
+class LowFirst:
+    """Scores a grasp the higher the lower the highest point between its fingers."""
+
+    def predict_proba(self, features: np.ndarray) -> np.ndarray:
+        return np.clip(1.0 - features[:, FEATURE_NAMES.index("grasp_top")] * 5.0, 0.0, 1.0)
+
+
 def small(mode: str = "mixed") -> PlannerSettings:
     """Fewer points and orientations than the defaults: the tests stay fast."""
     s = PlannerSettings()
@@ -115,6 +122,26 @@ def test_hands_more_hidden_than_max_hidden_are_dropped() -> None:
         hidden = np.array([g.features["hand_hidden"] for g in result.grasps])
         assert len(hidden) and hidden.max() <= limit
         assert result.counts["rejected_hidden"] == len(every.grasps) - len(result.grasps) > 0
+
+
+def test_held_grasps_of_the_standing_box_come_before_those_of_the_rod_lying_flat() -> None:
+    """A box and a rod lying flat, scored the lower the better (by score alone): with
+    standing_first every grasp whose grasp_top is above the pinch's max_top (the box's) is
+    offered before every other; without, the rod's come first."""
+    points = np.r_[box_on_table(0.6), rod((0.6, 0.2), (1.0, 0.0))]
+    scene = SceneInput(points=points, viewpoints=VIEW)
+    flat_top = PlannerSettings().pinch.max_top
+    orders = []
+    for first in (True, False):
+        settings = replace(small(), standing_first=first, deep_first=0)
+        result = Planner(settings, scorer=LowFirst(), point_classifier=None).plan(
+            scene, "r6", hand_only=True, top_k=200
+        )
+        orders.append([g.features["grasp_top"] > flat_top for g in result.grasps])
+    standing, by_score = orders
+    assert any(standing) and not all(standing)
+    assert standing == sorted(standing, reverse=True)
+    assert by_score == sorted(by_score)
 
 
 def test_a_bare_cloud_is_seen_from_where_its_camera_most_likely_stood(planner: Planner) -> None:

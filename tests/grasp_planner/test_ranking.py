@@ -1,4 +1,5 @@
-"""Stage 7's order: the classifier's few best, the object deepest in the hand first."""
+"""Stage 7's order: standing objects first; the classifier's few best, the object deepest in
+the hand first."""
 
 from __future__ import annotations
 
@@ -46,3 +47,21 @@ def test_a_pinch_goes_before_the_held_grasps_it_outscores_from_there_on() -> Non
 def test_pinches_alone_rank_by_score() -> None:
     order = ranked(SCORES, DEPTHS, top_k=3, deep_first=3, pinches=np.ones(6, bool))
     assert order.tolist() == [1, 2, 3]
+
+
+def test_held_grasps_of_standing_objects_come_before_all_others() -> None:
+    # 3 and 5 hold a standing object; 1 (0.9) is a pinch, the rest hold a flat one
+    standing = np.array([False, False, False, True, False, True])
+    pinches = np.array([False, True, False, False, False, False])
+    order = ranked(SCORES, DEPTHS, top_k=6, deep_first=3, pinches=pinches, standing=standing)
+    # standing: 5 (depth 0.005) before 3 (nothing between the fingers); then the flat object's
+    # held grasps 2, 4, 0 by depth (0, 4, 2), after the pinch, which outscores them
+    assert order.tolist() == [5, 3, 1, 0, 4, 2]
+
+
+def test_a_pinch_is_never_marked_standing_and_none_standing_changes_nothing() -> None:
+    pinches = np.array([False, True, False, False, False, False])
+    alone = ranked(SCORES, DEPTHS, top_k=6, deep_first=3, pinches=pinches)
+    none = ranked(SCORES, DEPTHS, 6, 3, pinches=pinches, standing=np.zeros(6, bool))
+    pinch_marked = ranked(SCORES, DEPTHS, 6, 3, pinches=pinches, standing=pinches)
+    assert none.tolist() == alone.tolist() == pinch_marked.tolist()
