@@ -12,7 +12,7 @@ component of the cloud above the table, `candidates.object_labels`, with OBJECT_
 - balance_offset: the distance in the table's plane from c to the object's balance point (the
   centroid of that volume, uniform density assumed), cm.
 
-A hand with no object within OBJECT_REACH of c has all three 0.
+A hand with no object within OBJECT_REACH of c, along the table, has all three 0.
 """
 
 from __future__ import annotations
@@ -47,9 +47,9 @@ def object_features(
     cells, heights = columns(high, normal, offset)
     tree = cKDTree(cells)
     labels = object_labels(tree, OBJECT_GAP)
-    distance, nearest = tree.query(centres, k=1)
+    c = centres - np.outer(centres @ normal + offset, normal)  # on the table, as the cells
+    distance, nearest = tree.query(c, k=1)
     held = (distance <= OBJECT_REACH) & (labels[nearest] >= 0)
-    c = centres - np.outer(centres @ normal + offset, normal)  # on the table
     for label in np.unique(labels[nearest[held]]):
         own = labels == label
         foot, h = cells[own], heights[own]

@@ -37,6 +37,14 @@ def test_the_volume_is_under_the_objects_top() -> None:
     assert 10 * 6 * 4 <= volumes[0] <= 11 * 7 * 4 + 1e-9
 
 
+def test_a_hand_high_on_a_tall_object_measures_it() -> None:
+    """A box 20 cm tall, the hand centre at its top: the object is the box, not none."""
+    solid = box(np.array([0.6, 0.0, TABLE_Z + 0.10]), np.array([0.03, 0.03, 0.10]))
+    out = object_features(np.r_[table(), solid], _at(0.6, 0.0, 0.19)[None], TABLE)[0]
+    assert out[LENGTH] == pytest.approx(6.0, abs=1.5)
+    assert out[VOLUME] >= 6 * 6 * 20
+
+
 def test_the_balance_point_lies_toward_the_bulk() -> None:
     """A slab 20 x 4 x 1.5 cm with a block 4 cm tall on its last 4 cm: 96 cm^3 about x = 0.58
     and 64 cm^3 about 0.68 balance at 0.62, not at the slab's middle (0.60)."""
