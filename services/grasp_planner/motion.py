@@ -58,7 +58,7 @@ from stair_grasp.grasp_planner.arm_collision import (
     points_outside,
     split_table,
 )
-from stair_grasp.grasp_planner.errors import PlannerError
+from stair_grasp.grasp_planner.errors import PlannerError, SettingsError
 from stair_grasp.grasp_planner.transit import PLANNERS, FreeSpace, QueryTime
 from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, TrajectorySegment
 from stair_grasp.schemas.grasp import ASCENT_SEGMENT, DESCENT_SEGMENT
@@ -114,6 +114,19 @@ class MotionSettings:
     #: A pinch's mean speed (m/s) while the hand closes, as in the lift tester's pinches that the
     #: pinch classifier learnt from.
     descent_speed: float = params.PINCH_DESCENT_SPEED
+
+    def __post_init__(self) -> None:
+        steps = (self.line_step, self.max_joint_step, self.dt, self.descent_speed)
+        limits = (*self.max_velocity, *self.max_acceleration)
+        if min(steps) <= 0.0 or len(limits) != 2 * params.N_JOINTS or min(limits) <= 0.0:
+            raise SettingsError(
+                "motion line_step, max_joint_step, dt, descent_speed and each joint's velocity "
+                "and acceleration limit must be > 0"
+            )
+        if min(self.prm_neighbors, self.roadmaps, self.goal_stride, self.max_goals) < 1:
+            raise SettingsError(
+                "motion prm_neighbors, roadmaps, goal_stride and max_goals must be >= 1"
+            )
 
 
 @dataclass

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import os
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -17,6 +18,7 @@ from stair_grasp.grasp_planner.arm_collision import (
     points_above_table,
     table_slab,
 )
+from stair_grasp.grasp_planner.errors import SettingsError
 from stair_grasp.grasp_planner.motion import MotionError, MotionPlanner, MotionSettings, palm_matrix
 from stair_grasp.schemas import Grasp, MotionPlan, MotionRequest, Pose
 
@@ -402,3 +404,12 @@ def test_the_transit_is_checked_with_the_start_hand_the_rest_with_the_grasps(
 
     bad = p.plan(replace(request(grasp, start=params.WAM_HOME), start_hand=np.array([0.0, 9.0])))
     assert bad.grasp is None and "start hand's preshape" in bad.reason
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [{"descent_speed": 0.0}, {"dt": -0.01}, {"max_velocity": (1.0,) * 6}, {"goal_stride": 0}],
+)
+def test_settings_no_motion_can_be_timed_with_are_refused(bad: dict[str, Any]) -> None:
+    with pytest.raises(SettingsError, match="motion"):
+        MotionSettings(**bad)
