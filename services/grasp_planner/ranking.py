@@ -15,10 +15,10 @@ Where a scene offers a choice, the held grasps of standing objects come first, b
 grasp of an object lying flat (held or pinched): a held palm closes on a flat object at its
 fingertips or above it, a pinch holds it at the fingertips, and either resists little of the
 torque of an object's unseen mass (in clutter, the planner's first choices had lifted hammers,
-rings and spatulas 15 times of 41, the rest 296 of 355). A grasp is of a standing
-object when the highest point between its fingers (grasp_top) is above what a pinch takes for
-lying flat (PinchParams.max_top). Measured in docs/measurements.md (2026-12-24, evening): over
-ten seeds of the lab eval, clutter 315 against 311 of 396, single objects 912 against 911.
+rings and spatulas 15 times of 41, the rest 296 of 355). A grasp is of a standing object when
+the highest point between its fingers (grasp_top) is above what a pinch takes for lying flat
+(PinchParams.max_top). Measured in docs/measurements.md (2026-12-24, evening): over ten seeds
+of the lab eval, clutter 315 against 311 of 396, single objects 912 against 911.
 """
 
 from __future__ import annotations
