@@ -275,22 +275,19 @@ def _column(rng: np.random.Generator) -> _Draw:
 _SLENDER_PIECES = ("capsule", "cylinder", "box")
 _SLENDER_HALF_WIDTH = (0.006, 0.016)
 _SLENDER_HALF_LENGTH = (0.035, 0.08)
-#: A slender piece's density factor is log-uniform from 1 to this: from a hollow plastic handle
-#: to a steel head on a wooden one (steel 7.9 g/cm^3, wood 0.5-0.7).
-_SLENDER_DENSITY_RATIO = 12.0
 
 
 def _slender_piece(
     rng: np.random.Generator, start: np.ndarray, heading: float
 ) -> tuple[GeomSpec, np.ndarray]:
     """A long thin convex piece lying flat, from `start` along `heading` (rad in the table's
-    plane), of a random kind, size and density factor (_SLENDER_DENSITY_RATIO); and its other
-    end."""
+    plane), of a random kind, size and density factor (1-4: a metal head, a hollow handle);
+    and its other end."""
     kind = _SLENDER_PIECES[int(rng.integers(len(_SLENDER_PIECES)))]
     half_width, half_length = rng.uniform(*_SLENDER_HALF_WIDTH), rng.uniform(*_SLENDER_HALF_LENGTH)
     direction = np.array([np.cos(heading), np.sin(heading), 0.0])
     end = start + 2.0 * half_length * direction
-    factor = float(_SLENDER_DENSITY_RATIO ** rng.uniform(0.0, 1.0))
+    factor = float(rng.uniform(1.0, 4.0))
     if kind == "box":
         half = (half_length, half_width, half_width * rng.uniform(0.3, 1.0))
         R = Rotation.from_euler("z", heading).as_matrix()
