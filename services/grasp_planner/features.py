@@ -91,6 +91,7 @@ def compute_features(
     preshapes: ArrayLike,
     table_plane: ArrayLike | None,
     views: Sequence[occlusion.DepthView] = (),
+    hidden: np.ndarray | None = None,
 ) -> np.ndarray:
     """Features (M, len(FEATURE_NAMES)) float64, columns FEATURE_NAMES, of M candidates on one
     cloud.
@@ -98,8 +99,9 @@ def compute_features(
     points_base: (N, 3) cloud in `base` (N may be 0); palm_poses: (M, 4, 4) in `base`;
     spreads, preshapes: (M,) radians; table_plane: (a, b, c, d) in `base`, with ax + by + cz + d
     = 0 on the table, or None (grasp_geometry.table_frame); views: the cameras' depth images
-    (occlusion.depth_views; none: hand_hidden is 0). Raises ValueError on shapes or values it
-    cannot use.
+    (occlusion.depth_views; none: hand_hidden is 0); hidden: hand_hidden (M,) if already known,
+    as the planner knows it (it drops the hidden candidates first). Raises ValueError on shapes
+    or values it cannot use.
     """
     pts, T, spread, preshape = _check(points_base, palm_poses, spreads, preshapes)
     table = table_frame(table_plane, pts)
@@ -151,7 +153,10 @@ def compute_features(
     heights = centroids @ table[0] + table[1]
     pairs = (cand, idx, loc, w, grasp)
     hand = geometry_features(T, spread, preshape, reach, table, pairs, heights, area)
-    hidden = occlusion.hand_hidden(T, spread, preshape, views)
+    if hidden is None:
+        hidden = occlusion.hand_hidden(T, spread, preshape, views)
+    elif np.shape(hidden) != (m,):
+        raise ValueError(f"hidden must be one value per candidate ({m}), got {np.shape(hidden)}")
     held = object_features(pts, origin + HAND_CENTRE_DEPTH * R[:, :, 2], table)
     return np.concatenate([out, hand, hidden[:, None], held], axis=1)
 

@@ -14,7 +14,8 @@
     5. features      the paper's 19 features of each remaining candidate's local cloud, those
                      of the hand's pose and what lies between its fingers, and of the whole
                      object it holds; held grasps whose open hand lies more than max_hidden
-                     where no camera saw empty space are dropped (the cloud cannot clear them)
+                     where no camera saw empty space are dropped first (the cloud cannot clear
+                     them)
     6. score         the grasp classifier's probability of success (of a pinch: the pinch
                      classifier's)
     7. rank          best first (`ranking`: the held grasps of standing objects before those
@@ -60,7 +61,6 @@ log = logging.getLogger(__name__)
 STAGES = ("points", "orientations", "ik", "fingers", "features", "score", "rank")
 #: The feature column that ranking orders the best-scored grasps by.
 _DEPTH = FEATURE_NAMES.index("grasp_depth")
-_HIDDEN = FEATURE_NAMES.index("hand_hidden")
 _TOP = FEATURE_NAMES.index("grasp_top")
 
 
@@ -257,11 +257,12 @@ class Planner:
             views = occlusion.depth_views(scene.views) or cloud_views.rendered_views(
                 scene.points, scene.viewpoints
             )
-            features = compute_features(scene.points, poses, spread, preshape, plane, views)
+            hidden = occlusion.hand_hidden(poses, spread, preshape, views)
             # A pinch's fingertips slide in under the object's sides, which no camera sees.
-            seen = (features[:, _HIDDEN] <= s.max_hidden) | (descent > 0.0)
+            seen = (hidden <= s.max_hidden) | (descent > 0.0)
             poses, spread, preshape = poses[seen], spread[seen], preshape[seen]
-            q, descent, features = None if q is None else q[seen], descent[seen], features[seen]
+            q, descent, hidden = None if q is None else q[seen], descent[seen], hidden[seen]
+            features = compute_features(scene.points, poses, spread, preshape, plane, views, hidden)
         counts["rejected_hidden"] = int((~seen).sum())
         if len(poses) == 0:
             return result([], "every collision-free hand lies where no camera saw empty space")

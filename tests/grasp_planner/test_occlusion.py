@@ -97,3 +97,23 @@ def test_the_last_hand_feature_is_hand_hidden() -> None:
     below[2, 3] = -0.30
     row = features.compute_features(cloud, below[None], [0.0], [0.7], None, [floor_view()])[0]
     assert row[at] == 1.0
+
+
+def test_a_known_hand_hidden_is_taken_as_given_and_checked_for_shape() -> None:
+    """The planner computes hand_hidden first (to drop hidden hands before the rest); given, the
+    features carry it and match those computed from the views."""
+    at = len(features.HAND_FEATURE_NAMES) - 1
+    rng = np.random.default_rng(0)
+    cloud = np.column_stack([rng.uniform(-0.05, 0.05, (300, 2)), rng.uniform(0.0, 0.06, 300)])
+    below = DOWN.copy()
+    below[2, 3] = -0.30
+    poses, spreads, preshapes = np.stack([DOWN, below]), np.zeros(2), np.full(2, 0.7)
+    views = [floor_view()]
+    hidden = occlusion.hand_hidden(poses, spreads, preshapes, views)
+    given = features.compute_features(cloud, poses, spreads, preshapes, None, views, hidden)
+    np.testing.assert_array_equal(
+        given, features.compute_features(cloud, poses, spreads, preshapes, None, views)
+    )
+    assert given[:, at].tolist() == [0.0, 1.0]
+    with pytest.raises(ValueError, match="hidden"):
+        features.compute_features(cloud, poses, spreads, preshapes, None, views, hidden[:1])
