@@ -10,8 +10,13 @@ def voxel_keys(points: np.ndarray, size: float) -> np.ndarray:
     """One int64 per point (N,), equal for the points of one voxel of edge `size` (metres), in
     the lexicographic order of the voxels' (x, y, z) indices: np.unique of the keys is that of
     the index rows, many times faster. `points` must not be empty."""
-    cells = np.floor(points / size).astype(np.int64)
-    cells -= cells.min(axis=0)
+    return cell_keys(np.floor(points / size).astype(np.int64))
+
+
+def cell_keys(cells: np.ndarray) -> np.ndarray:
+    """One int64 per integer cell (N, 3), in the lexicographic order of the rows (voxel_keys).
+    `cells` must not be empty."""
+    cells = cells - cells.min(axis=0)
     span = cells.max(axis=0) + 1
     keys: np.ndarray = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
     return keys

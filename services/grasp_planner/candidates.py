@@ -281,6 +281,7 @@ class FingerSelector:
     checker (one per finger configuration, built when first needed) tests the arm's links
     against each other, the cloud above the table and the table's slab (`table_slab`, as the
     motion planner does; without a plane, the whole cloud); the hand is the hand checker's.
+    `arm_of`, another selector of the same scene, lends its arm checkers instead (its cloud).
     """
 
     def __init__(
@@ -289,8 +290,10 @@ class FingerSelector:
         table_plane: np.ndarray | None,
         params: FingerParams,
         with_arm: bool,
+        arm_of: FingerSelector | None = None,
     ) -> None:
         self.params = params
+        self._arm_of = arm_of
         halfspaces = np.zeros((0, 4)) if table_plane is None else _solid_below(table_plane)
         # The table's own points are left to its exact half-space: an octree of the objects
         # alone answers a box query many times faster than one holding the whole table top.
@@ -302,6 +305,8 @@ class FingerSelector:
         self._arm: dict[tuple[float, float], ArmCollisionChecker] = {}
 
     def _arm_checker(self, spread: float, preshape: float) -> ArmCollisionChecker:
+        if self._arm_of is not None:
+            return self._arm_of._arm_checker(spread, preshape)
         key = (float(spread), float(preshape))
         if key not in self._arm:
             if self._arm_scene is None:  # built when first needed: hand-only plans never do

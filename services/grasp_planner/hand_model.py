@@ -29,6 +29,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial import ConvexHull
 
 from stair_grasp.common.robot import model, params
+from stair_grasp.common.voxels import cell_keys
 
 #: Voxel size of the octree built from a point cloud (metres).
 OCTREE_RESOLUTION = 0.005
@@ -249,9 +250,13 @@ class HandCollisionChecker:
     ) -> None:
         if not tolerance >= 0.0:
             raise ValueError(f"tolerance must be >= 0, got {tolerance}")
-        pts = None
+        cells = None
         if isinstance(obstacles, np.ndarray | list):
             pts = _check_points(obstacles)
+            if len(pts):  # one point per cell fills the same cells, in a fraction of the time
+                cells = _octree_cells(pts, OCTREE_RESOLUTION)
+                _, first = np.unique(cell_keys(cells), return_index=True)
+                pts, cells = pts[first], cells[first]
             obstacles = make_octree(pts) if len(pts) else None
         self._octree = obstacles
         planes = np.zeros((0, 4)) if halfspaces is None else np.asarray(halfspaces, float)
@@ -288,8 +293,8 @@ class HandCollisionChecker:
             res = float(self._octree.getResolution())
             self._voxels = (
                 _Voxels.of_octree(self._octree, self._halves)
-                if pts is None
-                else _Voxels(_octree_cells(pts, res), res, True, self._halves)
+                if cells is None
+                else _Voxels(cells, res, True, self._halves)
             )
         self._tf, self._identity = coal.Transform3s(), coal.Transform3s()
 

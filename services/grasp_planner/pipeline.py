@@ -334,15 +334,16 @@ def _fingers(
     q: np.ndarray | None,
     pinched: np.ndarray,
 ) -> candidates.FingerChoice:
-    """Stage 4 for held grasps and pinches: a pinch keeps its preshape and is checked against
-    the objects standing on the table without the noise its fingertips slide through
-    (`pinch.standing_cloud`). Pinches come only with a table plane."""
+    """Stage 4 for held grasps and pinches: a pinch keeps its preshape and its hand is checked
+    against the objects standing on the table without the noise its fingertips slide through
+    (`pinch.standing_cloud`); its arm, far above that noise, as a held grasp's. Pinches come
+    only with a table plane."""
     held = candidates.FingerSelector(points, plane, s.fingers, with_arm=q is not None)
     if plane is None or not pinched.any():
         return held.choose(poses, spread, preshape, q)
     fixed = replace(s.fingers, preshapes=(s.pinch.preshape,))
     standing = pinch.standing_cloud(points, plane, s.pinch.floor, s.fingers.tolerance)
-    pinches = candidates.FingerSelector(standing, plane, fixed, with_arm=q is not None)
+    pinches = candidates.FingerSelector(standing, plane, fixed, q is not None, arm_of=held)
     out_spread, out_preshape = spread.copy(), preshape.copy()
     ok, rejected = np.zeros(len(poses), bool), dict.fromkeys(candidates.REJECTIONS, 0)
     for mask, selector in ((~pinched, held), (pinched, pinches)):

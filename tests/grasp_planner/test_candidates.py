@@ -128,6 +128,11 @@ def test_arm_collision_rejects_a_free_hand_whose_forearm_hits_the_cloud() -> Non
     assert not choice.ok[0] and choice.rejected["arm_collision"] == 1
     hand_only = candidates.FingerSelector(np.r_[SCENE, blob], PLANE, fingers, with_arm=False)
     assert hand_only.choose(above[None], np.zeros(1), np.full(1, 0.7), None).ok[0]
+    # a selector of the scene without the blob, lent the arm checkers of the one with it
+    lent = candidates.FingerSelector(SCENE, PLANE, fingers, with_arm=True, arm_of=with_blob)
+    assert not lent.choose(above[None], np.zeros(1), np.full(1, 0.7), q[None]).ok[0]
+    own = candidates.FingerSelector(SCENE, PLANE, fingers, with_arm=True)
+    assert own.choose(above[None], np.zeros(1), np.full(1, 0.7), q[None]).ok[0]
 
 
 @pytest.mark.parametrize("bad", [{"spreads": (4.0,)}, {"preshapes": ()}, {"preshapes": (3.0,)}])

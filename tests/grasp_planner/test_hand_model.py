@@ -306,6 +306,27 @@ def test_the_cells_of_points_are_the_occupied_voxels_of_their_octree() -> None:
         assert all(map(np.array_equal, a.classify(boxes, kinds), b.classify(boxes, kinds)))
 
 
+def test_a_checker_of_points_answers_as_one_of_their_whole_octree() -> None:
+    """Given points, the checker keeps one per octree cell (the same cells filled)."""
+    rng = np.random.default_rng(12)
+    cloud = np.repeat(scene_cloud(rng), 3, axis=0) + rng.normal(0.0, 0.001, (1, 3))
+    plane = np.array([[0.0, 0.0, 1.0, -0.002]])
+    whole = hand_model.HandCollisionChecker(hand_model.make_octree(cloud), plane)
+    thinned = hand_model.HandCollisionChecker(cloud, plane)
+    M = 400
+    T = np.tile(np.eye(4), (M, 1, 1))
+    T[:, :3, :3] = Rotation.random(M, random_state=2).as_matrix()
+    T[:, :3, 3] = cloud[rng.integers(len(cloud), size=M)] + rng.normal(0.0, 0.04, (M, 3))
+    spread, preshape = rng.choice([0.0, 1.0, 2.0], M), rng.choice([0.35, 0.7, 1.1], M)
+    collides = whole.collides_many(T, spread, preshape)
+    assert 0 < collides.sum() < M
+    np.testing.assert_array_equal(thinned.collides_many(T, spread, preshape), collides)
+    np.testing.assert_array_equal(
+        thinned.approach_clear_many(T, spread, preshape),
+        whole.approach_clear_many(T, spread, preshape),
+    )
+
+
 def test_closing_corners_bound_the_closing_fingers() -> None:
     for preshape in (0.0, 0.35, 0.7, 1.1, 1.6):
         swept = hand_model.closing_corners(0.0, preshape)
