@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from stair_grasp.common.voxels import voxel_keys
+from stair_grasp.common.voxels import cell_keys
 from stair_grasp.grasp_planner.candidates import object_labels
 
 OBJECT_FEATURE_NAMES: tuple[str, ...] = ("object_volume", "object_length", "balance_offset")
@@ -78,7 +78,7 @@ def columns(high: np.ndarray, normal: np.ndarray, offset: float) -> tuple[np.nda
     u /= np.linalg.norm(u)
     v = np.cross(normal, u)
     index = np.floor(np.column_stack([high @ u, high @ v]) / OBJECT_CELL)
-    keys = voxel_keys(np.column_stack([index, np.zeros(len(index))]), 1.0)
+    keys = cell_keys(np.column_stack([index, np.zeros(len(index))]).astype(np.int64))
     _, first, cell = np.unique(keys, return_index=True, return_inverse=True)
     top = np.full(len(first), -np.inf)
     np.maximum.at(top, cell.reshape(-1), height)
