@@ -59,7 +59,8 @@ from stair_grasp.schemas import Grasp, GraspList, Pose
 log = logging.getLogger(__name__)
 
 STAGES = ("points", "orientations", "ik", "fingers", "features", "score", "rank")
-#: The feature column that ranking orders the best-scored grasps by.
+#: The feature columns ranking orders by: the object's depth in the hand among the best-scored,
+#: and the top of what lies between the fingers (a standing object's above pinch.max_top).
 _DEPTH = FEATURE_NAMES.index("grasp_depth")
 _TOP = FEATURE_NAMES.index("grasp_top")
 
