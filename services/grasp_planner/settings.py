@@ -110,7 +110,7 @@ class PinchParams:
     station_spacing: float = 0.025  # between them (m)
     tilts: tuple[float, ...] = (0.0, -0.35, 0.35)  # closing axis turned from across the object
     preshape: float = 1.2  # the fingers' tips sweep in along the table under a compliant arm
-    clearance: float = 0.003  # the open fingertips above the table (m)
+    clearance: float = 0.001  # the open fingertips above the table (m)
     descent: float = 0.025  # how far the palm moves on along its approach while closing (m)
     floor: float = 0.01  # cloud points this near the table are its noise, not obstacles (m)
 
