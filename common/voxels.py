@@ -14,12 +14,12 @@ def voxel_keys(points: np.ndarray, size: float) -> np.ndarray:
 
 
 def cell_keys(cells: np.ndarray) -> np.ndarray:
-    """One int64 per integer cell (N, 3), in the lexicographic order of the rows (voxel_keys).
-    `cells` must not be empty."""
-    cells = cells - cells.min(axis=0)
-    span = cells.max(axis=0) + 1
-    keys: np.ndarray = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
-    return keys
+    """One int64 per integer cell (N, D), in the lexicographic order of the rows (voxel_keys):
+    each row's flat index in the grid that just holds them all. `cells` must not be empty."""
+    low = cells.min(axis=0)
+    span = cells.max(axis=0) - low + 1
+    keys: np.ndarray = np.ravel_multi_index(tuple((cells - low).T), tuple(span))
+    return keys.astype(np.int64)
 
 
 def voxel_means(points: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:

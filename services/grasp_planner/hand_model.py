@@ -427,8 +427,8 @@ class _Voxels:
         return (2 * np.indices(n).reshape(3, -1).T + 1) * piece - half, piece
 
     def _key(self, cells: np.ndarray) -> np.ndarray:
-        span = self._span
-        return np.asarray((cells[..., 0] * span[1] + cells[..., 1]) * span[2] + cells[..., 2])
+        """Flat indices (...,) of cells (..., 3) on the grid, relative to its origin."""
+        return np.asarray(np.ravel_multi_index(tuple(np.moveaxis(cells, -1, 0)), tuple(self._span)))
 
     def _occupied(self, points: np.ndarray) -> np.ndarray:
         """Mask (...,) of points (..., 3) that lie in an occupied voxel."""

@@ -78,7 +78,7 @@ def columns(high: np.ndarray, normal: np.ndarray, offset: float) -> tuple[np.nda
     u /= np.linalg.norm(u)
     v = np.cross(normal, u)
     index = np.floor(np.column_stack([high @ u, high @ v]) / OBJECT_CELL)
-    keys = cell_keys(np.column_stack([index, np.zeros(len(index))]).astype(np.int64))
+    keys = cell_keys(index.astype(np.int64))
     _, first, cell = np.unique(keys, return_index=True, return_inverse=True)
     top = np.full(len(first), -np.inf)
     np.maximum.at(top, cell.reshape(-1), height)

@@ -9,15 +9,15 @@ the open fingertips `clearance` above the table and moves the palm on along its 
 sides, as a person picks a pen off a desk (a surface-constrained grasp).
 
 Each low object gets candidates at `stations` points along its principal axis about its balance
-point, each closing across the axis and at `tilts` from it. The objects are the connected
-components (`candidates.object_labels`) of the cloud higher than `floor` above the table: lower,
-the sensors' noise around an object joins it to the table's. A low object lies flat: no part of
-it is higher than `max_top` above the table (a hammer's head is; a pinch at its handle, the head
-hanging from the fingertips, lifted 5 of 48 hammers where held grasps lifted 20). A station is
-kept where the object is narrow: its strip across the axis there (1 cm wide) at most `max_width`
-across, e.g. a spatula's handle but not its blade. Pinches are grasps of their own kind
-(`descent` > 0 in the grasp JSON, version 2), scored by a model trained on pinch lift tests
-(`train --primitive pinch`).
+point (`pinch_centre`), each closing across the axis and at `tilts` from it. The objects are the
+connected components (`candidates.object_labels`) of the cloud higher than `floor` above the
+table: lower, the sensors' noise around an object joins it to the table's. A low object lies
+flat: no part of it is higher than `max_top` above the table (a hammer's head is; a pinch at its
+handle, the head hanging from the fingertips, lifted 5 of 48 hammers where held grasps lifted
+20). A station is kept where the object is narrow: its strip across the axis there (1 cm wide)
+at most `max_width` across, e.g. a spatula's handle but not its blade. Pinches are grasps of
+their own kind (`descent` > 0 in the grasp JSON, version 2), scored by a model trained on pinch
+lift tests (`train --primitive pinch`).
 """
 
 from __future__ import annotations
@@ -25,9 +25,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from stair_grasp.common.voxels import voxel_keys
 from stair_grasp.grasp_planner.candidates import object_labels
-from stair_grasp.grasp_planner.hand_model import fingertip_reach
-from stair_grasp.grasp_planner.object_features import balance_point, columns
+from stair_grasp.grasp_planner.hand_model import OCTREE_RESOLUTION, fingertip_reach
+from stair_grasp.grasp_planner.object_features import columns
 from stair_grasp.grasp_planner.settings import PinchParams
 
 #: Fewest voxels of an object that gets pinch candidates; fewer are a speck or a sliver.
@@ -57,24 +58,47 @@ def pinch_poses(
         if len(own) < _MIN_VOXELS or not _MIN_TOP <= height.max() <= params.max_top:
             continue  # a speck, or not lying flat: a tall part is for a held grasp
         foot = own - height[:, None] * normal  # the object's voxels dropped onto the table
-        balance = balance_point(*columns(own, normal, offset))
+        balance = pinch_centre(*columns(own, normal, offset))
         for centre, axis in _stations(foot, balance, normal, gap, params):
             for tilt in params.tilts:
                 poses.append(_palm(centre + lift * normal, axis, normal, tilt))
     return np.array(poses).reshape(-1, 4, 4)
 
 
+def pinch_centre(cells: np.ndarray, tops: np.ndarray) -> np.ndarray:
+    """Where an object's pinch stations centre, on the table: the centroid of its `columns`, each
+    weighed by its seen top's height squared, not by its height (the volume under it, as
+    `object_features.balance_point` weighs it).
+
+    Under a low top there is often air: a spatula's blade, 3 mm thick, hovers at its handle's
+    half height, so the volume under its top counts it about three times over and puts the
+    balance point about 1 cm toward the blade, where a pinch, which resists little torque,
+    drops it (docs/measurements.md, 2026-12-24 late evening: 203 of 248 pinches on the handle's
+    side of the true centre of mass lifted, 27 of 87 on the blade's). Weighing by height once
+    more discounts the low parts, where such overhangs are. Where the top is equally high all
+    along the object, or mirrored about its middle (a marker, a ring), the point is the same."""
+    return np.asarray(np.average(cells, axis=0, weights=tops**2))
+
+
 def standing_cloud(
-    points: np.ndarray, plane: np.ndarray, floor: float, tolerance: float
+    points: np.ndarray,
+    plane: np.ndarray,
+    floor: float,
+    tolerance: float,
+    resolution: float = OCTREE_RESOLUTION,
 ) -> np.ndarray:
     """The cloud a pinch's hand is checked against: the points higher than `floor` above the
     table (lower ones are the sensors' noise, which the fingertips slide through), and copies
     of them dropped to between `tolerance` and `floor` above it, the objects' sides standing on
-    the table where the noise hides them."""
+    the table where the noise hides them. The dropped points are first thinned to one per
+    `resolution` voxel (a column of points drops onto one spot; the hand checker's octree
+    would keep one per cell anyway)."""
     normal, offset = np.asarray(plane[:3], float), float(plane[3])
     height = points @ normal + offset
     high = points[height > floor]
     drop = high - (height[height > floor, None] * normal)
+    if len(drop):
+        drop = drop[np.unique(voxel_keys(drop, resolution), return_index=True)[1]]
     copies = [drop + h * normal for h in np.linspace(tolerance, floor, 4)[1:-1]]
     return np.concatenate([high, *copies])
 
@@ -84,7 +108,7 @@ def _stations(
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Points on the table, with the object's axis there, where the fingers close across an
     object whose voxels dropped onto the table are `foot` (V, 3) and whose balance point is
-    `balance` (object_features.balance_point).
+    `balance` (pinch_centre).
 
     A pinch holds the object at its fingertips and resists little torque, so the stations sit
     about the balance point, every `station_spacing` either side of it along the object's

@@ -9,6 +9,7 @@ from synthetic_clouds import TABLE_Z, box, rod, table
 from stair_grasp.common.voxels import voxel_means
 from stair_grasp.grasp_planner import pinch
 from stair_grasp.grasp_planner.hand_model import fingertip_reach
+from stair_grasp.grasp_planner.object_features import balance_point
 from stair_grasp.grasp_planner.settings import PinchParams, SettingsError
 
 PLANE = np.array([0.0, 0.0, 1.0, -TABLE_Z])
@@ -53,6 +54,19 @@ def test_the_stations_stand_about_the_balance_point_toward_the_bulkier_end() -> 
     assert alone[1] == pytest.approx(0.60, abs=0.01)
     assert bulky[1] > alone[1] + 0.05
     assert np.all(np.abs(np.diff(alone) - PARAMS.station_spacing) < 0.006)
+
+
+def test_the_stations_centre_toward_the_thick_part_of_an_object_with_a_low_overhang() -> None:
+    """A spatula's columns: a handle 2 cm high (x 0-10 cm), a blade's top 1 cm high (10-20 cm).
+    The volume under the tops centres at 8.3 cm; weighed by height once more, toward the
+    handle (7.0 cm). Where the top is level, both are the middle."""
+    x = np.arange(0.005, 0.2, 0.01)
+    cells = np.c_[x, np.zeros_like(x), np.zeros_like(x)]
+    tops = np.where(x < 0.1, 0.02, 0.01)
+    uniform = balance_point(cells, tops)
+    assert uniform[0] == pytest.approx(0.0833, abs=1e-3)
+    assert pinch.pinch_centre(cells, tops)[0] == pytest.approx(0.070, abs=1e-3)
+    np.testing.assert_allclose(pinch.pinch_centre(cells, np.full_like(x, 0.01)), [0.1, 0, 0])
 
 
 def test_a_ring_is_pinched_across_its_near_side_not_across_the_hole() -> None:
@@ -102,9 +116,15 @@ def test_the_standing_cloud_drops_the_table_noise_and_stands_the_objects_on_the_
     height = cloud[:, 2] - TABLE_Z
     assert not np.any(np.isclose(cloud[:, 0], 0.5) & (height < PARAMS.floor))  # noise gone
     high = lying[lying[:, 2] - TABLE_Z > PARAMS.floor]
-    assert len(cloud) == 3 * len(high)  # each high point, and two copies lower down
     low = cloud[height < PARAMS.floor]
     assert low[:, 2].min() - TABLE_Z > 0.004  # above the tolerance: obstacles to the hand
+    # every high point, and under each, within a voxel, a copy at each of two lower heights
+    assert len(cloud) < 3 * len(high) and np.array_equal(cloud[: len(high)], high)
+    assert len(np.unique(np.round(low[:, 2], 6))) == 2
+    for z in np.unique(np.round(low[:, 2], 6)):
+        layer = low[np.isclose(low[:, 2], z)]
+        gaps = np.linalg.norm(high[:, None, :2] - layer[None, :, :2], axis=2).min(axis=1)
+        assert gaps.max() < 0.005 * np.sqrt(2)
 
 
 def test_pinch_settings_are_checked() -> None:
