@@ -25,9 +25,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from stair_grasp.common.robot import params as robot
 from stair_grasp.common.voxels import voxel_keys
 from stair_grasp.grasp_planner.candidates import object_labels
-from stair_grasp.grasp_planner.hand_model import OCTREE_RESOLUTION, fingertip_reach
+from stair_grasp.grasp_planner.hand_model import OCTREE_RESOLUTION, fingertip_reach, hand_corners
 from stair_grasp.grasp_planner.object_features import columns
 from stair_grasp.grasp_planner.settings import PinchParams
 
@@ -78,6 +79,20 @@ def pinch_centre(cells: np.ndarray, tops: np.ndarray) -> np.ndarray:
     more discounts the low parts, where such overhangs are. Where the top is equally high all
     along the object, or mirrored about its middle (a marker, a ring), the point is the same."""
     return np.asarray(np.average(cells, axis=0, weights=tops**2))
+
+
+def near_pinches(points: np.ndarray, poses: np.ndarray, params: PinchParams) -> np.ndarray:
+    """Mask (N,) of the `points` that the open hand of a pinch at one of `poses` (M, 4, 4), or
+    on its way in, might touch: those in the box that holds every palm origin padded by the
+    hand's reach (its farthest box corner, its approach and its descent). A pinch's hand checker
+    needs no others."""
+    if len(poses) == 0:
+        return np.zeros(len(points), bool)
+    corners = hand_corners(0.0, params.preshape)
+    reach = np.linalg.norm(corners, axis=1).max() + robot.APPROACH_DISTANCE + params.descent
+    origins = poses[:, :3, 3]
+    low, high = origins.min(axis=0) - reach, origins.max(axis=0) + reach
+    return np.asarray(np.all((points >= low) & (points <= high), axis=1))
 
 
 def standing_cloud(

@@ -343,7 +343,8 @@ def _fingers(
     if plane is None or not pinched.any():
         return held.choose(poses, spread, preshape, q)
     fixed = replace(s.fingers, preshapes=(s.pinch.preshape,))
-    standing = pinch.standing_cloud(points, plane, s.pinch.floor, s.fingers.tolerance)
+    near = pinch.near_pinches(points, poses[pinched], s.pinch)
+    standing = pinch.standing_cloud(points[near], plane, s.pinch.floor, s.fingers.tolerance)
     pinches = candidates.FingerSelector(standing, plane, fixed, q is not None, arm_of=held)
     out_spread, out_preshape = spread.copy(), preshape.copy()
     ok, rejected = np.zeros(len(poses), bool), dict.fromkeys(candidates.REJECTIONS, 0)

@@ -127,6 +127,21 @@ def test_the_standing_cloud_drops_the_table_noise_and_stands_the_objects_on_the_
         assert gaps.max() < 0.005 * np.sqrt(2)
 
 
+def test_a_pinch_hand_is_checked_against_the_points_within_its_reach() -> None:
+    """A marker here, a box 1 m away: the box's points are out of reach of the pinches' hands
+    and need no checking; the marker's and the table's about it are kept."""
+    lying = rod((0.6, 0.0), (1.0, 0.0))
+    far = box(np.array([1.6, 0.0, TABLE_Z + 0.05]), np.array([0.03, 0.03, 0.05]))
+    cloud = np.r_[table(), lying, far]
+    poses = _poses(cloud)
+    near = pinch.near_pinches(cloud, poses, PARAMS)
+    assert near[len(table()) : len(table()) + len(lying)].all()
+    assert not near[-len(far) :].any()
+    reach = np.linalg.norm(cloud[:, :2] - poses[:, None, :2, 3], axis=2).min(axis=0)
+    assert np.all(near[reach < 0.2])
+    assert not pinch.near_pinches(cloud, np.zeros((0, 4, 4)), PARAMS).any()
+
+
 def test_pinch_settings_are_checked() -> None:
     with pytest.raises(SettingsError):
         PinchParams(descent=0.0)
