@@ -8,8 +8,9 @@
   the order of `HAND_JOINTS`; every hand joint independent, see `hand_configuration`);
   `hand_boxes(spread, preshape)`: its collision boxes placed in the palm frame.
 - `holding_torques(q, hand, mass, depth)` and its inverse `held_mass(q, hand, torques, depth)`:
-  the torques that hold arm, hand and a load still; the least load the joint torques show
-  (`finger_links`: what a finger's motor reading says of its two links).
+  the torques that hold arm, hand and a load still; the load the joint torques show, with the
+  fingers' links as best explains them (`finger_links`: what a finger's motor reading says of
+  its two links).
 
 Cached models are shared: treat them as read-only.
 """
@@ -221,13 +222,15 @@ MIN_WEIGHING_LEVER = 1.0
 
 
 def held_mass(q7: np.ndarray, hand: np.ndarray, torques: np.ndarray, depth: float) -> float:
-    """The least mass (kg) `depth` m in front of the palm whose weight explains the joint torques
-    (7,) beyond what the arm and the hand need (`holding_torques`): a least-squares fit over the
-    seven joints, about 0 for an empty hand. The fit is made for every way the fingers' links can
-    stand behind their motor readings (each TorqueSwitch held or broken away early,
-    `finger_links`) and the smallest is returned: a finger stalled on the table with its distal
-    link curled on moves the hand's own weight by as much as a light object would weigh. NaN in
-    a pose where a weight there barely loads a joint (less than MIN_WEIGHING_LEVER N m per kg)."""
+    """The mass (kg) `depth` m in front of the palm whose weight explains the joint torques (7,)
+    beyond what the arm and the hand need (`holding_torques`): a least-squares fit over the seven
+    joints, about 0 for an empty hand. The fingers' links may stand several ways behind their
+    motor readings (each TorqueSwitch held or broken away early, `finger_links`), and a finger
+    stalled with its distal link curled on moves the hand's own weight by as much as a light
+    object would weigh; so the load is fitted for each way and the fit that leaves the least of
+    the seven torques unexplained is taken: the links and the load that explain them together.
+    NaN in a pose where a weight there barely loads a joint (less than MIN_WEIGHING_LEVER N m
+    per kg)."""
     tau = np.asarray(torques, dtype=float)
     coupled = holding_torques(q7, hand)
     per_kg = holding_torques(q7, hand, 1.0, depth) - coupled
@@ -238,4 +241,9 @@ def held_mass(q7: np.ndarray, hand: np.ndarray, torques: np.ndarray, depth: floa
         for broken in itertools.product((False, True), repeat=3)
         if any(broken)
     ]
-    return float(min(per_kg @ (tau - own) / (per_kg @ per_kg) for own in stances))
+    fits = []
+    for own in stances:
+        load = tau - own
+        mass = float(per_kg @ load / (per_kg @ per_kg))
+        fits.append((float(np.linalg.norm(load - mass * per_kg)), mass))
+    return min(fits)[1]

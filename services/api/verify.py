@@ -31,11 +31,11 @@ def holds_object(hand: np.ndarray, margin: float, least: int) -> bool:
 
 
 def held_mass(states: Sequence[ArmState]) -> float:
-    """The least mass (kg) the arm's joint torques say the hand holds, GRASP_DEPTH in front of
-    the palm, whichever way the fingers' links stand behind their motor readings
-    (`model.held_mass`): the torques and positions of `states` (the arm at rest) averaged, the
-    fingers as in the last. It is the weight the arm feels, so it does not need the cameras to
-    see the hand (the lifted arm often hides it from them)."""
+    """The mass (kg) the arm's joint torques say the hand holds, GRASP_DEPTH in front of the
+    palm, with the fingers' links standing as best explains them (`model.held_mass`): the
+    torques and positions of `states` (the arm at rest) averaged, the fingers as in the last. It
+    is the weight the arm feels, so it does not need the cameras to see the hand (the lifted arm
+    often hides it from them)."""
     torques = np.mean([st.torques for st in states], axis=0)
     positions = np.mean([st.positions for st in states], axis=0)
     return model.held_mass(positions, states[-1].hand, torques, GRASP_DEPTH)

@@ -327,11 +327,8 @@ def test_held_mass_is_the_payload_the_torques_carry(mass: float) -> None:
         coupled = np.stack([fingers, params.DISTAL_COUPLING * np.array(fingers)])
         tau = _torques_holding(q7, _hand_q(0.3, coupled), mass, 0.05)
         np.testing.assert_allclose(model.holding_torques(q7, hand, mass, 0.05), tau, atol=1e-9)
-        weighed = model.held_mass(q7, hand, tau, 0.05)
-        if not any(fingers):  # open fingers: their readings leave the links no choice
-            assert weighed == pytest.approx(mass, abs=1e-6)
-        else:  # the least of the loads their links may explain
-            assert mass - 0.03 < weighed <= mass + 1e-9
+        # the links as they stand explain the torques best, whatever else they might be doing
+        assert model.held_mass(q7, hand, tau, 0.05) == pytest.approx(mass, abs=1e-6)
 
 
 def test_finger_links_account_for_the_motor_travel() -> None:
@@ -363,11 +360,30 @@ def test_a_broken_away_finger_does_not_weigh_like_a_load() -> None:
         weighed = model.held_mass(q7, hand, tau, 0.05)
         if np.isnan(weighed):
             continue
-        assert weighed <= 1e-6
+        assert weighed == pytest.approx(0.0, abs=1e-6)
         own = model.holding_torques(q7, hand)
         per_kg = model.holding_torques(q7, hand, 1.0, 0.05) - own
         ghosts.append(per_kg @ (tau - own) / (per_kg @ per_kg))  # the links taken as coupled
     assert max(np.abs(ghosts)) > 0.005  # what the coupled model alone reads: 5 g and more
+
+
+@pytest.mark.parametrize("broken", [(True, False, False), (False, True, True)])
+def test_a_light_load_is_weighed_whichever_way_the_links_stand(broken: tuple[bool, ...]) -> None:
+    """A 20 g marker pinched by fingers some of which broke away weighs 20 g: the least load any
+    way of the links explains reads less (9-20 g here), which the executive took for an empty
+    hand."""
+    rng = np.random.default_rng(3)
+    motor = np.array([1.95, 1.95, 1.8])
+    hand = np.array([*motor, 0.0])
+    links = model.finger_links(motor, np.array(broken))
+    weighed = []
+    for _ in range(8):
+        q7 = rng.uniform(params.WAM_LOWER, params.WAM_UPPER)
+        tau = _torques_holding(q7, _hand_q(0.0, links), 0.02, 0.05)
+        weighed.append(model.held_mass(q7, hand, tau, 0.05))
+    weighed = [w for w in weighed if not np.isnan(w)]
+    assert len(weighed) >= 4
+    np.testing.assert_allclose(weighed, 0.02, atol=1e-6)
 
 
 def test_a_pose_that_cannot_weigh_gives_nan() -> None:
