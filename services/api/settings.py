@@ -46,8 +46,8 @@ class ExecutiveSettings:
     empty_hand_margin: float = 0.15  # rad below full closure that counts as a blocked finger
     lift_min_blocked: int = 1  # blocked fingers the hand needs before lifting and after
     weigh_time: float = 0.3  # s of arm states at rest after the lift whose torques are averaged
-    #: kg the arm must feel in the lifted hand (an empty one reads within about 10 g of 0; the
-    #: simulator's objects weigh 20 g and more)
+    #: kg the arm must feel in the lifted hand (through the system, empty hands read -18 to +11 g
+    #: and lifted 20-35 g markers 20-43 g; the simulator's objects weigh 20 g and more)
     verify_min_mass: float = 0.015
     verify_radius: float = 0.06  # around the grasp point, in the table plane
     verify_min_points: int = 20  # object points needed to judge the cloud
