@@ -559,10 +559,14 @@ class Executive:
             n0,
             n1,
         )
-        if n0 < s.verify_min_points:
-            raise JobAbortedError(
-                f"cannot verify the lift: only {n0} cloud points near the grasp before lifting"
-            )
+        if n0 < s.verify_min_points:  # the cloud cannot judge: the weight has, if it could
+            if np.isnan(mass):
+                raise JobAbortedError(
+                    f"cannot verify the lift: only {n0} cloud points near the grasp before "
+                    "lifting, and the arm cannot weigh the hand in this pose"
+                )
+            log.info("%s verify: too few points on the table to judge; the weight says held", tag)
+            return
         if n1 > s.verify_keep_fraction * n0:
             raise GraspMissedError(
                 f"the object still stands on the table after the lift ({n1} of {n0} points "

@@ -139,6 +139,7 @@ class FakeCell:
         self.empty_closes = 0  # this many closes first close on nothing
         self.object_lifts = True  # the object leaves the table when the lift ends
         self.object_mass = 0.2  # kg the arm's torques show in the hand once it has lifted
+        self.object_points = 300  # of the box under the grasp, in each scene (at most 300)
         self.other_load = 0.0  # kg more, in the closed hand, as if it held something else
         self.publish_scenes = True
         self.sensors_missing: list[str] = []  # in each scene perception publishes
@@ -188,7 +189,7 @@ class FakeCell:
     def _publish_scene(self) -> None:
         if not self.publish_scenes:
             return
-        cloud = object_cloud()
+        cloud = object_cloud()[: 500 + self.object_points]
         if not self.on_table:
             cloud = cloud[:500]
         self._scene_pub.put(

@@ -273,6 +273,18 @@ def test_an_object_left_on_the_table_fails_verify(rig: Rig) -> None:
     assert "place" not in _steps(rig, job_id)
 
 
+@pytest.mark.parametrize(("object_mass", "status"), [(0.03, "succeeded"), (0.0, "aborted")])
+def test_a_lift_the_cloud_cannot_judge_is_judged_by_its_weight(
+    rig: Rig, object_mass: float, status: str
+) -> None:
+    rig.cell.object_points = 5  # a thin object the cameras barely see among its neighbours
+    rig.cell.object_mass = object_mass
+    job = rig.finish(rig.submit(after="hold", attempts=1))
+    assert job.status == status
+    if status == "aborted":
+        assert job.stage == "verify" and "the arm feels no weight" in job.reason
+
+
 def test_a_job_canceled_while_queued_never_runs(rig: Rig) -> None:
     rig.cell.segment_time = {"approach": 0.5}
     first = rig.submit()
