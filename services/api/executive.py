@@ -559,7 +559,7 @@ class Executive:
             n0,
             n1,
         )
-        if n0 < s.verify_min_points:  # the cloud cannot judge: the weight has, if it could
+        if n0 < s.verify_min_points:  # too few points to judge: the weight above decides
             if np.isnan(mass):
                 raise JobAbortedError(
                     f"cannot verify the lift: only {n0} cloud points near the grasp before "
